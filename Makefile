@@ -1,0 +1,36 @@
+# Two entry points: `make train` (the main job) and `make test` (the whole suite).
+# Both create or reuse the virtual environment at $(VENV).
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+# The CPU build of torch by default. A CUDA user overrides both, for example
+#   make train TORCH=torch==2.13.0 TORCH_FLAGS="--index-url <a CUDA wheel index>"
+TORCH       ?= torch==2.13.0
+TORCH_FLAGS ?=
+PYTEST_ARGS ?=
+TRAIN_ARGS  ?=
+
+STAMP := $(VENV)/.installed
+
+.PHONY: train test bench lint clean-venv
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q $(TORCH_FLAGS) "$(TORCH)"
+	$(PY) -m pip install -q -e ".[dev]"
+	touch $(STAMP)
+
+train: $(STAMP)
+	$(PY) scripts/bilevel_vi.py $(TRAIN_ARGS)
+
+test: $(STAMP)
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+bench: $(STAMP)
+	$(PY) scripts/bench_tabular.py
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check bilevel_torchrl scripts tests
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,12 @@
+"""bilevel_torchrl: deep RL for bi-level configurable MDPs.
+
+An upper-level *configurator* changes the environment, a lower-level *agent*
+learns in each configured environment, and the agent's return minus the cost
+of the change is the configurator's reward.
+
+Subpackages:
+    tabular  exact finite-MDP math of both seeds (bi-level value iteration,
+             error bounds, HuRL reshaping), batched in torch.
+"""
+
+__version__ = "0.1.0"
