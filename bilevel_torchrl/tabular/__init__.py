@@ -34,3 +34,44 @@ __all__ = [
     "upper_policy_evaluation",
     "upper_reward",
 ]
+
+from .bounds import (  # noqa: E402
+    bilevel_error_bound,
+    estimation_error_bound,
+    max_tv_distance,
+    perturb_kernel,
+    propagated_reward_error_bound,
+    tv_distance,
+)
+from .examples import configurable_gridworld, random_bilevel_mdp  # noqa: E402
+from .hurl import (  # noqa: E402
+    HuRLDecomposition,
+    corollary_4_1_bound,
+    discounted_future_sum,
+    heuristic_offset_error,
+    hurl_decomposition,
+    is_improvable,
+    prop_4_2_bounds,
+    prop_4_3_bound,
+    reshape_mdp,
+)
+
+__all__ += [
+    "HuRLDecomposition",
+    "bilevel_error_bound",
+    "configurable_gridworld",
+    "corollary_4_1_bound",
+    "discounted_future_sum",
+    "estimation_error_bound",
+    "heuristic_offset_error",
+    "hurl_decomposition",
+    "is_improvable",
+    "max_tv_distance",
+    "perturb_kernel",
+    "prop_4_2_bounds",
+    "prop_4_3_bound",
+    "propagated_reward_error_bound",
+    "random_bilevel_mdp",
+    "reshape_mdp",
+    "tv_distance",
+]

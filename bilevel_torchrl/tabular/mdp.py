@@ -15,7 +15,7 @@ actions:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
@@ -132,7 +132,7 @@ def policy_iteration(P, r, gamma, max_iters: int = 1000) -> tuple[Tensor, Tensor
     P = check_kernel(P, "P")
     gamma = check_discount(gamma, "gamma")
     max_iters = check_iters(max_iters, "max_iters", allow_zero=False)
-    S, A = P.shape[-3], P.shape[-2]
+    S = P.shape[-3]
     r = as_float_tensor(r, "r", P.dtype, P.device)
     pi = torch.zeros(P.shape[:-3] + (S,), dtype=torch.long, device=P.device)
     for _ in range(max_iters):
@@ -402,6 +402,7 @@ class BilevelMDP:
         cost: C(P, b) ``[m, B]``; zero when None.
         mu0: lower-level initial distribution ``[S]``; uniform when None.
         names: optional labels of the configurations (for printing).
+        info: free-form description of the instance (grid cells, shift names).
     """
 
     kernels: Tensor
@@ -412,6 +413,7 @@ class BilevelMDP:
     cost: Tensor | None = None
     mu0: Tensor | None = None
     names: list[str] | None = None
+    info: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.kernels = check_kernel(self.kernels, "kernels")
