@@ -1,0 +1,60 @@
+"""Environments: the configurable Reacher (lower level) and the configurator (upper level).
+
+- :class:`ConfigurableReacher`: gymnasium's Reacher-v5 whose target is a
+  persistent configuration (dense, or seed 001's sparse reward).
+- :func:`make_reacher_env`, :func:`set_targets`, :func:`get_targets`: the
+  batched TorchRL env over it, reconfigurable in place.
+- :class:`ConfiguratorEnv`: seed 000's upper-level MDP as a TorchRL env, with
+  a pluggable :class:`InnerOracle` (:class:`AnalyticOracle`, :class:`TabularOracle`).
+
+Importing this package registers ``bilevel_torchrl/ConfigurableReacher-v0`` and
+``bilevel_torchrl/SparseConfigurableReacher-v0`` with gymnasium (50-step episodes).
+"""
+
+import gymnasium as _gym
+
+from .config import ConfiguratorConfig, ReacherConfig
+from .configurator import ConfiguratorEnv
+from .oracles import (
+    AnalyticOracle,
+    InnerOracle,
+    TabularOracle,
+    grid_points,
+    grid_upper_mdp,
+    reacher_grid_mdp,
+)
+from .reacher import ConfigurableReacher, sparse_reacher_heuristic
+from .torchrl_envs import ReacherBatchEnv, get_targets, make_reacher_env, set_targets
+
+DENSE_ID = "bilevel_torchrl/ConfigurableReacher-v0"
+SPARSE_ID = "bilevel_torchrl/SparseConfigurableReacher-v0"
+
+
+def _register() -> None:
+    entry = "bilevel_torchrl.envs.reacher:ConfigurableReacher"
+    for env_id, kwargs in ((DENSE_ID, {}), (SPARSE_ID, {"sparse": True})):
+        if env_id not in _gym.registry:  # re-imports must not warn about re-registration
+            _gym.register(id=env_id, entry_point=entry, max_episode_steps=50, kwargs=kwargs)
+
+
+_register()
+
+__all__ = [
+    "DENSE_ID",
+    "SPARSE_ID",
+    "AnalyticOracle",
+    "ConfigurableReacher",
+    "ConfiguratorConfig",
+    "ConfiguratorEnv",
+    "InnerOracle",
+    "ReacherBatchEnv",
+    "ReacherConfig",
+    "TabularOracle",
+    "get_targets",
+    "grid_points",
+    "grid_upper_mdp",
+    "make_reacher_env",
+    "reacher_grid_mdp",
+    "set_targets",
+    "sparse_reacher_heuristic",
+]

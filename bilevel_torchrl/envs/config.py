@@ -1,0 +1,172 @@
+"""Typed, validated configs of the configurable Reacher and of the configurator env.
+
+Every field is checked in ``__post_init__``; a bad value raises ``ValueError``
+naming the field and the value, before any env is built.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from numbers import Real
+
+#: Range of Reacher's target slide joints in ``reacher.xml``: a target outside
+#: it would be pushed back by the joint limit, so no box may extend past it.
+TARGET_JOINT_LIMIT = 0.27
+
+
+def _real(owner: str, name: str, value, *, low=None, high=None, low_open=False,
+          high_open=False) -> float:
+    """``value`` as a finite float within the given bounds, or ValueError naming it."""
+    where = f"{owner}.{name}"
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise ValueError(f"{where}: must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{where}: must be finite, got {value}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ValueError(f"{where}: must be {'>' if low_open else '>='} {low}, got {value}")
+    if high is not None and (value >= high if high_open else value > high):
+        raise ValueError(f"{where}: must be {'<' if high_open else '<='} {high}, got {value}")
+    return value
+
+
+def _int(owner: str, name: str, value, low: int) -> int:
+    where = f"{owner}.{name}"
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{where}: must be an int, got {value!r}")
+    if value < low:
+        raise ValueError(f"{where}: must be >= {low}, got {value}")
+    return value
+
+
+def _choice(owner: str, name: str, value, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise ValueError(f"{owner}.{name}: must be one of {choices}, got {value!r}")
+    return value
+
+
+def _point(owner: str, name: str, value, bound: float) -> tuple[float, float]:
+    where = f"{owner}.{name}"
+    try:
+        x, y = value
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: must be a pair (x, y), got {value!r}") from None
+    x = _real(owner, f"{name}[0]", x, low=-bound, high=bound)
+    y = _real(owner, f"{name}[1]", y, low=-bound, high=bound)
+    return (x, y)
+
+
+@dataclass
+class ReacherConfig:
+    """The configurable MuJoCo Reacher (lower level) and its TorchRL batch."""
+
+    sparse: bool = False
+    """Sparse reward of seed 001: 0 within ``success_radius`` of the target, -1 elsewhere."""
+
+    success_radius: float = 0.01
+    """Fingertip-target distance (m) that counts as success (seed 001 uses 0.01)."""
+
+    bounds: float = 0.25
+    """Targets are clipped to the box [-bounds, bounds]^2 (seed 000: 0.25); at most 0.27,
+    the range of Reacher's target joints."""
+
+    config_noise: float = 0.0
+    """Std (m) of the Gaussian added to the clipped target: the physical discrepancy
+    delta_c of seed 000 between the ideal and the realized configuration."""
+
+    reward_dist_weight: float = 1.0
+    """Reacher-v5's weight of -||fingertip - target|| in the dense reward."""
+
+    reward_control_weight: float = 1.0
+    """Reacher-v5's weight of -||action||^2 in the dense reward (1.0 in its code)."""
+
+    max_episode_steps: int = 50
+    """Inner frames per episode (Reacher-v5's time limit)."""
+
+    num_envs: int = 1
+    """Sub-envs stepped together in one TorchRL env (all in-process)."""
+
+    device: str = "cpu"
+    """Device of the TorchRL env's output tensors."""
+
+    def __post_init__(self):
+        o = "ReacherConfig"
+        if not isinstance(self.sparse, bool):
+            raise ValueError(f"{o}.sparse: must be a bool, got {self.sparse!r}")
+        self.success_radius = _real(o, "success_radius", self.success_radius, low=0.0,
+                                    low_open=True)
+        self.bounds = _real(o, "bounds", self.bounds, low=0.0, low_open=True,
+                            high=TARGET_JOINT_LIMIT)
+        self.config_noise = _real(o, "config_noise", self.config_noise, low=0.0)
+        self.reward_dist_weight = _real(o, "reward_dist_weight", self.reward_dist_weight)
+        self.reward_control_weight = _real(o, "reward_control_weight",
+                                           self.reward_control_weight)
+        self.max_episode_steps = _int(o, "max_episode_steps", self.max_episode_steps, 1)
+        self.num_envs = _int(o, "num_envs", self.num_envs, 1)
+        if not isinstance(self.device, str):
+            raise ValueError(f"{o}.device: must be a str, got {self.device!r}")
+
+    def env_kwargs(self) -> dict:
+        """Keyword arguments of :class:`ConfigurableReacher` taken from this config."""
+        return dict(bounds=self.bounds, sparse=self.sparse, success_radius=self.success_radius,
+                    config_noise=self.config_noise, reward_dist_weight=self.reward_dist_weight,
+                    reward_control_weight=self.reward_control_weight)
+
+
+@dataclass
+class ConfiguratorConfig:
+    """The upper-level MDP (seed 000's M_U) over Reacher targets."""
+
+    max_shift: float = 0.05
+    """Bound of each component of the action (dx, dy), in m."""
+
+    horizon: int = 10
+    """K: outer steps per outer episode."""
+
+    lambda_cost: float = 0.1
+    """Weight of the change cost C = lambda_cost * ||(dx, dy)||_2."""
+
+    reset_mode: str = "fixed"
+    """Reset configuration: "fixed" (``start_target``) or "uniform" over the box."""
+
+    start_target: tuple[float, float] = (0.0, 0.0)
+    """Reset target for ``reset_mode="fixed"``; must lie in the box."""
+
+    bounds: float = 0.25
+    """Targets live in [-bounds, bounds]^2 (seed 000: 0.25)."""
+
+    objective: str = "cooperative"
+    """"cooperative": R = J - C; "adversarial": R = -J - C (the configurator hurts the agent)."""
+
+    upper_discount: float = 0.9
+    """The seed's upper-level discount lambda: the weight of later outer steps in the
+    configurator's return sum_k lambda^k R_k (GAE's gamma in PPO; not GAE's lambda)."""
+
+    inner_frames: int = 1000
+    """Inner frames the oracle trains for after each configuration change."""
+
+    features: tuple[str, ...] = ()
+    """Extra observation features after the target: "time" (fraction of the K steps
+    done) and/or "return" (J of the current configuration)."""
+
+    def __post_init__(self):
+        o = "ConfiguratorConfig"
+        self.max_shift = _real(o, "max_shift", self.max_shift, low=0.0, low_open=True)
+        self.horizon = _int(o, "horizon", self.horizon, 1)
+        self.lambda_cost = _real(o, "lambda_cost", self.lambda_cost, low=0.0)
+        self.reset_mode = _choice(o, "reset_mode", self.reset_mode, ("fixed", "uniform"))
+        self.bounds = _real(o, "bounds", self.bounds, low=0.0, low_open=True)
+        self.start_target = _point(o, "start_target", self.start_target, self.bounds)
+        self.objective = _choice(o, "objective", self.objective, ("cooperative", "adversarial"))
+        self.upper_discount = _real(o, "upper_discount", self.upper_discount, low=0.0, high=1.0,
+                                    high_open=True)
+        self.inner_frames = _int(o, "inner_frames", self.inner_frames, 0)
+        if isinstance(self.features, str):
+            raise ValueError(f"{o}.features: must be a tuple of names, got {self.features!r}")
+        feats = tuple(self.features)
+        for f in feats:
+            _choice(o, "features", f, ("time", "return"))
+        if len(set(feats)) != len(feats):
+            raise ValueError(f"{o}.features: names must not repeat, got {feats!r}")
+        self.features = feats

@@ -1,0 +1,40 @@
+"""The cross-level reward and the configuration step, as pure functions (seed 000).
+
+Both levels' code (the configurator env, the nested trainer, the baselines)
+call these, so the upper MDP is defined in one place.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+OBJECTIVES = ("cooperative", "adversarial")
+
+
+def change_cost(delta: Tensor, lambda_cost: float) -> Tensor:
+    """C(P, b) = lambda_cost * ||(dx, dy)||_2 over the last dimension of ``delta``."""
+    return lambda_cost * torch.linalg.vector_norm(delta, dim=-1)
+
+
+def configurator_reward(J: Tensor, delta: Tensor, lambda_cost: float,
+                        objective: str = "cooperative") -> Tensor:
+    """Upper reward R = J - lambda_cost ||delta||_2 (cooperative) or
+    R = -J - lambda_cost ||delta||_2 (adversarial: the configurator hurts the agent).
+
+    ``J`` is ``[...]``, ``delta`` is ``[..., 2]`` (the requested shift).
+    """
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective: must be one of {OBJECTIVES}, got {objective!r}")
+    sign = 1.0 if objective == "cooperative" else -1.0
+    return sign * J - change_cost(delta, lambda_cost)
+
+
+def next_target(target: Tensor, shift: Tensor, max_shift: float, bounds: float) -> tuple[Tensor, Tensor]:
+    """The configuration step: clip the shift to [-max_shift, max_shift]^2, then the
+    requested target ``target + shift`` to the box [-bounds, bounds]^2.
+
+    Returns ``(requested_target, applied_shift)``; the cost is that of the applied shift.
+    """
+    shift = shift.clamp(-max_shift, max_shift)
+    return (target + shift).clamp(-bounds, bounds), shift
