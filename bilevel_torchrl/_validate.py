@@ -1,0 +1,76 @@
+"""Field validators of the typed configs.
+
+Each returns the normalised value or raises ``ValueError`` whose message starts
+with the field's full name and ends with the offending value, so that a bad
+config fails before any work starts.
+"""
+
+from __future__ import annotations
+
+import math
+from numbers import Real
+from typing import Any
+
+
+def real(name: str, value: Any, *, low: float | None = None, high: float | None = None,
+         low_open: bool = False, high_open: bool = False) -> float:
+    """A finite float within the given (closed unless ``*_open``) bounds."""
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise ValueError(f"{name}: must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name}: must be finite, got {value}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ValueError(f"{name}: must be {'>' if low_open else '>='} {low}, got {value}")
+    if high is not None and (value >= high if high_open else value > high):
+        raise ValueError(f"{name}: must be {'<' if high_open else '<='} {high}, got {value}")
+    return value
+
+
+def integer(name: str, value: Any, low: int | None = None) -> int:
+    """An int (an integral float such as Hydra's ``1e5`` is accepted) >= ``low``."""
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{name}: must be an integer, got {value!r}")
+    if low is not None and value < low:
+        raise ValueError(f"{name}: must be >= {low}, got {value}")
+    return value
+
+
+def boolean(name: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"{name}: must be true or false, got {value!r}")
+    return value
+
+
+def choice(name: str, value: Any, options: tuple[str, ...]) -> str:
+    if value not in options:
+        raise ValueError(f"{name}: must be one of {options}, got {value!r}")
+    return value
+
+
+def layers(name: str, value: Any) -> tuple[int, ...]:
+    """Hidden-layer widths: a non-empty sequence of positive ints."""
+    try:
+        widths = tuple(value)
+    except TypeError:
+        raise ValueError(f"{name}: must be a list of layer widths, got {value!r}") from None
+    if not widths or any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in widths):
+        raise ValueError(f"{name}: must be a non-empty list of positive ints, got {value!r}")
+    return widths
+
+
+def device(name: str, value: Any) -> str:
+    """"auto" (CUDA when present, else CPU) or a torch device string."""
+    import torch
+
+    if not isinstance(value, str):
+        raise ValueError(f"{name}: must be a device string, got {value!r}")
+    if value == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    try:
+        torch.device(value)
+    except RuntimeError:
+        raise ValueError(f"{name}: not a torch device, got {value!r}") from None
+    return value

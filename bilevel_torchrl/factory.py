@@ -1,0 +1,108 @@
+"""Builds a NestedTrainer from a validated BilevelConfig: small ``make_*`` factories."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import torch
+
+from .config import BilevelConfig
+from .envs.oracles import AnalyticOracle, TabularOracle
+from .lanes import PerLane, SACLanes
+from .outer import PPOConfigurator
+from .outer.baselines import FixedConfigurator, RandomConfigurator
+from .trainer import NestedTrainer, seed_everything
+
+
+def resolve_device(name: str) -> str:
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return name
+
+
+def make_sac_learner(cfg: BilevelConfig, num_envs: int, seed: int):
+    """A SAC learner on ConfigurableReacher with ``num_envs`` sub-envs."""
+    from .inner import SACLearner
+
+    device = resolve_device(cfg.device)
+    sac = dataclasses.replace(cfg.sac, num_envs=num_envs, seed=seed, device=device,
+                              frames_per_batch=_round_up(cfg.sac.frames_per_batch, num_envs))
+    rc = dataclasses.replace(cfg.reacher, num_envs=num_envs, device=device)
+    learner = SACLearner.for_reacher(sac, rc)
+    if cfg.inner_init:
+        load_inner_weights(learner, cfg.inner_init)
+    return learner, rc
+
+
+def _round_up(x: int, k: int) -> int:
+    return -(-x // k) * k
+
+
+def load_inner_weights(learner, path: str) -> None:
+    """Warm start from a scripts/train_sac.py checkpoint: actor, critics, temperature and
+    optimizers; the random warm-up is skipped since the policy is already trained."""
+    from .checkpoint import CheckpointError
+
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"inner_init: no such file {path!r}")
+    try:
+        state = torch.load(path, map_location=learner.device, weights_only=False)
+    except Exception as err:
+        raise CheckpointError(f"{path}: not a readable checkpoint ({err})") from None
+    state = state.get("learner", state)
+    if "actor" not in state or "backend" not in state:
+        raise CheckpointError(f"{path}: not a train_sac.py checkpoint (no actor/backend)")
+    if state.get("backend_name") not in (None, learner.backend.name):
+        raise CheckpointError(f"{path}: written by the {state.get('backend_name')!r} backend, "
+                              f"the inner learner uses {learner.backend.name!r}")
+    learner.actor_net.load_state_dict(state["actor"])
+    learner.backend.load_state_dict(state["backend"])
+    learner.frames = max(learner.frames, learner.cfg.init_random_frames)
+
+
+def make_oracle(cfg: BilevelConfig):
+    """The lane oracle of ``cfg.inner`` with ``cfg.trainer.lanes`` lanes."""
+    L, up, seed = cfg.trainer.lanes, cfg.upper, cfg.trainer.seed
+    if cfg.inner == "analytic":
+        return PerLane([AnalyticOracle(bounds=up.bounds, config_noise=cfg.reacher.config_noise,
+                                       seed=seed + i) for i in range(L)])
+    if cfg.inner == "tabular":
+        base = TabularOracle.reacher_grid(n=cfg.trainer.oracle_grid, bounds=up.bounds)
+        return PerLane([TabularOracle(base.points, base.returns, bounds=up.bounds)
+                        for _ in range(L)])
+    e, ep = cfg.envs_per_lane, cfg.trainer.eval_episodes
+    if cfg.inner_sharing == "shared":
+        learner, rc = make_sac_learner(cfg, L * e, seed)
+        return SACLanes(learner, rc, L, eval_episodes=ep, seed=seed)
+    lanes = []
+    for i in range(L):
+        learner, rc = make_sac_learner(cfg, e, seed + 1000 * i)
+        lanes.append(SACLanes(learner, rc, 1, eval_episodes=ep, seed=seed + 1000 * i))
+    return PerLane(lanes)
+
+
+def make_configurator(cfg: BilevelConfig, obs_dim: int):
+    kind = cfg.trainer.configurator
+    if kind == "ppo":
+        return PPOConfigurator(obs_dim, cfg.upper.max_shift, cfg.ppo,
+                               upper_discount=cfg.upper.upper_discount,
+                               device=resolve_device(cfg.device))
+    if kind == "fixed":
+        return FixedConfigurator()
+    if kind == "random":
+        return RandomConfigurator(cfg.upper.max_shift, seed=cfg.trainer.seed)
+    return None  # grid_oracle: the trainer's own reference
+
+
+def make_trainer(cfg: BilevelConfig) -> NestedTrainer:
+    """Everything of a run, wired: oracle (inner level), configurator (outer level), trainer.
+
+    Seeds Python, NumPy and torch from ``trainer.seed`` first: this is the one place.
+    """
+    seed_everything(cfg.trainer.seed)
+    obs_dim = 2 + len(cfg.upper.features)
+    oracle = make_oracle(cfg)
+    configurator = make_configurator(cfg, obs_dim)
+    return NestedTrainer(cfg.trainer, cfg.upper, oracle, configurator, run_dir=cfg.run_dir,
+                         resolved_config=cfg.to_dict())

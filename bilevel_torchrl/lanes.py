@@ -1,0 +1,197 @@
+"""The lower level seen by the nested trainer: one call serves every lane.
+
+A *lane* is one independent outer-episode stream with its own configured
+env(s). :class:`LaneOracle` is the batched protocol the trainer talks to;
+:class:`PerLane` lifts single-lane oracles (``envs.InnerOracle``: the analytic
+and tabular ones, or one inner learner per lane) to it.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import torch
+from torch import Tensor
+
+
+@runtime_checkable
+class LaneOracle(Protocol):
+    """The lower level of ``num_lanes`` lanes.
+
+    One outer step: ``configure(targets)`` -> ``train(frames)`` -> ``evaluate()``.
+    """
+
+    num_lanes: int
+
+    def configure(self, targets: Tensor) -> Tensor:
+        """Set each lane's target ``[L, 2]``; returns the realized targets ``[L, 2]``."""
+        ...
+
+    def train(self, frames: int) -> dict:
+        """One inner phase of ``frames`` inner frames per lane; returns scalars to log."""
+        ...
+
+    def evaluate(self) -> Tensor:
+        """J of each lane's current configuration, ``[L]``."""
+        ...
+
+    def evaluate_at(self, targets: Tensor) -> Tensor:
+        """J of the current agent(s) at arbitrary targets ``[n, 2]`` (no training), ``[n]``."""
+        ...
+
+
+class PerLane:
+    """Oracles side by side. Each item is either a single-lane oracle
+    (``envs.InnerOracle``: target ``[2]``, J a float) or a lane oracle with its own
+    ``num_lanes``; the lanes are laid out in order.
+
+    ``evaluate_at`` uses the first item's (the items of a baseline or a test share
+    one J landscape; per-lane learners differ, and the first is then the reference).
+    """
+
+    def __init__(self, oracles: list):
+        if not oracles:
+            raise ValueError("oracles: need at least one lane, got an empty list")
+        self.oracles = list(oracles)
+        self.sizes = [int(getattr(o, "num_lanes", 1)) for o in self.oracles]
+        self.batched = [hasattr(o, "num_lanes") for o in self.oracles]
+        self.num_lanes = sum(self.sizes)
+
+    def _split(self, targets: Tensor):
+        return torch.split(targets, self.sizes)
+
+    def configure(self, targets: Tensor) -> Tensor:
+        if targets.shape != (self.num_lanes, 2):
+            raise ValueError(f"targets: expected shape [{self.num_lanes}, 2], got "
+                             f"{list(targets.shape)}")
+        out = []
+        for o, b, t in zip(self.oracles, self.batched, self._split(targets), strict=True):
+            real = o.configure(t if b else t[0])
+            out.append(torch.as_tensor(real, dtype=torch.float32).reshape(-1, 2))
+        return torch.cat(out)
+
+    def train(self, frames: int) -> dict:
+        infos = [o.train(frames) or {} for o in self.oracles]
+        out = {}
+        for k in set().union(*infos):  # average numeric scalars over the items
+            vals = [float(i[k]) for i in infos if isinstance(i.get(k), int | float)]
+            if vals:
+                out[k] = sum(vals) / len(vals)
+        return out
+
+    def evaluate(self) -> Tensor:
+        return torch.cat([torch.as_tensor(o.evaluate(), dtype=torch.float32).reshape(-1)
+                          for o in self.oracles])
+
+    def evaluate_at(self, targets: Tensor) -> Tensor:
+        fn = getattr(self.oracles[0], "evaluate_at", None)
+        if fn is None:
+            raise NotImplementedError(f"{type(self.oracles[0]).__name__} has no evaluate_at")
+        return torch.as_tensor(fn(targets), dtype=torch.float32)
+
+    def state_dict(self) -> dict:
+        return {"lanes": [o.state_dict() if hasattr(o, "state_dict") else {} for o in self.oracles]}
+
+    def load_state_dict(self, state: dict) -> None:
+        for o, s in zip(self.oracles, state["lanes"], strict=True):
+            if hasattr(o, "load_state_dict"):
+                o.load_state_dict(s)
+
+
+class SACLanes:
+    """One SAC learner serving ``num_lanes`` lanes: sub-envs ``i*e .. i*e+e-1`` of its
+    training env belong to lane i (``e = learner.cfg.num_envs // num_lanes``).
+
+    With ``num_lanes`` lanes this is the ``shared`` mode (one goal-conditioned
+    SAC: Reacher's observation holds the target); ``per_lane`` puts one
+    ``SACLanes(num_lanes=1)`` per lane in a :class:`PerLane`.
+
+    Reproducibility: the training env is re-seeded at every ``configure`` and the
+    evaluation env before every evaluation, from ``seed`` and a counter that the
+    state dict keeps, so a resumed run replays the same episodes.
+
+    Args:
+        learner: a ``bilevel_torchrl.inner.SACLearner`` on ConfigurableReacher.
+        reacher_cfg: the ReacherConfig of its envs (for the evaluation env).
+        num_lanes: lanes served.
+        eval_episodes: deterministic episodes behind each J.
+        seed: base seed of the re-seeding.
+        include_buffer: keep the replay buffer in ``state_dict`` (exact resume).
+    """
+
+    def __init__(self, learner, reacher_cfg, num_lanes: int, eval_episodes: int = 2,
+                 seed: int = 0, include_buffer: bool = True, max_eval_envs: int = 64):
+        from .envs import make_reacher_env
+
+        n = learner.cfg.num_envs
+        if n % num_lanes:
+            raise ValueError(f"num_envs: {n} sub-envs cannot be split over {num_lanes} lanes")
+        self.learner, self.num_lanes = learner, num_lanes
+        self.per_lane = n // num_lanes
+        self.eval_episodes, self.seed = eval_episodes, int(seed)
+        self.include_buffer = include_buffer
+        self.reacher_cfg = reacher_cfg
+        self.max_eval_envs = max_eval_envs
+        self._eval_env = None
+        self._make_env = make_reacher_env
+        self.configures = 0
+        self.evaluations = 0
+        self.targets = torch.zeros(num_lanes, 2)
+
+    def configure(self, targets: Tensor) -> Tensor:
+        targets = torch.as_tensor(targets, dtype=torch.float32).reshape(self.num_lanes, 2)
+        self.learner.env.set_seed(self.seed + 7919 * (self.configures + 1))
+        real = self.learner.configure(targets.repeat_interleave(self.per_lane, 0))
+        self.configures += 1
+        self.targets = torch.as_tensor(real, dtype=torch.float32).reshape(
+            self.num_lanes, self.per_lane, 2)[:, 0].clone()
+        return self.targets.clone()
+
+    def train(self, frames: int) -> dict:
+        """``frames`` inner frames per lane."""
+        return self.learner.train(frames * self.learner.cfg.num_envs)
+
+    def evaluate(self) -> Tensor:
+        return self.evaluate_at(self.targets)
+
+    @torch.no_grad()
+    def evaluate_at(self, targets: Tensor) -> Tensor:
+        """Mean return of ``eval_episodes`` deterministic episodes at each target ``[n, 2]``."""
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        from .envs import set_targets
+
+        targets = torch.as_tensor(targets, dtype=torch.float32).reshape(-1, 2)
+        todo = targets.repeat_interleave(self.eval_episodes, 0)
+        E = min(len(todo), self.max_eval_envs)
+        if self._eval_env is None or self._eval_env.batch_size[0] != E:
+            if self._eval_env is not None:
+                self._eval_env.close()
+            self._eval_env = self._make_env(self.reacher_cfg, num_envs=E,
+                                            device=self.learner.device)
+        env, T = self._eval_env, self.learner.max_episode_steps
+        returns = []
+        for i in range(0, len(todo), E):
+            chunk = todo[i:i + E]
+            pad = E - len(chunk)
+            if pad:
+                chunk = torch.cat([chunk, chunk[-1:].expand(pad, 2)])
+            set_targets(env, chunk)
+            self.evaluations += 1
+            env.set_seed(self.seed + 104729 + 7919 * self.evaluations)
+            with set_exploration_type(ExplorationType.DETERMINISTIC):
+                td = env.rollout(T, self.learner.actor, break_when_any_done=False)
+            ret = td.get(("next", "reward")).reshape(E, T).sum(-1).cpu()
+            returns.append(ret[:E - pad] if pad else ret)
+        return torch.cat(returns).reshape(-1, self.eval_episodes).mean(-1)
+
+    def state_dict(self) -> dict:
+        return {"learner": self.learner.state_dict(include_buffer=self.include_buffer),
+                "configures": self.configures, "evaluations": self.evaluations,
+                "targets": self.targets}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.learner.load_state_dict(state["learner"])
+        self.configures = int(state["configures"])
+        self.evaluations = int(state["evaluations"])
+        self.targets = state["targets"].clone()

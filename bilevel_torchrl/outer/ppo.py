@@ -1,0 +1,146 @@
+"""The PPO configurator: a TanhNormal policy over target shifts and a value net (TorchRL).
+
+It knows nothing of the inner learner: it sees observations (the realized
+target and optional features) and rewards, and returns shifts (dx, dy) bounded
+by ``max_shift``.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from .. import _validate as v
+from .config import PPOConfig
+
+
+class _LocScale(nn.Module):
+    """loc from an MLP, scale from a learned state-independent log std."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden, init_log_std: float):
+        super().__init__()
+        self.net = MLP(in_features=obs_dim, out_features=act_dim, num_cells=list(hidden),
+                       activation_class=nn.Tanh)
+        self.log_std = nn.Parameter(torch.full((act_dim,), float(init_log_std)))
+
+    def forward(self, obs):
+        loc = self.net(obs)
+        scale = self.log_std.clamp(-10.0, 2.0).exp().expand_as(loc)
+        return loc, scale
+
+
+class PPOConfigurator:
+    """Upper-level learner: PPO (ClipPPOLoss + GAE) over shifts in [-max_shift, max_shift]^2.
+
+    Args:
+        obs_dim: size of the ``observation`` entry.
+        max_shift: bound of each shift component.
+        cfg: PPO hyper-parameters.
+        upper_discount: the seed's upper discount lambda (GAE's gamma).
+        device: torch device of the networks.
+
+    A batch for :meth:`update` is a TensorDict ``[lanes, K]`` (time last) with
+    ``observation``, ``action``, ``action_log_prob`` and ``next`` holding
+    ``observation``, ``reward`` ``[..., 1]``, ``done`` and ``terminated``.
+    """
+
+    def __init__(self, obs_dim: int, max_shift: float, cfg: PPOConfig | None = None,
+                 upper_discount: float = 0.9, device: str | torch.device = "cpu"):
+        self.cfg = cfg = cfg or PPOConfig()
+        obs_dim = v.integer("obs_dim", obs_dim, 1)
+        self.max_shift = v.real("max_shift", max_shift, low=0.0, low_open=True)
+        self.upper_discount = v.real("upper_discount", upper_discount, low=0.0, high=1.0,
+                                     high_open=True)
+        self.device = torch.device(device)
+        body = TensorDictModule(_LocScale(obs_dim, 2, cfg.hidden, cfg.init_log_std),
+                                in_keys=["observation"], out_keys=["loc", "scale"])
+        self.policy = ProbabilisticActor(
+            body, in_keys=["loc", "scale"], out_keys=["action"], distribution_class=TanhNormal,
+            distribution_kwargs={"low": -self.max_shift, "high": self.max_shift},
+            return_log_prob=True,
+        ).to(self.device)
+        self.value = ValueOperator(
+            MLP(in_features=obs_dim, out_features=1, num_cells=list(cfg.hidden),
+                activation_class=nn.Tanh),
+            in_keys=["observation"],
+        ).to(self.device)
+        self.loss = ClipPPOLoss(self.policy, self.value, clip_epsilon=cfg.clip_epsilon,
+                                entropy_coeff=cfg.entropy_coeff, critic_coeff=cfg.critic_coeff,
+                                normalize_advantage=cfg.normalize_advantage,
+                                loss_critic_type="l2")
+        self.advantage = GAE(gamma=self.upper_discount, lmbda=cfg.gae_lambda,
+                             value_network=self.value, average_gae=False)
+        self.optim = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr)
+        self.updates = 0
+
+    # ------------------------------------------------------------------ acting
+    @torch.no_grad()
+    def act(self, td: TensorDictBase, deterministic: bool = False) -> TensorDictBase:
+        """Writes ``action`` and ``action_log_prob`` into ``td`` (sampled, or the
+        tanh of the Gaussian mean when ``deterministic``) and returns it; a ``td``
+        on another device is copied to the configurator's first."""
+        from tensordict.nn import InteractionType, set_interaction_type
+
+        mode = InteractionType.DETERMINISTIC if deterministic else InteractionType.RANDOM
+        if td.device is not None and td.device != self.device:
+            td = td.to(self.device)
+        with set_interaction_type(mode):
+            return self.policy(td)
+
+    @torch.no_grad()
+    def shift(self, observation: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
+        """Shifts for a batch of observations ``[..., obs_dim]`` -> ``[..., 2]``."""
+        td = TensorDict({"observation": observation}, batch_size=observation.shape[:-1])
+        return self.act(td, deterministic)["action"]
+
+    # ---------------------------------------------------------------- learning
+    def update(self, batch: TensorDictBase, generator: torch.Generator | None = None) -> dict:
+        """One PPO update (``epochs`` passes of minibatches) over a ``[lanes, K]`` batch."""
+        cfg = self.cfg
+        batch = batch.to(self.device)
+        with torch.no_grad():
+            self.advantage(batch)
+        flat = batch.reshape(-1)
+        n = flat.shape[0]
+        mb = min(cfg.minibatch_size, n)
+        sums: dict[str, float] = {}
+        steps = 0
+        for _ in range(cfg.epochs):
+            perm = torch.randperm(n, generator=generator).to(self.device)
+            for i in range(0, n - mb + 1, mb):
+                sub = flat[perm[i:i + mb]]
+                out = self.loss(sub)
+                loss = out["loss_objective"] + out["loss_critic"] + out.get(
+                    "loss_entropy", torch.zeros((), device=self.device))
+                self.optim.zero_grad(set_to_none=True)
+                loss.backward()
+                gn = torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
+                self.optim.step()
+                steps += 1
+                for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy",
+                            "kl_approx", "clip_fraction"):
+                    if key in out.keys():
+                        sums[key] = sums.get(key, 0.0) + float(out[key].detach().mean())
+                sums["grad_norm"] = sums.get("grad_norm", 0.0) + float(gn)
+        self.updates += 1
+        metrics = {k: s / max(1, steps) for k, s in sums.items()}
+        metrics["advantage_mean"] = float(batch["advantage"].mean())
+        metrics["value_target_mean"] = float(batch["value_target"].mean())
+        metrics["log_std"] = float(self.policy.module[0].module.log_std.detach().mean())
+        return metrics
+
+    # ------------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict:
+        return {"policy": self.policy.state_dict(), "value": self.value.state_dict(),
+                "optim": self.optim.state_dict(), "updates": self.updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.value.load_state_dict(state["value"])
+        self.optim.load_state_dict(state["optim"])
+        self.updates = int(state["updates"])

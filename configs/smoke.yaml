@@ -1,0 +1,32 @@
+# Seconds: the whole nested loop once over, tiny everything.
+#   python scripts/train_bilevel.py --config-name smoke run_dir=/tmp/smoke
+defaults:
+  - default
+  - _self_
+
+run_dir: runs/smoke
+
+upper:
+  horizon: 2
+  inner_frames: 50
+
+ppo:
+  epochs: 2
+  minibatch_size: 4
+
+sac:
+  actor_hidden: [32, 32]
+  critic_hidden: [32, 32]
+  batch_size: 32
+  init_random_frames: 50
+  frames_per_batch: 50
+  buffer_size: 10000
+
+trainer:
+  outer_iterations: 2
+  lanes: 2
+  eval_episodes: 1
+  oracle_grid: 3
+  oracle_every: 1
+  figure_every: 1
+  progress: false

@@ -1,0 +1,117 @@
+"""Compare configurators on configurable Reacher: PPO, fixed, random shifts, the grid oracle.
+
+Each (method, seed) is one run of the nested trainer with the same config
+(`--config-name`, Hydra overrides after `--`); the figure shows the 25th, 50th
+and 75th percentiles over seeds of the upper return per outer episode.
+
+    python scripts/compare.py --seeds 0 1 2                       # configs/compare.yaml
+    python scripts/compare.py --config-name smoke --seeds 0 1 --out /tmp/cmp
+    python scripts/compare.py --methods ppo fixed -- upper.lambda_cost=0.2
+
+Writes <out>/comparison.csv (one row per method, seed and outer iteration) and
+<out>/comparison.png ("Performance comparison of configurable Reacher").
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+import time
+
+import numpy as np
+
+METHODS = ("ppo", "fixed", "random", "grid_oracle")
+LABELS = {"ppo": "PPO configurator", "fixed": "fixed configuration", "random": "random shifts",
+          "grid_oracle": "grid oracle (bi-level VI)"}
+
+
+def compose(config_name: str, overrides: list[str]) -> dict:
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from omegaconf import OmegaConf
+
+    root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "configs")
+    with initialize_config_dir(config_dir=os.path.abspath(root), version_base=None):
+        cfg = hydra_compose(config_name=config_name, overrides=overrides)
+    raw = OmegaConf.to_container(cfg, resolve=True)
+    raw.pop("hydra", None)
+    return raw
+
+
+def run_one(raw: dict) -> list[dict]:
+    from bilevel_torchrl.config import load_config
+    from bilevel_torchrl.factory import make_trainer
+
+    return make_trainer(load_config(raw)).run()
+
+
+def plot(rows: list[dict], path: str, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for m in METHODS:
+        mine = [r for r in rows if r["method"] == m]
+        if not mine:
+            continue
+        its = sorted({r["iteration"] for r in mine})
+        vals = np.array([[r["episode_return"] for r in mine if r["iteration"] == i] for i in its])
+        q25, q50, q75 = np.percentile(vals, [25, 50, 75], axis=1)
+        ax.plot(its, q50, label=LABELS[m])
+        ax.fill_between(its, q25, q75, alpha=0.25)
+    ax.set_xlabel("outer iteration (one outer episode per lane)")
+    ax.set_ylabel("upper return per outer episode")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    tmp = path + ".tmp.png"
+    fig.savefig(tmp, dpi=110)
+    os.replace(tmp, path)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    overrides = argv[argv.index("--") + 1:] if "--" in argv else []
+    argv = argv[:argv.index("--")] if "--" in argv else argv
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--config-name", default="compare")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    ap.add_argument("--out", default="docs", help="folder of comparison.csv and comparison.png")
+    ap.add_argument("--runs", default="runs/compare", help="folder of the runs' events/checkpoints")
+    a = ap.parse_args(argv)
+    os.makedirs(a.out, exist_ok=True)
+    rows = []
+    for m in a.methods:
+        for s in a.seeds:
+            t0 = time.perf_counter()
+            raw = compose(a.config_name, overrides + [
+                f"trainer.configurator={m}", f"trainer.seed={s}", "trainer.progress=false",
+                f"run_dir={os.path.join(a.runs, f'{m}_seed{s}')}"])
+            hist = run_one(raw)
+            for h in hist:
+                rows.append({"method": m, "seed": s, "iteration": h["iteration"],
+                             "outer_steps": h["outer_steps"], "inner_frames": h["inner_frames"],
+                             "episode_return": h["episode_return"], "J_mean": h["J_mean"],
+                             "cost_mean": h["cost_mean"]})
+            print(f"{m:>12} seed {s}: final upper return {hist[-1]['episode_return']:.3f} "
+                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    csv_path = os.path.join(a.out, "comparison.csv")
+    with open(csv_path + ".tmp", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(csv_path + ".tmp", csv_path)
+    png = os.path.join(a.out, "comparison.png")
+    plot(rows, png, "Performance comparison of configurable Reacher")
+    print(f"wrote {csv_path} and {png}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

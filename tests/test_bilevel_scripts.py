@@ -1,0 +1,127 @@
+"""The bi-level entry points as a user runs them: train (smoke), resume, evaluate, compare, bad config."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from bilevel_torchrl.checkpoint import load_latest
+from bilevel_torchrl.config import ConfigError, load_config
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def script(name, *args, check=True):
+    return subprocess.run([sys.executable, os.path.join(ROOT, "scripts", name), *args],
+                          capture_output=True, text=True, cwd=ROOT, check=check, timeout=600)
+
+
+def scalars(folder):
+    acc = EventAccumulator(folder)
+    acc.Reload()
+    return acc
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("smoke")
+    script("train_bilevel.py", "--config-name", "smoke", f"run_dir={run_dir}")
+    return run_dir
+
+
+def test_smoke_run_writes_both_levels_events_and_checkpoints(smoke_run):
+    outer = scalars(str(smoke_run / "tb" / "outer"))
+    inner = scalars(str(smoke_run / "tb" / "inner"))
+    otags, itags = outer.Tags()["scalars"], inner.Tags()["scalars"]
+    for t in ("outer/episode_return", "outer/J_mean", "outer/cost_mean", "outer/shift_norm_mean",
+              "outer/oracle_W_star", "outer/oracle_gap", "outer/ppo/loss_objective"):
+        assert t in otags, t
+    for t in ("inner/eval_return", "inner/loss_qvalue", "inner/loss_actor", "inner/fps"):
+        assert t in itags, t
+    assert not any(t.startswith("inner/") for t in otags)  # never mix the two clocks
+    assert [e.step for e in outer.Scalars("outer/episode_return")] == [2, 4]  # K = 2 per iteration
+    assert [e.step for e in inner.Scalars("inner/eval_return")] == [100, 200, 300, 400]  # N = 50 x 2 lanes
+    assert "outer/targets_over_J" in outer.Tags()["images"]
+    state, path, _ = load_latest(str(smoke_run))
+    assert path.endswith("ckpt_00000002.pt")
+    for key in ("configurator", "inner", "rng", "config", "iteration", "outer_steps"):
+        assert key in state
+    assert state["iteration"] == 2 and state["config"]["trainer"]["lanes"] == 2
+    assert "buffer" in state["inner"]["learner"]
+    summary = json.loads((smoke_run / "summary.json").read_text())
+    assert summary["iterations"] == 2 and summary["inner_frames"] == 400
+
+
+def test_resume_continues_without_duplicated_steps(smoke_run, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(smoke_run, run)
+    out = script("train_bilevel.py", "--config-name", "smoke", f"run_dir={run}", f"resume={run}",
+                 "trainer.outer_iterations=3").stdout
+    assert "resumed from" in out and "ckpt_00000002.pt" in out
+    outer = scalars(str(run / "tb" / "outer"))
+    assert [e.step for e in outer.Scalars("outer/episode_return")] == [2, 4, 6]
+    assert load_latest(str(run))[0]["iteration"] == 3
+    # ... and gives the same numbers as an uninterrupted 3-iteration run with the same seed.
+    script("train_bilevel.py", "--config-name", "smoke", f"run_dir={tmp_path / 'full'}",
+           "trainer.outer_iterations=3")
+    a = json.loads((run / "summary.json").read_text())["final"]
+    b = json.loads((tmp_path / "full" / "summary.json").read_text())["final"]
+    for key in ("episode_return", "J_mean", "J_final", "oracle_W_star", "ppo/loss_critic"):
+        assert a[key] == b[key], key
+
+
+def test_evaluate_reports_grid_path_and_worst_case(smoke_run):
+    out = json.loads(script("evaluate.py", str(smoke_run), "--grid", "3", "--json").stdout)
+    assert len(out["grid"]) == 9
+    Js = [p["J"] for p in out["grid"]]
+    assert out["worst_case"]["J"] == min(Js) and out["best_case"]["J"] == max(Js)
+    assert len(out["path"]) == 2 and len(out["path"][0]["targets"]) == 3  # start + K
+    assert os.path.exists(out["picture"])
+
+
+def test_bad_config_lists_every_bad_field_before_any_work(tmp_path):
+    r = script("train_bilevel.py", "--config-name", "smoke", f"run_dir={tmp_path / 'x'}",
+               "ppo.lr=-1", "trainer.lanes=0", "upper.lambda_cost=-2", "+upper.bogus=1",
+               check=False)
+    assert r.returncode == 2
+    for msg in ("ppo.lr: must be > 0.0, got -1", "trainer.lanes: must be >= 1, got 0",
+                "upper.lambda_cost: must be >= 0.0, got -2", "upper.bogus: unknown field"):
+        assert msg in r.stderr, (msg, r.stderr)
+    assert not (tmp_path / "x").exists()
+
+
+def test_load_config_round_trips_and_rejects():
+    cfg = load_config({"trainer": {"lanes": 3}, "upper": {"features": ["time", "return"]}})
+    assert cfg.trainer.lanes == 3 and cfg.upper.features == ("time", "return")
+    again = load_config(cfg.to_dict())
+    assert again == cfg
+    with pytest.raises(ConfigError) as e:
+        load_config({"inner": "qlearning", "sac": {"hurl": {"lam0": 2.0}}, "nope": 1})
+    text = str(e.value)
+    assert "inner: must be one of" in text and "sac.hurl.lam0" in text and "nope: unknown" in text
+    assert len(e.value.errors) == 3
+
+
+def test_compare_writes_csv_and_figure(tmp_path):
+    script("compare.py", "--config-name", "smoke", "--seeds", "0", "1", "--methods", "fixed",
+           "grid_oracle", "--out", str(tmp_path), "--runs", str(tmp_path / "runs"),
+           "--", "inner=tabular", "trainer.oracle_grid=5", "upper.inner_frames=0",
+           "upper.max_shift=0.125", "upper.lambda_cost=0.1", "upper.start_target=[-0.25,-0.25]")
+    rows = (tmp_path / "comparison.csv").read_text().strip().splitlines()
+    assert rows[0].startswith("method,seed,iteration")
+    assert len(rows) == 1 + 2 * 2 * 2  # methods x seeds x iterations
+    png = (tmp_path / "comparison.png").read_bytes()
+    assert png[:4] == b"\x89PNG"
+    # On the exact tabular oracle the grid oracle is optimal: never below the fixed configuration.
+    import csv
+
+    by = {}
+    for r in csv.DictReader((tmp_path / "comparison.csv").open()):
+        by.setdefault((r["method"], r["seed"]), []).append(float(r["episode_return"]))
+    for s in ("0", "1"):
+        assert min(by[("grid_oracle", s)]) > max(by[("fixed", s)])

@@ -1,0 +1,231 @@
+"""The nested trainer: its schedule, the cross-level reward, learning, baselines, resume."""
+
+import pytest
+import torch
+
+from bilevel_torchrl.envs.config import ConfiguratorConfig
+from bilevel_torchrl.envs.oracles import AnalyticOracle, TabularOracle
+from bilevel_torchrl.lanes import PerLane
+from bilevel_torchrl.outer import PPOConfig, PPOConfigurator
+from bilevel_torchrl.outer.baselines import (
+    FixedConfigurator,
+    GridOracleConfigurator,
+    RandomConfigurator,
+    shift_grid,
+)
+from bilevel_torchrl.tabular import upper_level_vi
+from bilevel_torchrl.trainer import NestedTrainer, TrainerConfig, seed_everything
+
+
+# ------------------------------------------------------------------- fakes
+class RecordingOracle:
+    """A lane oracle that logs every call; J = 10 * x of each lane's target."""
+
+    def __init__(self, log, lanes):
+        self.log, self.num_lanes, self.targets = log, lanes, torch.zeros(lanes, 2)
+
+    def configure(self, targets):
+        self.log.append(("configure", targets.clone()))
+        self.targets = targets.clone()
+        return targets.clone()
+
+    def train(self, frames):
+        self.log.append(("train", frames))
+        return {"loss": 1.0}
+
+    def evaluate(self):
+        self.log.append(("evaluate",))
+        return 10 * self.targets[:, 0]
+
+    def evaluate_at(self, targets):
+        return 10 * targets[:, 0]
+
+
+class RecordingConfigurator:
+    learns = True
+
+    def __init__(self, log, shift=(0.01, -0.02)):
+        self.log, self.shift = log, torch.tensor(shift)
+
+    def act(self, td, deterministic=False):
+        self.log.append(("act", int(td["step"][0])))
+        td["action"] = self.shift.expand(*td.batch_size, 2).clone()
+        return td
+
+    def update(self, batch):
+        self.log.append(("update", tuple(batch.batch_size)))
+        return {}
+
+    def state_dict(self):
+        return {}
+
+    def load_state_dict(self, s):
+        pass
+
+
+def upper(**kw):
+    base = dict(max_shift=0.05, horizon=3, lambda_cost=0.5, reset_mode="fixed",
+                start_target=(-0.1, 0.1), inner_frames=7, features=("time",))
+    base.update(kw)
+    return ConfiguratorConfig(**base)
+
+
+def tcfg(**kw):
+    base = dict(outer_iterations=2, lanes=2, progress=False, oracle_every=0, seed=0)
+    base.update(kw)
+    return TrainerConfig(**base)
+
+
+# ---------------------------------------------------------------- schedule
+def test_schedule_order_with_recording_fakes():
+    log = []
+    tr = NestedTrainer(tcfg(), upper(), RecordingOracle(log, 2), RecordingConfigurator(log))
+    tr.run()
+    names = [e[0] for e in log]
+    one_iteration = ["configure"] + ["act", "configure", "train", "evaluate"] * 3 + ["update"]
+    assert names == one_iteration * 2
+    # the reset configures the start target; each later configure gets target + shift
+    assert torch.allclose(log[0][1], torch.tensor([[-0.1, 0.1]] * 2))
+    assert torch.allclose(log[2][1], torch.tensor([[-0.09, 0.08]] * 2))
+    assert [e[1] for e in log if e[0] == "train"] == [7] * 6
+    assert [e[1] for e in log if e[0] == "act"] == [0, 1, 2, 0, 1, 2]
+    assert [e[1] for e in log if e[0] == "update"] == [(2, 3), (2, 3)]
+    assert tr.outer_steps == 6 and tr.inner_frames == 2 * 3 * 7 * 2
+
+
+def test_reward_is_J_minus_cost_and_adversarial_flips_the_sign():
+    for objective, sign in (("cooperative", 1.0), ("adversarial", -1.0)):
+        log = []
+        tr = NestedTrainer(tcfg(outer_iterations=1), upper(objective=objective),
+                           RecordingOracle(log, 2), RecordingConfigurator(log))
+        tr.run()
+        b = tr.last_batch
+        J = 10 * b["next", "target"][..., 0]
+        cost = 0.5 * torch.tensor([0.01, -0.02]).norm()
+        torch.testing.assert_close(b["next", "J"].squeeze(-1), J)
+        torch.testing.assert_close(b["next", "reward"].squeeze(-1), sign * J - cost)
+        assert b["next", "done"][:, -1].all() and not b["next", "done"][:, :-1].any()
+
+
+def test_shifts_are_clipped_to_max_shift_and_targets_to_the_box():
+    log = []
+    tr = NestedTrainer(tcfg(outer_iterations=1), upper(start_target=(0.24, 0.0)),
+                       RecordingOracle(log, 2), RecordingConfigurator(log, shift=(0.5, 0.0)))
+    tr.run()
+    b = tr.last_batch
+    assert torch.allclose(b["next", "shift"][..., 0], torch.tensor(0.05))
+    assert float(b["next", "target"][..., 0].max()) == pytest.approx(0.25)
+
+
+# ------------------------------------------------------------ learning
+def tabular_lanes(lanes, n=5):
+    base = TabularOracle.reacher_grid(n=n)
+    J = base.returns - base.returns.min()  # worst configuration at 0, so ratios to W* mean something
+    return PerLane([TabularOracle(base.points, J) for _ in range(lanes)]), J
+
+
+def test_grid_oracle_attains_exact_bilevel_vi_value():
+    up = upper(max_shift=0.125, horizon=4, lambda_cost=0.3, start_target=(-0.25, -0.25),
+               inner_frames=0)
+    oracle, J = tabular_lanes(2)
+    tr = NestedTrainer(tcfg(outer_iterations=1, configurator="grid_oracle", oracle_every=1,
+                            oracle_shifts=3), up, oracle, None)
+    assert isinstance(tr.configurator, GridOracleConfigurator)
+    stats = tr.run()[0]
+    # Independent: K sweeps of upper VI from W = 0 give the K-step optimum.
+    res = upper_level_vi(tr.grid.next_index, J, 0.9, 4, cost=tr.grid.cost,
+                         W0=torch.zeros_like(J))
+    start = int(tr.grid.snap(torch.tensor([[-0.25, -0.25]]))[0])
+    # J passes through float32 in the lane protocol
+    assert stats["oracle_W_star"] == pytest.approx(float(res.values[start]), abs=1e-5)
+    assert stats["episode_return"] == pytest.approx(float(res.values[start]), abs=1e-5)
+
+
+def test_ppo_reaches_90_percent_of_bilevel_vi_on_the_tabular_oracle():
+    L, K = 16, 5
+    up = upper(max_shift=0.125, horizon=K, lambda_cost=0.5, start_target=(-0.25, -0.25),
+               inner_frames=0)
+    oracle, _ = tabular_lanes(L)
+    ppo = PPOConfigurator(3, 0.125, PPOConfig(epochs=5, minibatch_size=40, lr=3e-3))
+    tr = NestedTrainer(tcfg(outer_iterations=30, lanes=L, oracle_every=30), up, oracle, ppo)
+    hist = tr.run()
+    W_star = hist[0]["oracle_W_star"]
+    greedy = tr.discounted_return(tr.collect(deterministic=True), 0.9).mean()
+    fixed = NestedTrainer(tcfg(outer_iterations=1, lanes=L), up, tabular_lanes(L)[0],
+                          FixedConfigurator()).run()[0]["episode_return"]
+    assert W_star > fixed + 1.0  # the start is poor: moving pays
+    assert float(greedy) >= 0.9 * W_star, (float(greedy), W_star)
+
+
+def test_ppo_moves_the_target_toward_high_J_on_the_analytic_oracle():
+    L = 8
+    up = upper(max_shift=0.05, horizon=5, lambda_cost=0.1, start_target=(-0.2, 0.0), inner_frames=0)
+    ppo = PPOConfigurator(3, 0.05, PPOConfig(epochs=5, minibatch_size=20, lr=3e-3))
+    tr = NestedTrainer(tcfg(outer_iterations=20, lanes=L), up,
+                       PerLane([AnalyticOracle() for _ in range(L)]), ppo)
+    hist = tr.run()
+    # J = -||(0.21, 0) - target||: the high-J region is to the right.
+    assert hist[-1]["target_x_final"] > hist[0]["target_x_final"] + 0.03
+    assert hist[-1]["J_final"] > hist[0]["J_final"] + 0.03
+
+
+def test_random_and_fixed_baselines():
+    log = []
+    tr = NestedTrainer(tcfg(outer_iterations=1), upper(), RecordingOracle(log, 2),
+                       RandomConfigurator(0.05, seed=3))
+    tr.run()
+    s = tr.last_batch["next", "shift"]
+    assert float(s.abs().max()) <= 0.05 and float(s.std()) > 0
+    tr = NestedTrainer(tcfg(outer_iterations=1), upper(), RecordingOracle([], 2),
+                       FixedConfigurator())
+    tr.run()
+    assert torch.equal(tr.last_batch["next", "target"],
+                       torch.tensor([-0.1, 0.1]).expand(2, 3, 2))
+
+
+def test_shift_grid():
+    g = shift_grid(0.1, 3)
+    assert g.shape == (9, 2) and torch.allclose(g[4], torch.zeros(2, dtype=torch.float64))
+    assert float(g.abs().max()) == pytest.approx(0.1)
+
+
+# ------------------------------------------------------------ checkpoints
+def make_ppo_trainer(run_dir, iterations):
+    seed_everything(5)  # before anything is built, as factory.make_trainer does
+    L = 4
+    up = upper(max_shift=0.05, horizon=3, lambda_cost=0.1, inner_frames=0, reset_mode="uniform")
+    ppo = PPOConfigurator(3, 0.05, PPOConfig(epochs=2, minibatch_size=6))
+    return NestedTrainer(tcfg(outer_iterations=iterations, lanes=L, seed=5, oracle_every=2), up,
+                         PerLane([AnalyticOracle() for _ in range(L)]), ppo, run_dir=str(run_dir))
+
+
+def test_resume_gives_the_same_numbers_as_an_uninterrupted_run(tmp_path):
+    full = make_ppo_trainer(tmp_path / "full", 4)
+    h_full = full.run()
+    part = make_ppo_trainer(tmp_path / "part", 2)
+    part.run()
+    resumed = make_ppo_trainer(tmp_path / "other", 4)
+    used = resumed.resume(str(tmp_path / "part"))
+    assert used.endswith("ckpt_00000002.pt")
+    h_res = resumed.run()
+    assert len(h_res) == 4
+    for a, b in zip(h_full, h_res, strict=True):
+        assert a["episode_return"] == b["episode_return"]
+        assert a["J_mean"] == b["J_mean"]
+    for p, q in zip(full.configurator.policy.parameters(),
+                    resumed.configurator.policy.parameters(), strict=True):
+        assert torch.equal(p, q)
+
+
+def test_checkpoints_and_tensorboard_events_are_written(tmp_path):
+    tr = make_ppo_trainer(tmp_path, 3)
+    tr.run()
+    ckpts = sorted((tmp_path / "checkpoints").glob("ckpt_*.pt"))
+    assert [c.name for c in ckpts] == ["ckpt_00000001.pt", "ckpt_00000002.pt", "ckpt_00000003.pt"]
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    outer = EventAccumulator(str(tmp_path / "tb" / "outer"))
+    outer.Reload()
+    tags = outer.Tags()["scalars"]
+    assert "outer/episode_return" in tags and "outer/ppo/loss_objective" in tags
+    assert [e.step for e in outer.Scalars("outer/episode_return")] == [3, 6, 9]
