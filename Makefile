@@ -11,7 +11,7 @@ TRAIN_ARGS  ?=
 
 STAMP := $(VENV)/.installed
 
-.PHONY: train test bench lint clean-venv
+.PHONY: train demo test bench bench-inner lint clean-venv
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -21,13 +21,21 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 train: $(STAMP)
-	$(PY) scripts/bilevel_vi.py $(TRAIN_ARGS)
+	$(PY) scripts/train_bilevel.py $(TRAIN_ARGS)
+
+demo: $(STAMP)
+	$(PY) scripts/bilevel_vi.py
 
 test: $(STAMP)
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(PY) scripts/bench_tabular.py
+	$(PY) scripts/bench_envs.py
+
+bench-inner: $(STAMP)
+	$(PY) -m pip install -q -e ".[bench]"
+	$(PY) scripts/bench_inner.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check bilevel_torchrl scripts tests

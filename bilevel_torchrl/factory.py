@@ -12,7 +12,7 @@ from .envs.oracles import AnalyticOracle, TabularOracle
 from .lanes import PerLane, SACLanes
 from .outer import PPOConfigurator
 from .outer.baselines import FixedConfigurator, RandomConfigurator
-from .trainer import NestedTrainer, seed_everything
+from .trainer import NestedTrainer, oracle_grid_size, seed_everything
 
 
 def resolve_device(name: str) -> str:
@@ -68,7 +68,7 @@ def make_oracle(cfg: BilevelConfig):
         return PerLane([AnalyticOracle(bounds=up.bounds, config_noise=cfg.reacher.config_noise,
                                        seed=seed + i) for i in range(L)])
     if cfg.inner == "tabular":
-        base = TabularOracle.reacher_grid(n=cfg.trainer.oracle_grid, bounds=up.bounds)
+        base = TabularOracle.reacher_grid(n=oracle_grid_size(cfg.trainer, up), bounds=up.bounds)
         return PerLane([TabularOracle(base.points, base.returns, bounds=up.bounds)
                         for _ in range(L)])
     e, ep = cfg.envs_per_lane, cfg.trainer.eval_episodes

@@ -37,6 +37,7 @@ from .envs.config import ConfiguratorConfig
 from .envs.oracles import grid_points
 from .objective import change_cost, configurator_reward, next_target
 from .outer.baselines import GridOracleConfigurator, shift_grid
+from .plotting import pyplot
 
 CONFIGURATORS = ("ppo", "fixed", "random", "grid_oracle")
 
@@ -60,8 +61,9 @@ class TrainerConfig:
     reward_scale: float = 1.0
     """Upper rewards are multiplied by this before the PPO update (logs show raw ones)."""
 
-    oracle_grid: int = 5
-    """Grid points per axis of the grid oracle (and of the J heatmap)."""
+    oracle_grid: int = 0
+    """Grid points per axis of the grid oracle (and of the J heatmap); 0: spacing =
+    ``upper.max_shift``, so that each of the oracle's shifts moves one grid cell."""
 
     oracle_shifts: int = 3
     """Shifts per axis of the grid oracle's discrete action set (odd: includes 0)."""
@@ -92,7 +94,9 @@ class TrainerConfig:
         self.eval_episodes = v.integer(f"{o}.eval_episodes", self.eval_episodes, 1)
         self.configurator = v.choice(f"{o}.configurator", self.configurator, CONFIGURATORS)
         self.reward_scale = v.real(f"{o}.reward_scale", self.reward_scale, low=0.0, low_open=True)
-        self.oracle_grid = v.integer(f"{o}.oracle_grid", self.oracle_grid, 2)
+        self.oracle_grid = v.integer(f"{o}.oracle_grid", self.oracle_grid, 0)
+        if self.oracle_grid == 1:
+            raise ValueError(f"{o}.oracle_grid: must be 0 (auto) or >= 2, got 1")
         self.oracle_shifts = v.integer(f"{o}.oracle_shifts", self.oracle_shifts, 2)
         self.oracle_every = v.integer(f"{o}.oracle_every", self.oracle_every, 0)
         self.figure_every = v.integer(f"{o}.figure_every", self.figure_every, 0)
@@ -100,6 +104,11 @@ class TrainerConfig:
         self.keep_checkpoints = v.integer(f"{o}.keep_checkpoints", self.keep_checkpoints, 1)
         self.progress = v.boolean(f"{o}.progress", self.progress)
         self.tensorboard = v.boolean(f"{o}.tensorboard", self.tensorboard)
+
+
+def oracle_grid_size(cfg: TrainerConfig, upper: ConfiguratorConfig) -> int:
+    """Grid points per axis: ``cfg.oracle_grid``, or (0) spacing = ``upper.max_shift``."""
+    return cfg.oracle_grid or int(round(2 * upper.bounds / upper.max_shift)) + 1
 
 
 def seed_everything(seed: int) -> None:
@@ -156,8 +165,9 @@ class NestedTrainer:
         self.dashboard: Dashboard | None = None
         self._stop = False
         self.obs_dim = 2 + len(upper.features)
+        self.grid_n = oracle_grid_size(cfg, upper)
         self.grid = GridOracleConfigurator(
-            grid_points(cfg.oracle_grid, upper.bounds), shift_grid(upper.max_shift, cfg.oracle_shifts),
+            grid_points(self.grid_n, upper.bounds), shift_grid(upper.max_shift, cfg.oracle_shifts),
             upper.max_shift, upper.bounds, upper.lambda_cost, upper.upper_discount,
             upper.horizon, upper.objective)
         if configurator is None:
@@ -320,12 +330,9 @@ class NestedTrainer:
         return stats
 
     def trajectory_figure(self, batch: TensorDict):
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        n, b = self.cfg.oracle_grid, self.upper.bounds
+        """Each lane's targets (start dot, end star) over the heatmap of the grid's J."""
+        plt = pyplot()
+        n, b = self.grid_n, self.upper.bounds
         J = self.grid.J.reshape(n, n).T.numpy()  # grid_points is x-major
         fig, ax = plt.subplots(figsize=(5, 4.3))
         im = ax.imshow(J, origin="lower", extent=(-b, b, -b, b), cmap="viridis")

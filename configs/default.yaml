@@ -64,12 +64,12 @@ sac:
   buffer_size: 200000
 
 trainer:
-  outer_iterations: 12
+  outer_iterations: 30
   lanes: 4
   eval_episodes: 2
   configurator: ppo         # ppo | fixed | random | grid_oracle
   reward_scale: 0.1
-  oracle_grid: 5
+  oracle_grid: 0           # 0: spacing = upper.max_shift
   oracle_shifts: 3
   oracle_every: 3
   figure_every: 3

@@ -29,6 +29,6 @@ trainer:
   outer_iterations: 200
   lanes: 8
   eval_episodes: 5
-  oracle_grid: 9
+  oracle_grid: 0             # spacing = upper.max_shift (11 x 11)
   oracle_every: 10
   figure_every: 10

@@ -18,6 +18,7 @@ import sys
 
 import torch
 
+from bilevel_torchrl.plotting import pyplot, save_figure
 from bilevel_torchrl.tabular import (
     bilevel_value_iteration,
     configurable_gridworld,
@@ -45,11 +46,7 @@ def print_table(title, rows, file=sys.stdout):
 
 
 def save_picture(path, grid, grid_res, rand_rows, lam):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     size, cells = grid.info["size"], grid.info["cells"]
     J = torch.full((size, size), float("nan"))
     for k, (i, j) in enumerate(cells):
@@ -78,10 +75,7 @@ def save_picture(path, grid, grid_res, rand_rows, lam):
     ax1.set_title("Random bi-level MDP: J, W and Theta per configuration")
     ax1.legend()
     fig.tight_layout()
-    tmp = path + ".tmp.png"
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def main(argv=None):

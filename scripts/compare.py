@@ -48,11 +48,9 @@ def run_one(raw: dict) -> list[dict]:
 
 
 def plot(rows: list[dict], path: str, title: str) -> None:
-    import matplotlib
+    from bilevel_torchrl.plotting import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for m in METHODS:
         mine = [r for r in rows if r["method"] == m]
@@ -68,10 +66,7 @@ def plot(rows: list[dict], path: str, title: str) -> None:
     ax.set_title(title)
     ax.legend()
     fig.tight_layout()
-    tmp = path + ".tmp.png"
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def main(argv=None) -> int:

@@ -26,6 +26,7 @@ from bilevel_torchrl.checkpoint import CheckpointError, load_latest
 from bilevel_torchrl.config import ConfigError, load_config
 from bilevel_torchrl.envs.oracles import grid_points
 from bilevel_torchrl.factory import make_trainer
+from bilevel_torchrl.plotting import save_figure
 
 
 def evaluate(path: str, grid: int = 5, inner_frames: int = 0, plot: bool = True) -> dict:
@@ -62,11 +63,7 @@ def evaluate(path: str, grid: int = 5, inner_frames: int = 0, plot: bool = True)
     }
     if plot:
         png = os.path.join(os.path.dirname(os.path.abspath(used)), f"evaluate_{trainer.iteration:08d}.png")
-        fig = trainer.trajectory_figure(batch)
-        tmp = png + ".tmp.png"
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, png)
-        out["picture"] = png
+        out["picture"] = save_figure(trainer.trajectory_figure(batch), png)
     return out
 
 

@@ -238,16 +238,23 @@ def test_sampled_batch_is_reshaped_and_discount_set_while_buffer_keeps_raw_rewar
 def test_prev_critic_heuristic_is_the_value_before_configure():
     hurl = HuRLConfig(enabled=True, lam0=0.8, heuristic="prev_critic")
     L = _learner(hurl=hurl)
-    L.train(150)
     obs = torch.randn(8, L.obs_dim, generator=torch.Generator().manual_seed(1))
-    assert torch.equal(L.heuristic(obs), torch.zeros(8))  # before any snapshot
-    L.configure([0.0, 0.1])  # first configuration: nothing to remember yet
-    v_before = L.value(obs)
+    L.configure([0.0, 0.1])  # no update yet: nothing worth remembering
+    assert torch.equal(L.heuristic(obs), torch.zeros(8))
+    L.train(150)
+    v_first = L.value(obs)
     L.configure([0.1, 0.0])
-    torch.testing.assert_close(L.heuristic(obs), v_before)
+    torch.testing.assert_close(L.heuristic(obs), v_first)
     L.train(100)  # training moves the live critic, not the snapshot
-    torch.testing.assert_close(L.heuristic(obs), v_before)
-    assert not torch.allclose(L.value(obs), v_before)
+    torch.testing.assert_close(L.heuristic(obs), v_first)
+    v_second = L.value(obs)
+    assert not torch.allclose(v_second, v_first)
+    L.configure([0.05, 0.05])
+    torch.testing.assert_close(L.heuristic(obs), v_second)
+    # V_prev(s) = min_i Q_i(s, mean action), computed here from the backend directly.
+    a = L.act(obs)
+    q = L.backend.critic_value(obs, a)
+    torch.testing.assert_close(L.heuristic(obs), torch.minimum(q[0], q[1]))
     L.close()
 
 

@@ -6,44 +6,26 @@ naming the field and the value, before any env is built.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from numbers import Real
+
+from .. import _validate as v
 
 #: Range of Reacher's target slide joints in ``reacher.xml``: a target outside
 #: it would be pushed back by the joint limit, so no box may extend past it.
 TARGET_JOINT_LIMIT = 0.27
 
 
-def _real(owner: str, name: str, value, *, low=None, high=None, low_open=False,
-          high_open=False) -> float:
-    """``value`` as a finite float within the given bounds, or ValueError naming it."""
-    where = f"{owner}.{name}"
-    if isinstance(value, bool) or not isinstance(value, Real):
-        raise ValueError(f"{where}: must be a real number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{where}: must be finite, got {value}")
-    if low is not None and (value <= low if low_open else value < low):
-        raise ValueError(f"{where}: must be {'>' if low_open else '>='} {low}, got {value}")
-    if high is not None and (value >= high if high_open else value > high):
-        raise ValueError(f"{where}: must be {'<' if high_open else '<='} {high}, got {value}")
-    return value
+# Thin wrappers that name the field "<Owner>.<field>" (the shared validators do the work).
+def _real(owner: str, name: str, value, **bounds) -> float:
+    return v.real(f"{owner}.{name}", value, **bounds)
 
 
 def _int(owner: str, name: str, value, low: int) -> int:
-    where = f"{owner}.{name}"
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{where}: must be an int, got {value!r}")
-    if value < low:
-        raise ValueError(f"{where}: must be >= {low}, got {value}")
-    return value
+    return v.integer(f"{owner}.{name}", value, low)
 
 
 def _choice(owner: str, name: str, value, choices: tuple[str, ...]) -> str:
-    if value not in choices:
-        raise ValueError(f"{owner}.{name}: must be one of {choices}, got {value!r}")
-    return value
+    return v.choice(f"{owner}.{name}", value, choices)
 
 
 def _point(owner: str, name: str, value, bound: float) -> tuple[float, float]:

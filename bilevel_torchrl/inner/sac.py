@@ -19,6 +19,7 @@ HuRL (``SACConfig.hurl``) reshapes each sampled batch, never the buffer.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import random
@@ -425,6 +426,8 @@ class SACLearner:
         from bilevel_torchrl.envs import ReacherConfig, set_targets
 
         rc = ReacherConfig() if reacher_cfg is None else reacher_cfg
+        # Env outputs on the learner's device, so rollouts need no copies of their own.
+        rc = dataclasses.replace(rc, device=str(resolve_device(cfg.device)))
         return cls(cfg, reacher_env_factory(rc, target=target), set_targets=set_targets,
                    max_episode_steps=rc.max_episode_steps, success_radius=rc.success_radius,
                    heuristic=heuristic, targets=target)
@@ -458,7 +461,9 @@ class SACLearner:
             frames_per_batch=self.cfg.frames_per_batch,
             total_frames=-1,
             init_random_frames=random_left or None,
-            device=self.device,
+            policy_device=self.device,
+            env_device=self.env.device,
+            storing_device=self.device,
             exploration_type=ExplorationType.RANDOM,
         )
         self._iter = iter(self._collector)
@@ -613,7 +618,8 @@ class SACLearner:
         Weights, optimizers and the replay buffer persist (warm start). The
         training env is reset so the new target applies at once; the HuRL
         schedule restarts when ``hurl.reset_on_configure``; the ``prev_critic``
-        heuristic takes a frozen snapshot of the current critic and actor.
+        heuristic takes a frozen snapshot of the current critic and actor (once
+        any update has been made).
         Returns the realized targets of the training env ``[num_envs, 2]``.
         """
         if self._set_targets is None:
@@ -629,7 +635,7 @@ class SACLearner:
             raise ValueError(f"target: needs {n_train} rows (num_envs), got {tuple(t.shape)}")
         eval_t = (t if t.ndim == 1 else t[:1]).reshape(-1, 2).expand(self.eval_num_envs, 2)
         if self.cfg.hurl.enabled and self.cfg.hurl.heuristic == "prev_critic" \
-                and self._custom_heuristic is None and self.num_configures > 0:
+                and self._custom_heuristic is None and self.updates > 0:
             self._prev_critic.snapshot(self._frozen_value_fn())
         realized = self._set_targets(self.env, train_t.clone())
         self._set_targets(self.eval_env, eval_t.clone())

@@ -1,0 +1,13 @@
+# The comparison behind docs/comparison.png: the default experiment, shortened, once per
+# configurator and seed (scripts/compare.py sets trainer.configurator and trainer.seed).
+defaults:
+  - default
+  - _self_
+
+run_dir: runs/compare
+
+trainer:
+  outer_iterations: 15
+  oracle_every: 5
+  figure_every: 0
+  progress: false
