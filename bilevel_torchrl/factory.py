@@ -56,8 +56,16 @@ def load_inner_weights(learner, path: str) -> None:
     if state.get("backend_name") not in (None, learner.backend.name):
         raise CheckpointError(f"{path}: written by the {state.get('backend_name')!r} backend, "
                               f"the inner learner uses {learner.backend.name!r}")
-    learner.actor_net.load_state_dict(state["actor"])
-    learner.backend.load_state_dict(state["backend"])
+    try:
+        learner.actor_net.load_state_dict(state["actor"])
+        learner.backend.load_state_dict(state["backend"])
+    except (RuntimeError, KeyError) as err:
+        c = state.get("config", {})
+        raise CheckpointError(
+            f"{path}: its networks do not fit sac.actor_hidden={list(learner.cfg.actor_hidden)}, "
+            f"sac.critic_hidden={list(learner.cfg.critic_hidden)} (the checkpoint has "
+            f"{c.get('actor_hidden')} and {c.get('critic_hidden')}): {str(err).splitlines()[0]}"
+        ) from None
     learner.frames = max(learner.frames, learner.cfg.init_random_frames)
 
 

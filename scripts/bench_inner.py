@@ -4,12 +4,14 @@
     python scripts/bench_inner.py                    # the full run (tens of minutes)
     python scripts/bench_inner.py --sections throughput solve --threads 1
 
-Sections (each job runs in its own fresh process, one after the other, so
-its peak RSS is its own and runs do not share threads):
+Sections (each job runs in its own process, one at a time, so its peak RSS
+is its own and jobs do not share threads):
 
 * ``throughput``: env steps/s including updates at equal settings ((256, 256)
-  nets, batch 256, one update per env step, 1 env), after a random warm-up;
-  ours (fused and TorchRL-SACLoss paths) against SB3. Ratio = ours / SB3.
+  nets, batch 256, one update per env step, 1 env), after a 1000-frame random
+  warm-up; ours (fused and TorchRL-SACLoss paths) against SB3, in rounds where
+  the three take turns (each in its own persistent process), since the load of
+  a shared machine drifts. Ratio = median ours / median SB3.
 * ``solve``: wall-clock until the deterministic evaluation return (20
   episodes, random targets) on dense Reacher first reaches ``--solve-at``
   (-5): ours with fast settings against SB3 with its defaults, both
@@ -65,33 +67,42 @@ def _set_threads(n: int) -> None:
 # --------------------------------------------------------------------- jobs (child side)
 
 
-def job_ours_throughput(backend: str, warm: int, frames: int, threads: int) -> dict:
-    _set_threads(threads)
-    from bilevel_torchrl.envs import ReacherConfig
-    from bilevel_torchrl.inner import SACConfig, SACLearner
+_STATE: dict = {}  # per worker process: the model a throughput job keeps between segments
 
-    cfg = SACConfig(backend=backend, init_random_frames=warm, num_threads=threads)
-    L = SACLearner.for_reacher(cfg, ReacherConfig())
-    L.train(warm)
+
+def seg_ours_throughput(backend: str, warm: int, frames: int, threads: int) -> dict:
+    """One timed segment; the first call in a worker builds the learner and warms it up."""
+    if "learner" not in _STATE:
+        _set_threads(threads)
+        from bilevel_torchrl.envs import ReacherConfig
+        from bilevel_torchrl.inner import SACConfig, SACLearner
+
+        cfg = SACConfig(backend=backend, init_random_frames=warm, num_threads=threads)
+        _STATE["learner"] = SACLearner.for_reacher(cfg, ReacherConfig())
+        _STATE["learner"].train(warm)
+    L = _STATE["learner"]
     t = time.perf_counter()
     m = L.train(frames)
     dt = time.perf_counter() - t
-    L.close()
-    return {"steps_per_s": m["frames"] / dt, "updates": m["updates"],
+    return {"steps_per_s": m["frames"] / dt,
             "update_ms": 1e3 * m["update_s"] / max(1, m["updates"]),
             "collect_ms_per_frame": 1e3 * m["collect_s"] / m["frames"],
             "peak_rss_mb": _peak_rss_mb()}
 
 
-def job_sb3_throughput(warm: int, frames: int, threads: int) -> dict:
-    _set_threads(threads)
-    import gymnasium as gym
-    from stable_baselines3 import SAC
+def seg_sb3_throughput(warm: int, frames: int, threads: int) -> dict:
+    """One timed SB3 segment (same protocol as ``seg_ours_throughput``)."""
+    if "model" not in _STATE:
+        _set_threads(threads)
+        import gymnasium as gym
+        from stable_baselines3 import SAC
 
-    env = gym.make("Reacher-v5")
-    model = SAC("MlpPolicy", env, learning_starts=warm, batch_size=256, train_freq=1,
-                gradient_steps=1, seed=0, device="cpu", verbose=0)
-    model.learn(warm)
+        env = gym.make("Reacher-v5")
+        model = SAC("MlpPolicy", env, learning_starts=warm, batch_size=256, train_freq=1,
+                    gradient_steps=1, seed=0, device="cpu", verbose=0)
+        model.learn(warm)
+        _STATE["model"] = model
+    model = _STATE["model"]
     t = time.perf_counter()
     model.learn(frames, reset_num_timesteps=False)
     dt = time.perf_counter() - t
@@ -200,10 +211,13 @@ def main(argv=None) -> dict:
     ap.add_argument("--sections", nargs="+", default=["throughput", "solve", "sparse"],
                     choices=["throughput", "solve", "sparse"])
     ap.add_argument("--threads", type=int, default=1, help="torch threads of every job (0: default)")
-    ap.add_argument("--tp-frames", type=int, default=None, help="timed frames, throughput")
+    ap.add_argument("--tp-frames", type=int, default=None,
+                    help="timed frames per round, throughput")
+    ap.add_argument("--tp-rounds", type=int, default=None, help="rounds, throughput")
     ap.add_argument("--solve-at", type=float, default=-5.0)
     ap.add_argument("--eval-every", type=int, default=1000)
     ap.add_argument("--max-frames-ours", type=int, default=None)
+    ap.add_argument("--solve-seeds", type=int, default=None, help="seeds of ours, solve")
     ap.add_argument("--max-frames-sb3", type=int, default=None)
     ap.add_argument("--sparse-frames", type=int, default=None)
     ap.add_argument("--sparse-seeds", type=int, default=None)
@@ -211,7 +225,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--json", default=None, help="also write all results to this file")
     a = ap.parse_args(argv)
     q = a.quick
-    tp_frames = a.tp_frames or (500 if q else 3000)
+    tp_frames = a.tp_frames or (300 if q else 1000)
+    a.tp_rounds = a.tp_rounds or (2 if q else 3)
+    a.solve_seeds = a.solve_seeds or (1 if q else 3)
     max_ours = a.max_frames_ours or (20_000 if q else 40_000)
     max_sb3 = a.max_frames_sb3 or (5_000 if q else 60_000)
     sp_frames = a.sparse_frames or (2000 if q else 10_000)
@@ -225,30 +241,59 @@ def main(argv=None) -> dict:
           f"cpus {mp.cpu_count()}, mode {'quick' if q else 'full'}", flush=True)
     res: dict = {}
     if "throughput" in a.sections:
-        print(f"\n== throughput: (256, 256), batch 256, 1 update/step, {tp_frames} timed frames",
-              flush=True)
+        print(f"\n== throughput: (256, 256), batch 256, 1 update/step, 1 env; {a.tp_rounds} "
+              f"rounds of {tp_frames} timed frames, the systems taking turns (so a change in "
+              f"the machine's load hits all alike)", flush=True)
         warm = 1000
-        for backend in ("fused", "torchrl"):
-            r = run_job(job_ours_throughput, backend, warm, tp_frames, a.threads)
-            res[f"tp_ours_{backend}"] = r
-            print(f"ours[{backend:7s}]: {r['steps_per_s']:7.1f} env steps/s  "
-                  f"(update {r['update_ms']:.2f} ms, collect {r['collect_ms_per_frame']:.2f} "
-                  f"ms/frame)  peak RSS {r['peak_rss_mb']:.0f} MB", flush=True)
+        systems = {"ours[fused]": (seg_ours_throughput, ("fused",)),
+                   "ours[torchrl]": (seg_ours_throughput, ("torchrl",))}
         if sb3:
-            r = run_job(job_sb3_throughput, warm, tp_frames, a.threads)
-            res["tp_sb3"] = r
-            print(f"SB3 SAC       : {r['steps_per_s']:7.1f} env steps/s  "
-                  f"peak RSS {r['peak_rss_mb']:.0f} MB", flush=True)
-            for backend in ("fused", "torchrl"):
-                ratio = res[f"tp_ours_{backend}"]["steps_per_s"] / r["steps_per_s"]
-                print(f"ratio ours[{backend}] / SB3: {ratio:.2f}x", flush=True)
+            systems["SB3"] = (seg_sb3_throughput, ())
+        ctx = mp.get_context("spawn")
+        pools = {k: cf.ProcessPoolExecutor(max_workers=1, mp_context=ctx) for k in systems}
+        rounds: dict = {k: [] for k in systems}
+        try:
+            for r in range(a.tp_rounds):
+                for k, (fn, extra) in systems.items():
+                    out = pools[k].submit(fn, *extra, warm, tp_frames, a.threads).result()
+                    rounds[k].append(out)
+                print(f"round {r + 1}: " + ", ".join(
+                    f"{k} {rounds[k][-1]['steps_per_s']:.1f}" for k in systems), flush=True)
+        finally:
+            for p in pools.values():
+                p.shutdown()
+        med = {k: statistics.median(x["steps_per_s"] for x in v) for k, v in rounds.items()}
+        res["throughput"] = {"rounds": rounds, "median_steps_per_s": med}
+        for k, v in rounds.items():
+            extra = ""
+            if "update_ms" in v[-1]:
+                extra = (f" (update {statistics.median(x['update_ms'] for x in v):.2f} ms, "
+                         f"collect {statistics.median(x['collect_ms_per_frame'] for x in v):.2f}"
+                         f" ms/frame)")
+            print(f"{k:14s}: median {med[k]:6.1f} env steps/s{extra}, peak RSS "
+                  f"{max(x['peak_rss_mb'] for x in v):.0f} MB", flush=True)
+        if sb3:
+            for k in ("ours[fused]", "ours[torchrl]"):
+                per = [x["steps_per_s"] / y["steps_per_s"]
+                       for x, y in zip(rounds[k], rounds["SB3"], strict=True)]
+                print(f"ratio {k} / SB3: {med[k] / med['SB3']:.2f}x (per round "
+                      f"{[round(x, 2) for x in per]})", flush=True)
     if "solve" in a.sections:
         print(f"\n== time to solve: deterministic eval (20 episodes) >= {a.solve_at}, "
               f"checked every {a.eval_every} frames", flush=True)
         print(f"ours: {json.dumps({k: v for k, v in FAST.items()})}", flush=True)
-        r = run_job(job_ours_solve, FAST, a.solve_at, a.eval_every, max_ours, a.threads, 0)
-        res["solve_ours"] = r
-        _print_solve("ours", r, max_ours)
+        runs = []
+        for seed in range(a.solve_seeds):
+            r = run_job(job_ours_solve, FAST, a.solve_at, a.eval_every, max_ours, a.threads, seed)
+            _print_solve(f"ours seed {seed}", r, max_ours)
+            runs.append(r)
+        res["solve_ours"] = runs
+        r = runs[0]
+        if a.solve_seeds > 1 and all(x["solved"] for x in runs):
+            times = [x["solved"]["train_s"] for x in runs]
+            print(f"ours over {a.solve_seeds} seeds: median {statistics.median(times):.1f} s "
+                  f"(min {min(times):.1f}, max {max(times):.1f}); the ratio below uses seed 0, "
+                  f"like SB3's", flush=True)
         if sb3:
             r2 = run_job(job_sb3_solve, a.solve_at, a.eval_every, max_sb3, a.threads, 0)
             res["solve_sb3"] = r2

@@ -1,0 +1,84 @@
+"""Faults: kill -9 at random moments, SIGINT/SIGTERM, resume. No finished work is lost."""
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from bilevel_torchrl.checkpoint import list_checkpoints, load_latest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TRAIN = os.path.join(ROOT, "scripts", "train_bilevel.py")
+# A fast run: the analytic oracle (no deep learning), small PPO; about 0.1 s per iteration.
+FAST = ["--config-name", "smoke", "inner=analytic", "upper.horizon=3", "trainer.lanes=2",
+        "trainer.oracle_every=0", "trainer.figure_every=0", "trainer.keep_checkpoints=2"]
+
+
+def start(run_dir, *extra):
+    return subprocess.Popen([sys.executable, TRAIN, *FAST, f"run_dir={run_dir}", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def wait_for_checkpoint(run_dir, timeout=120):
+    t0 = time.time()
+    while not list_checkpoints(str(run_dir)):
+        if time.time() - t0 > timeout:
+            raise AssertionError("no checkpoint appeared")
+        time.sleep(0.05)
+
+
+def test_sigkill_at_random_moments_then_resume_reaches_the_same_end(tmp_path):
+    total, run = 40, tmp_path / "run"
+    rng = random.Random(0)
+    kills, lost = 0, []
+    resume = []
+    while True:
+        p = start(run, f"trainer.outer_iterations={total}", *resume)
+        if kills < 4:
+            wait_for_checkpoint(run)
+            time.sleep(rng.uniform(0.0, 1.5))
+            before = load_latest(str(run))[0]["iteration"]
+            p.send_signal(signal.SIGKILL)
+            p.wait()
+            if p.returncode == -signal.SIGKILL:
+                kills += 1
+                after = load_latest(str(run))[0]["iteration"]
+                lost.append(after - before)  # checkpoints never go backwards
+            resume = [f"resume={run}"]
+            continue
+        out, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+        break
+    assert kills == 4 and all(x >= 0 for x in lost)
+    state = load_latest(str(run))[0]
+    assert state["iteration"] == total and state["outer_steps"] == total * 3
+    assert [h["iteration"] for h in state["history"]] == list(range(1, total + 1))
+    # TensorBoard: every outer step logged once, in order, despite the kills.
+    acc = EventAccumulator(str(run / "tb" / "outer"))
+    acc.Reload()
+    steps = [e.step for e in acc.Scalars("outer/episode_return")]
+    assert steps == [3 * i for i in range(1, total + 1)]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_sigint_and_sigterm_checkpoint_and_exit_zero(tmp_path, sig):
+    run = tmp_path / "run"
+    p = start(run, "trainer.outer_iterations=100000")
+    wait_for_checkpoint(run)
+    p.send_signal(sig)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 0, err
+    state, path, _ = load_latest(str(run))
+    assert f"checkpoint: {path}" in out
+    assert 1 <= state["iteration"] < 100000
+    # the run can be continued from there
+    r = subprocess.run([sys.executable, TRAIN, *FAST, f"run_dir={run}", f"resume={run}",
+                        f"trainer.outer_iterations={state['iteration'] + 2}"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert load_latest(str(run))[0]["iteration"] == state["iteration"] + 2
