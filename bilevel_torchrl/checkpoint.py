@@ -40,19 +40,15 @@ def _fsync_dir(path: str) -> None:
         os.close(fd)
 
 
-def save_atomic(state: dict, path: str) -> str:
-    """Write ``state`` to ``path`` atomically; returns ``path``."""
-    buf = io.BytesIO()
-    torch.save(state, buf)
-    payload = buf.getvalue()
-    record = {"format_version": FORMAT_VERSION, "sha256": hashlib.sha256(payload).hexdigest(),
-              "payload": payload}
+def atomic_torch_save(obj, path: str) -> str:
+    """``torch.save(obj)`` to ``path`` through a fsynced temporary file and a rename (plain
+    format, for data files read with ``torch.load``); returns ``path``."""
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=".pt", dir=folder)
     try:
         with os.fdopen(fd, "wb") as f:
-            torch.save(record, f)
+            torch.save(obj, f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -62,6 +58,16 @@ def save_atomic(state: dict, path: str) -> str:
         raise
     _fsync_dir(folder)
     return path
+
+
+def save_atomic(state: dict, path: str) -> str:
+    """Write ``state`` to ``path`` atomically as a verified checkpoint; returns ``path``."""
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    payload = buf.getvalue()
+    record = {"format_version": FORMAT_VERSION, "sha256": hashlib.sha256(payload).hexdigest(),
+              "payload": payload}
+    return atomic_torch_save(record, path)
 
 
 def load_checkpoint(path: str, map_location="cpu") -> dict:
@@ -81,6 +87,20 @@ def load_checkpoint(path: str, map_location="cpu") -> dict:
     if not isinstance(payload, bytes) or hashlib.sha256(payload).hexdigest() != record.get("sha256"):
         raise CheckpointError(f"{path}: checksum mismatch, the file is corrupted")
     return torch.load(io.BytesIO(payload), map_location=map_location, weights_only=False)
+
+
+def load_any(path: str, map_location="cpu"):
+    """A verified checkpoint (checked and unwrapped) or a plain ``torch.save`` file as is."""
+    try:
+        record = torch.load(path, map_location=map_location, weights_only=False)
+    except FileNotFoundError:
+        raise
+    except Exception as err:
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})"
+                              ) from None
+    if isinstance(record, dict) and "format_version" in record and "payload" in record:
+        return load_checkpoint(path, map_location)
+    return record
 
 
 def checkpoint_path(run_dir: str, iteration: int) -> str:

@@ -12,7 +12,8 @@ from .envs.oracles import AnalyticOracle, TabularOracle
 from .lanes import PerLane, SACLanes
 from .outer import PPOConfigurator
 from .outer.baselines import FixedConfigurator, RandomConfigurator
-from .trainer import NestedTrainer, oracle_grid_size, seed_everything
+from .seeding import seed_everything
+from .trainer import NestedTrainer, oracle_grid_size
 
 
 def resolve_device(name: str) -> str:
@@ -42,14 +43,11 @@ def _round_up(x: int, k: int) -> int:
 def load_inner_weights(learner, path: str) -> None:
     """Warm start from a scripts/train_sac.py checkpoint: actor, critics, temperature and
     optimizers; the random warm-up is skipped since the policy is already trained."""
-    from .checkpoint import CheckpointError
+    from .checkpoint import CheckpointError, load_checkpoint
 
     if not os.path.exists(path):
         raise FileNotFoundError(f"inner_init: no such file {path!r}")
-    try:
-        state = torch.load(path, map_location=learner.device, weights_only=False)
-    except Exception as err:
-        raise CheckpointError(f"{path}: not a readable checkpoint ({err})") from None
+    state = load_checkpoint(path, map_location=learner.device)
     state = state.get("learner", state)
     if "actor" not in state or "backend" not in state:
         raise CheckpointError(f"{path}: not a train_sac.py checkpoint (no actor/backend)")

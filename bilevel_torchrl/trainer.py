@@ -21,12 +21,10 @@ hands shifts down and returns J up.
 from __future__ import annotations
 
 import os
-import random
 import signal
 import time
 from dataclasses import asdict, dataclass
 
-import numpy as np
 import torch
 from tensordict import TensorDict
 
@@ -38,6 +36,7 @@ from .envs.oracles import grid_points
 from .objective import change_cost, configurator_reward, next_target
 from .outer.baselines import GridOracleConfigurator, shift_grid
 from .plotting import pyplot
+from .seeding import rng_state, set_rng_state
 
 CONFIGURATORS = ("ppo", "fixed", "random", "grid_oracle")
 
@@ -109,27 +108,6 @@ class TrainerConfig:
 def oracle_grid_size(cfg: TrainerConfig, upper: ConfiguratorConfig) -> int:
     """Grid points per axis: ``cfg.oracle_grid``, or (0) spacing = ``upper.max_shift``."""
     return cfg.oracle_grid or int(round(2 * upper.bounds / upper.max_shift)) + 1
-
-
-def seed_everything(seed: int) -> None:
-    """Seeding in one place: Python, NumPy and torch (CPU and CUDA)."""
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
-
-
-def rng_state() -> dict:
-    return {"python": random.getstate(), "numpy": np.random.get_state(),
-            "torch": torch.get_rng_state(),
-            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None}
-
-
-def set_rng_state(state: dict) -> None:
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
-    torch.set_rng_state(state["torch"])
-    if state.get("cuda") is not None and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
 
 
 class NestedTrainer:

@@ -7,7 +7,7 @@ defaults:
 run_dir: runs/compare
 
 trainer:
-  outer_iterations: 15
+  outer_iterations: 10
   oracle_every: 5
   figure_every: 0
   progress: false

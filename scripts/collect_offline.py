@@ -23,6 +23,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import ExplorationType, set_exploration_type
 
+from bilevel_torchrl.checkpoint import load_any
 from bilevel_torchrl.envs import ReacherConfig, make_reacher_env
 from bilevel_torchrl.inner import SACConfig, atomic_save, discounted_returns
 from bilevel_torchrl.inner.networks import make_actor, make_actor_net
@@ -45,7 +46,7 @@ def policy_files(paths: list[str]) -> list[str]:
 
 def load_actor(path: str, env):
     """The TanhNormal actor of a checkpoint or policy snapshot."""
-    sd = torch.load(path, map_location="cpu", weights_only=False)
+    sd = load_any(path)  # a train_sac.py checkpoint or a policy snapshot
     cfg = SACConfig.from_dict(sd["config"])
     obs_dim = env.observation_spec["observation"].shape[-1]
     act_dim = env.action_spec.shape[-1]

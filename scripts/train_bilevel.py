@@ -19,6 +19,7 @@ import sys
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from bilevel_torchrl.checkpoint import CheckpointError
 from bilevel_torchrl.config import ConfigError, load_config
 from bilevel_torchrl.factory import make_trainer
 
@@ -57,6 +58,9 @@ def main(cfg: DictConfig) -> None:
         run(OmegaConf.to_container(cfg, resolve=True))
     except ConfigError as err:
         print(f"train_bilevel.py: {err}", file=sys.stderr)
+        sys.exit(2)
+    except (CheckpointError, FileNotFoundError) as err:  # resume / inner_init
+        print(f"train_bilevel.py: error: {err}", file=sys.stderr)
         sys.exit(2)
 
 

@@ -125,3 +125,30 @@ def test_compare_writes_csv_and_figure(tmp_path):
         by.setdefault((r["method"], r["seed"]), []).append(float(r["episode_return"]))
     for s in ("0", "1"):
         assert min(by[("grid_oracle", s)]) > max(by[("fixed", s)])
+
+
+def test_per_lane_sharing_and_inner_init_warm_start(tmp_path):
+    # one SAC per lane
+    script("train_bilevel.py", "--config-name", "smoke", f"run_dir={tmp_path / 'pl'}",
+           "inner_sharing=per_lane", "trainer.outer_iterations=1")
+    state = load_latest(str(tmp_path / "pl"))[0]
+    lanes = state["inner"]["lanes"]
+    assert len(lanes) == 2 and all(lane["learner"]["counters"]["frames"] == 100 for lane in lanes)
+    # a train_sac.py checkpoint warm-starts the inner learner (same network sizes)
+    sac_dir = tmp_path / "sac"
+    script("train_sac.py", "--config-name", "sac_smoke", f"run_dir={sac_dir}")
+    from bilevel_torchrl.checkpoint import load_checkpoint
+
+    sac_state = load_checkpoint(str(sac_dir / "ckpt.pt"))
+    out = tmp_path / "warm"
+    script("train_bilevel.py", "--config-name", "smoke", f"run_dir={out}",
+           f"inner_init={sac_dir / 'ckpt.pt'}", "trainer.outer_iterations=1", "upper.inner_frames=0")
+    warm = load_latest(str(out))[0]["inner"]["learner"]
+    import torch
+
+    for k, w in sac_state["actor"].items():
+        assert torch.equal(warm["actor"][k], w), k  # no frames trained: weights as loaded
+    # mismatched network sizes: a clear error naming the sizes
+    bad = script("train_bilevel.py", "--config-name", "smoke", f"run_dir={tmp_path / 'bad'}",
+                 f"inner_init={sac_dir / 'ckpt.pt'}", "sac.actor_hidden=[16,16]", check=False)
+    assert bad.returncode != 0 and "do not fit sac.actor_hidden=[16, 16]" in bad.stderr

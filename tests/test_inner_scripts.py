@@ -7,6 +7,7 @@ from pathlib import Path
 
 import torch
 
+from bilevel_torchrl.checkpoint import load_checkpoint
 from bilevel_torchrl.inner import discounted_returns
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,7 +26,7 @@ def test_smoke_run_writes_events_checkpoint_and_resumes(tmp_path):
                "train.progress=false")
     assert "final evaluation after 400 frames" in out
     assert list((run / "tb").glob("events.out.tfevents*"))
-    ckpt = torch.load(run / "ckpt.pt", weights_only=False)
+    ckpt = load_checkpoint(str(run / "ckpt.pt"))
     assert ckpt["counters"]["frames"] == 400
     final = json.loads((run / "final_eval.json").read_text())
     assert final["frames"] == 400 and final["episodes"] == 4
@@ -40,7 +41,7 @@ def test_smoke_run_writes_events_checkpoint_and_resumes(tmp_path):
     out = _run("scripts/train_sac.py", "--config-name", "sac_smoke", f"run_dir={run}",
                "train.progress=false", "train.total_frames=500", "train.resume=auto")
     assert "resumed from" in out and "final evaluation after 500 frames" in out
-    assert torch.load(run / "ckpt.pt", weights_only=False)["counters"]["frames"] == 500
+    assert load_checkpoint(str(run / "ckpt.pt"))["counters"]["frames"] == 500
 
     # Offline data from the saved policy: the MC returns are the discounted returns-to-go.
     data_path = tmp_path / "offline.pt"

@@ -13,8 +13,9 @@ from bilevel_torchrl.outer.baselines import (
     RandomConfigurator,
     shift_grid,
 )
+from bilevel_torchrl.seeding import seed_everything
 from bilevel_torchrl.tabular import upper_level_vi
-from bilevel_torchrl.trainer import NestedTrainer, TrainerConfig, seed_everything
+from bilevel_torchrl.trainer import NestedTrainer, TrainerConfig
 
 
 # ------------------------------------------------------------------- fakes

@@ -10,6 +10,7 @@
 - ``bc``: behaviour-cloning warm start of the actor.
 """
 
+from ..checkpoint import atomic_torch_save as atomic_save
 from .bc import behavior_clone
 from .config import HuRLConfig, SACConfig
 from .hurl import (
@@ -22,7 +23,7 @@ from .hurl import (
     reshape_reward,
     zero_heuristic,
 )
-from .sac import FusedBackend, SACLearner, TorchRLBackend, atomic_save, reacher_env_factory
+from .sac import FusedBackend, SACLearner, TorchRLBackend, reacher_env_factory
 
 __all__ = [
     "FusedBackend",

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, fields
-from numbers import Real
 from typing import Any
+
+from .. import _validate as _v
 
 HEURISTICS = ("zero", "distance", "mc", "prev_critic")
 SCHEDULES = ("constant", "tanh", "linear", "exp")
@@ -24,48 +25,25 @@ def _err(name: str, value: Any, what: str) -> ValueError:
     return ValueError(f"{name}: {what}, got {value!r}")
 
 
+# Field checks: the shared validators, with the field's name as given.
 def _real(name: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, Real) or math.isnan(float(v)):
-        raise _err(name, v, "must be a real number")
-    return float(v)
+    return _v.real(name, v)
 
 
 def _int(name: str, v: Any, lo: int | None = None) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        # Hydra hands floats like 1e5 to int fields; accept only exact integers.
-        if isinstance(v, float) and v.is_integer():
-            v = int(v)
-        else:
-            raise _err(name, v, "must be an integer")
-    if lo is not None and v < lo:
-        raise _err(name, v, f"must be >= {lo}")
-    return v
+    return _v.integer(name, v, lo)
 
 
 def _positive(name: str, v: Any) -> float:
-    x = _real(name, v)
-    if not x > 0 or math.isinf(x):
-        raise _err(name, v, "must be a finite number > 0")
-    return x
+    return _v.real(name, v, low=0.0, low_open=True)
 
 
 def _choice(name: str, v: Any, options: tuple[str, ...]) -> str:
-    if v not in options:
-        raise _err(name, v, f"must be one of {options}")
-    return v
+    return _v.choice(name, v, options)
 
 
 def _hidden(name: str, v: Any) -> tuple[int, ...]:
-    try:
-        t = tuple(v)
-    except TypeError:
-        raise _err(name, v, "must be a sequence of positive layer widths") from None
-    if len(t) == 0:
-        raise _err(name, v, "must name at least one hidden layer")
-    for w in t:
-        if isinstance(w, bool) or not isinstance(w, int) or w < 1:
-            raise _err(name, v, "must be a sequence of positive integer layer widths")
-    return t
+    return _v.layers(name, v)
 
 
 @dataclass

@@ -21,14 +21,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import random
-import tempfile
 import time
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
@@ -38,6 +34,8 @@ from torchrl.data.replay_buffers.samplers import RandomSampler
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
+from ..checkpoint import load_checkpoint, save_atomic
+from ..seeding import rng_state, seed_everything, set_rng_state
 from . import hurl as hurl_mod
 from .config import SACConfig
 from .networks import BatchedQ, make_actor, make_actor_net, make_qvalue, sample_tanh_normal
@@ -64,54 +62,6 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
-
-
-def seed_everything(seed: int) -> None:
-    """Seed python, numpy and torch (CPU and CUDA): the one place seeds are set."""
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
-
-
-def rng_state() -> dict[str, Any]:
-    """Snapshot of every random stream the learner draws from."""
-    state = {
-        "torch": torch.get_rng_state(),
-        "numpy": np.random.get_state(),
-        "python": random.getstate(),
-    }
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
-
-
-def set_rng_state(state: dict[str, Any]) -> None:
-    """Restore a snapshot of ``rng_state``."""
-    torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
-    random.setstate(state["python"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-
-
-def atomic_save(obj: Any, path: str) -> None:
-    """``torch.save`` to a temp file in the same folder, fsync, then ``os.replace``.
-
-    A crash mid-write leaves the previous checkpoint intact.
-    """
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp_ckpt_")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def reacher_env_factory(reacher_cfg=None, *, target=None) -> EnvFactory:
@@ -729,11 +679,11 @@ class SACLearner:
 
     def save(self, path: str, include_buffer: bool = False) -> None:
         """Write ``state_dict`` atomically to ``path``."""
-        atomic_save(self.state_dict(include_buffer=include_buffer), path)
+        save_atomic(self.state_dict(include_buffer=include_buffer), path)
 
     def load(self, path: str) -> None:
         """Load a checkpoint written by ``save``."""
-        self.load_state_dict(torch.load(path, map_location=self.device, weights_only=False))
+        self.load_state_dict(load_checkpoint(path, map_location=self.device))
 
     def close(self) -> None:
         """Shut the collector and close both envs."""
