@@ -20,7 +20,8 @@ import torch
 
 FORMAT_VERSION = 1
 _NAME = "ckpt_{:08d}.pt"
-_PATTERN = re.compile(r"ckpt_(\d{8})\.pt$")
+_PARTIAL = "ckpt_{:08d}p.pt"  # an iteration in progress: sorts after ckpt_<same>.pt
+_PATTERN = re.compile(r"ckpt_(\d{8})p?\.pt$")
 
 
 class CheckpointError(RuntimeError):
@@ -103,8 +104,8 @@ def load_any(path: str, map_location="cpu"):
     return record
 
 
-def checkpoint_path(run_dir: str, iteration: int) -> str:
-    return os.path.join(run_dir, "checkpoints", _NAME.format(iteration))
+def checkpoint_path(run_dir: str, iteration: int, partial: bool = False) -> str:
+    return os.path.join(run_dir, "checkpoints", (_PARTIAL if partial else _NAME).format(iteration))
 
 
 def list_checkpoints(run_dir: str) -> list[str]:
@@ -113,9 +114,11 @@ def list_checkpoints(run_dir: str) -> list[str]:
     return sorted(f for f in files if _PATTERN.search(f))
 
 
-def save_run_checkpoint(state: dict, run_dir: str, iteration: int, keep: int = 3) -> str:
-    """Write ``ckpt_<iteration>.pt`` under ``run_dir/checkpoints`` and keep the last ``keep``."""
-    path = save_atomic(state, checkpoint_path(run_dir, iteration))
+def save_run_checkpoint(state: dict, run_dir: str, iteration: int, keep: int = 3,
+                        partial: bool = False) -> str:
+    """Write ``ckpt_<iteration>.pt`` (``...p.pt`` when ``partial``) under ``run_dir/checkpoints``
+    and keep the last ``keep``."""
+    path = save_atomic(state, checkpoint_path(run_dir, iteration, partial))
     for old in list_checkpoints(run_dir)[:-keep] if keep > 0 else []:
         try:
             os.unlink(old)

@@ -27,8 +27,11 @@ class LaneOracle(Protocol):
         """Set each lane's target ``[L, 2]``; returns the realized targets ``[L, 2]``."""
         ...
 
-    def train(self, frames: int) -> dict:
-        """One inner phase of ``frames`` inner frames per lane; returns scalars to log."""
+    def train(self, frames: int, should_stop=None) -> dict:
+        """One inner phase of ``frames`` inner frames per lane; returns scalars to log.
+
+        An implementation may return early once ``should_stop()`` is true, reporting the
+        frames per lane it ran as ``lane_frames``; the trainer then runs the rest later."""
         ...
 
     def evaluate(self) -> Tensor:
@@ -70,13 +73,16 @@ class PerLane:
             out.append(torch.as_tensor(real, dtype=torch.float32).reshape(-1, 2))
         return torch.cat(out)
 
-    def train(self, frames: int) -> dict:
-        infos = [o.train(frames) or {} for o in self.oracles]
+    def train(self, frames: int, should_stop=None) -> dict:
+        infos = [(o.train(frames, should_stop=should_stop) if b else o.train(frames)) or {}
+                 for o, b in zip(self.oracles, self.batched, strict=True)]
         out = {}
         for k in set().union(*infos):  # average numeric scalars over the items
             vals = [float(i[k]) for i in infos if isinstance(i.get(k), int | float)]
             if vals:
                 out[k] = sum(vals) / len(vals)
+        if any("lane_frames" in i for i in infos):  # a lane stopped early: the least done
+            out["lane_frames"] = min(int(i.get("lane_frames", frames)) for i in infos)
         return out
 
     def evaluate(self) -> Tensor:
@@ -136,6 +142,7 @@ class SACLanes:
         self._make_env = make_reacher_env
         self.configures = 0
         self.evaluations = 0
+        self._warnings = 0
         self.targets = torch.zeros(num_lanes, 2)
 
     def configure(self, targets: Tensor) -> Tensor:
@@ -147,9 +154,19 @@ class SACLanes:
             self.num_lanes, self.per_lane, 2)[:, 0].clone()
         return self.targets.clone()
 
-    def train(self, frames: int) -> dict:
-        """``frames`` inner frames per lane."""
-        return self.learner.train(frames * self.learner.cfg.num_envs)
+    def train(self, frames: int, should_stop=None) -> dict:
+        """``frames`` inner frames per lane (fewer if ``should_stop()`` turns true: the
+        learner then returns after its current update); ``lane_frames`` says how many ran,
+        ``mujoco_warnings`` counts MuJoCo's new instability warnings."""
+        n = self.learner.cfg.num_envs
+        out = self.learner.train(frames * n, should_stop=should_stop)
+        out["lane_frames"] = min(frames, out["frames"] // n)
+        base = self.learner.env.base_env
+        if hasattr(base, "mujoco_warnings"):
+            total = base.mujoco_warnings()
+            out["mujoco_warnings"] = total - self._warnings
+            self._warnings = total
+        return out
 
     def evaluate(self) -> Tensor:
         return self.evaluate_at(self.targets)

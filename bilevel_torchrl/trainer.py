@@ -33,6 +33,7 @@ from .checkpoint import load_latest, save_run_checkpoint
 from .dashboard import Dashboard
 from .envs.config import ConfiguratorConfig
 from .envs.oracles import grid_points
+from .guards import check_finite
 from .objective import change_cost, configurator_reward, next_target
 from .outer.baselines import GridOracleConfigurator, shift_grid
 from .plotting import pyplot
@@ -110,6 +111,10 @@ def oracle_grid_size(cfg: TrainerConfig, upper: ConfiguratorConfig) -> int:
     return cfg.oracle_grid or int(round(2 * upper.bounds / upper.max_shift)) + 1
 
 
+class Interrupted(Exception):
+    """A stop request cut an outer iteration short (its state is in ``trainer.partial``)."""
+
+
 class NestedTrainer:
     """Coordinates a configurator and a lane oracle (the inner learner(s)).
 
@@ -142,6 +147,7 @@ class NestedTrainer:
         self.history: list[dict] = []
         self.dashboard: Dashboard | None = None
         self._stop = False
+        self.partial: dict | None = None
         self.obs_dim = 2 + len(upper.features)
         self.grid_n = oracle_grid_size(cfg, upper)
         self.grid = GridOracleConfigurator(
@@ -175,26 +181,50 @@ class NestedTrainer:
     def collect(self, pbar=None, deterministic: bool = False) -> TensorDict:
         """One outer episode per lane: a TensorDict ``[lanes, K]`` of outer transitions.
 
-        ``deterministic`` asks the configurator for its mean shift (evaluation).
+        ``deterministic`` asks the configurator for its mean shift (evaluation). A stop
+        request (SIGINT/SIGTERM) ends the current inner phase early, after its current
+        update; the episode so far is kept in ``self.partial`` and :class:`Interrupted` is
+        raised, so that :meth:`run` can checkpoint it and a resume can finish it.
         """
         up, L, K = self.upper, self.cfg.lanes, self.upper.horizon
-        targets = self.oracle.configure(self.reset_targets())
-        J = self.oracle.evaluate() if "return" in up.features else torch.zeros(L)
-        steps = []
-        for k in range(K):
-            td = TensorDict({"observation": self.observation(targets, k, J),
-                             "target": targets.clone(),
-                             "step": torch.full((L,), k, dtype=torch.long)}, batch_size=[L])
-            td = self.configurator.act(td, deterministic)                    # propose shifts
-            requested, shift = next_target(targets, td["action"].cpu().float(), up.max_shift,
-                                           up.bounds)
-            targets = self.oracle.configure(requested)                       # configure
+        p, self.partial = self.partial, None
+        if p is None:
+            targets = self.oracle.configure(self.reset_targets())
+            J = self.oracle.evaluate() if "return" in up.features else torch.zeros(L)
+            p = {"k": 0, "steps": [], "targets": targets, "J": J, "pending": None,
+                 "frames_done": 0}
+        steps, targets, J = list(p["steps"]), p["targets"], p["J"]
+        for k in range(p["k"], K):
+            if p["pending"] is None or k > p["k"]:
+                td = TensorDict({"observation": self.observation(targets, k, J),
+                                 "target": targets.clone(),
+                                 "step": torch.full((L,), k, dtype=torch.long)}, batch_size=[L])
+                td = self.configurator.act(td, deterministic)                # propose shifts
+                requested, shift = next_target(targets, td["action"].cpu().float(),
+                                               up.max_shift, up.bounds)
+                td["shift"] = shift
+                targets = self.oracle.configure(requested)                   # configure
+                done_before = 0
+            else:  # resuming an inner phase that a stop request cut short
+                td, done_before = p["pending"], p["frames_done"]
+                shift = td["shift"]
             t0 = time.perf_counter()
-            inner = self.oracle.train(up.inner_frames)                       # inner phase
+            inner = self.inner_phase(up.inner_frames - done_before)          # inner phase
+            self.timings["inner"] += time.perf_counter() - t0
+            ran = int((inner or {}).pop("lane_frames", up.inner_frames - done_before))
+            self.inner_frames += ran * L
+            if done_before + ran < up.inner_frames:  # stopped inside the phase
+                self.partial = {"k": k, "steps": steps, "targets": targets, "J": J,
+                                "pending": td, "frames_done": done_before + ran}
+                raise Interrupted
             t1 = time.perf_counter()
             J = self.oracle.evaluate().float()                               # evaluate J
-            self.timings["inner"] += t1 - t0
             self.timings["evaluate"] += time.perf_counter() - t1
+            check_finite(f"outer iteration {self.iteration + 1}, outer step {k}", J=J,
+                         **{f"inner/{n}": val for n, val in (inner or {}).items()})
+            if (inner or {}).get("mujoco_warnings"):
+                _warn(f"MuJoCo reported {inner['mujoco_warnings']} instability warning(s) in the "
+                      f"inner phase of outer step {k} (iteration {self.iteration + 1})")
             R = configurator_reward(J, shift, up.lambda_cost, up.objective)   # upper reward
             done = torch.full((L, 1), k == K - 1)
             td["next"] = TensorDict({
@@ -209,7 +239,6 @@ class NestedTrainer:
                 "truncated": torch.zeros_like(done),
             }, batch_size=[L])
             steps.append(td)
-            self.inner_frames += up.inner_frames * L
             self.outer_steps += 1
             if self.dashboard:
                 self.dashboard.log_inner({**(inner or {}), "eval_return": float(J.mean())},
@@ -217,16 +246,32 @@ class NestedTrainer:
             if pbar is not None:
                 pbar.update(1)
                 pbar.set_postfix(J=f"{float(J.mean()):.3f}")
+            if self._stop and k < K - 1:  # stop between two outer steps
+                self.partial = {"k": k + 1, "steps": steps, "targets": targets, "J": J,
+                                "pending": None, "frames_done": 0}
+                raise Interrupted
         return torch.stack(steps, dim=1)
+
+    def inner_phase(self, frames: int) -> dict:
+        """``oracle.train(frames)``, told to stop early on a stop request when it can."""
+        try:
+            return self.oracle.train(frames, should_stop=lambda: self._stop)
+        except TypeError as err:  # an oracle without the should_stop argument
+            if "should_stop" not in str(err):
+                raise
+            return self.oracle.train(frames)
 
     def reference(self) -> dict:
         """J on the grid from the current inner learner(s), and the grid oracle's W*."""
         t0 = time.perf_counter()
         J_grid = self.oracle.evaluate_at(self.grid.points.float())
         W = self.grid.refresh(J_grid)
-        starts = self.grid.snap(self.reset_targets())
+        if self.upper.reset_mode == "fixed":
+            w_star = float(W[self.grid.snap(torch.tensor([self.upper.start_target]))].mean())
+        else:  # uniform resets: the mean over the grid (draws no random numbers)
+            w_star = float(W.mean())
         self.timings["reference"] += time.perf_counter() - t0
-        return {"oracle_W_star": float(W[starts].mean()), "J_grid_max": float(J_grid.max()),
+        return {"oracle_W_star": w_star, "J_grid_max": float(J_grid.max()),
                 "J_grid_min": float(J_grid.min())}
 
     @staticmethod
@@ -251,7 +296,11 @@ class NestedTrainer:
         old = _install_stop_handlers(self)
         try:
             while self.iteration < cfg.outer_iterations and not self._stop:
-                self.history.append(self.run_iteration(bars))
+                try:
+                    self.history.append(self.run_iteration(bars))
+                except Interrupted:  # mid-iteration: checkpoint the episode so far
+                    self.save(partial=True)
+                    break
                 self.save()
                 if bars:
                     bars[0].update(1)
@@ -267,14 +316,20 @@ class NestedTrainer:
         cfg, up = self.cfg, self.upper
         t_start = time.perf_counter()
         refresh = cfg.oracle_every > 0 and self.iteration % cfg.oracle_every == 0
+        if self.partial is not None:  # resuming this iteration: its reference is done
+            ref = self.partial.get("ref", {})
         # The grid oracle acts on the reference, so it needs one before its first step.
-        if refresh or (self.configurator is self.grid and self.grid.policies is None):
+        elif refresh or (self.configurator is self.grid and self.grid.policies is None):
             ref = self.reference()
         else:
             ref = {}
         if bars:
             bars[1].reset()
-        batch = self.collect(bars[1] if bars else None)
+        try:
+            batch = self.collect(bars[1] if bars else None)
+        except Interrupted:
+            self.partial["ref"] = ref
+            raise
         t0 = time.perf_counter()
         ppo = self.configurator.update(batch) if getattr(self.configurator, "learns", True) else {}
         self.timings["update"] += time.perf_counter() - t0
@@ -344,6 +399,7 @@ class NestedTrainer:
             "trainer_gen": self.gen.get_state(),
             "history": self.history,
             "timings": dict(self.timings),
+            "partial": self.partial,  # an outer iteration cut short by a stop request
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -358,13 +414,17 @@ class NestedTrainer:
         set_rng_state(state["rng"])
         self.gen.set_state(state["trainer_gen"])
         self.history = list(state["history"])
+        self.partial = state.get("partial")
         self.timings.update(state.get("timings", {}))
 
-    def save(self) -> str | None:
+    def save(self, partial: bool = False) -> str | None:
+        """Checkpoint ``ckpt_<iteration>.pt``, or ``ckpt_<iteration>p.pt`` for an outer
+        iteration in progress (``iteration`` counts the finished ones)."""
         if not self.run_dir:
             return None
         self.last_checkpoint = save_run_checkpoint(self.state_dict(), self.run_dir,
-                                                   self.iteration, self.cfg.keep_checkpoints)
+                                                   self.iteration, self.cfg.keep_checkpoints,
+                                                   partial=partial)
         return self.last_checkpoint
 
     def resume(self, path: str) -> str:
@@ -378,6 +438,12 @@ class NestedTrainer:
     def request_stop(self) -> None:
         """Finish the current outer iteration, checkpoint, and return from ``run``."""
         self._stop = True
+
+
+def _warn(msg: str) -> None:
+    from tqdm.auto import tqdm
+
+    tqdm.write(f"warning: {msg}")
 
 
 def _bars(enabled: bool, total: int, done: int, K: int):

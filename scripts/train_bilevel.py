@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from bilevel_torchrl.checkpoint import CheckpointError
 from bilevel_torchrl.config import ConfigError, load_config
 from bilevel_torchrl.factory import make_trainer
+from bilevel_torchrl.guards import NonFiniteError
 
 
 def run(raw: dict) -> dict:
@@ -40,14 +41,22 @@ def run(raw: dict) -> dict:
         "outer_steps": trainer.outer_steps,
         "inner_frames": trainer.inner_frames,
         "stopped_early": trainer.iteration < cfg.trainer.outer_iterations,
+        "partial": None if trainer.partial is None else
+        {k: trainer.partial[k] for k in ("k", "frames_done")},
         "checkpoint": getattr(trainer, "last_checkpoint", None),
         "final": {k: val for k, val in last.items() if isinstance(val, int | float)},
         "timings_s": trainer.timings,
     }
     with open(os.path.join(cfg.run_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)
-    print(f"outer iterations: {trainer.iteration}, episode return "
-          f"{last.get('episode_return', float('nan')):.4f}, J_final {last.get('J_final', float('nan')):.4f}")
+    if trainer.partial is not None:
+        p = trainer.partial
+        print(f"stopped during outer iteration {trainer.iteration + 1}: outer step {p['k'] + 1} of "
+              f"{cfg.upper.horizon}, {p['frames_done']} of {cfg.upper.inner_frames} inner frames "
+              f"per lane done; continue with resume={cfg.run_dir}")
+    if history:
+        print(f"outer iterations: {trainer.iteration}, episode return "
+              f"{last['episode_return']:.4f}, J_final {last['J_final']:.4f}")
     print(f"checkpoint: {summary['checkpoint']}")
     return summary
 
@@ -62,6 +71,11 @@ def main(cfg: DictConfig) -> None:
     except (CheckpointError, FileNotFoundError) as err:  # resume / inner_init
         print(f"train_bilevel.py: error: {err}", file=sys.stderr)
         sys.exit(2)
+    except NonFiniteError as err:  # the last checkpoint on disk is the last good state
+        print(f"train_bilevel.py: stopped: {err}", file=sys.stderr)
+        print(f"train_bilevel.py: the last good checkpoint is in {cfg.get('run_dir')}/checkpoints",
+              file=sys.stderr)
+        sys.exit(3)
 
 
 if __name__ == "__main__":

@@ -82,3 +82,27 @@ def test_sigint_and_sigterm_checkpoint_and_exit_zero(tmp_path, sig):
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr
     assert load_latest(str(run))[0]["iteration"] == state["iteration"] + 2
+
+
+def test_sigint_inside_a_sac_inner_phase_stops_after_the_current_update(tmp_path):
+    run = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, TRAIN, "--config-name", "smoke", f"run_dir={run}",
+                          "upper.inner_frames=100000", "trainer.oracle_every=0"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    t0 = time.time()
+    while not (run / "tb" / "inner").exists():  # training has started
+        assert time.time() - t0 < 120, "training did not start"
+        time.sleep(0.1)
+    time.sleep(3)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 0, err
+    assert "stopped during outer iteration 1: outer step 1 of 2" in out
+    state, path, _ = load_latest(str(run))
+    assert path.endswith("ckpt_00000000p.pt") and f"checkpoint: {path}" in out
+    done = state["partial"]["frames_done"]
+    assert 0 < done < 100000
+    # the learner stopped at a collector-batch boundary; its frame count is the trainer's
+    learner = state["inner"]["learner"]
+    assert learner["counters"]["frames"] == 2 * done
+    assert state["inner_frames"] == 2 * done

@@ -230,3 +230,54 @@ def test_checkpoints_and_tensorboard_events_are_written(tmp_path):
     tags = outer.Tags()["scalars"]
     assert "outer/episode_return" in tags and "outer/ppo/loss_objective" in tags
     assert [e.step for e in outer.Scalars("outer/episode_return")] == [3, 6, 9]
+
+
+class ChunkedOracle(RecordingOracle):
+    """Trains in chunks of 10 frames, checking should_stop after each (like SACLanes)."""
+
+    def __init__(self, log, lanes, stop_at=None):
+        super().__init__(log, lanes)
+        self.stop_at, self.trainer, self.chunks = stop_at, None, 0
+
+    def train(self, frames, should_stop=None):
+        ran = 0
+        while ran < frames:
+            ran += 10
+            self.chunks += 1
+            if self.chunks == self.stop_at:
+                self.trainer.request_stop()  # as the SIGINT handler does
+            if should_stop is not None and should_stop():
+                break
+        self.log.append(("train", frames, ran))
+        return {"lane_frames": ran}
+
+
+def test_a_stop_request_inside_an_inner_phase_checkpoints_and_resume_finishes_it(tmp_path):
+    N, K, total = 50, 3, 3
+    up = upper(horizon=K, inner_frames=N)
+    log = []
+    oracle = ChunkedOracle(log, 2, stop_at=5 * K + 5 + 2)  # iteration 2, step 1, 2nd chunk
+    tr = NestedTrainer(tcfg(outer_iterations=total), up, oracle, RecordingConfigurator(log),
+                       run_dir=str(tmp_path))
+    oracle.trainer = tr
+    tr.run()
+    names = sorted(p.name for p in (tmp_path / "checkpoints").glob("*.pt"))
+    assert names == ["ckpt_00000001.pt", "ckpt_00000001p.pt"]
+    from bilevel_torchrl.checkpoint import load_latest
+
+    st, path, _ = load_latest(str(tmp_path))
+    assert path.endswith("ckpt_00000001p.pt") and st["iteration"] == 1
+    assert st["partial"]["k"] == 1 and st["partial"]["frames_done"] == 20
+    assert len(st["partial"]["steps"]) == 1
+    # resume: the cut phase runs its remaining 30 frames, then the run goes on
+    log2 = []
+    tr2 = NestedTrainer(tcfg(outer_iterations=total), up, ChunkedOracle(log2, 2),
+                        RecordingConfigurator(log2), run_dir=str(tmp_path))
+    tr2.resume(str(tmp_path))
+    tr2.run()
+    trains = [e for e in log2 if e[0] == "train"]
+    assert trains[0] == ("train", 30, 30)
+    assert [e[0] for e in log2[:2]] == ["train", "evaluate"]  # no new proposal for that step
+    assert tr2.iteration == total and tr2.outer_steps == total * K
+    assert tr2.inner_frames == total * K * N * 2
+    assert len(tr2.history) == total

@@ -29,6 +29,7 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
+from ..guards import NonFiniteError
 from .config import ReacherConfig
 from .reacher import ConfigurableReacher, check_xy
 
@@ -93,6 +94,12 @@ class ReacherBatchEnv(EnvBase):
         out = np.stack([env.target for env in self.envs])
         return torch.as_tensor(out, dtype=torch.float32, device=self.device)
 
+    def mujoco_warnings(self) -> int:
+        """MuJoCo's instability warnings (bad accelerations, contact or constraint overflow,
+        ...) counted over all sub-envs since they were built."""
+        return int(sum(int(env.unwrapped.data.warning[i].number)
+                       for env in self.envs for i in range(len(env.unwrapped.data.warning))))
+
     # ---------------------------------------------------------------------- EnvBase
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
@@ -130,6 +137,12 @@ class ReacherBatchEnv(EnvBase):
             o, r, _, _, _ = env.step(actions[i])
             obs[i] = o
             reward[i, 0] = r
+        if not (np.isfinite(obs).all() and np.isfinite(reward).all()):
+            bad = [i for i in range(n) if not (np.isfinite(obs[i]).all() and np.isfinite(reward[i]).all())]
+            raise NonFiniteError(
+                f"ReacherBatchEnv: non-finite observation or reward in sub-env(s) {bad} "
+                f"(MuJoCo warnings so far: {self.mujoco_warnings()}; targets "
+                f"{self.get_targets()[bad].tolist()})")
         self._obs = obs
         self._t += 1
         truncated = torch.from_numpy(self._t >= self.cfg.max_episode_steps).unsqueeze(-1)

@@ -177,6 +177,9 @@ class SACConfig:
     critics in batched weights via baddbmm, fused Adam, foreach Polyak; same math)."""
     eval_episodes: int = 10
     """Episodes of a default ``evaluate`` call (deterministic actions)."""
+    nonfinite: str = "raise"
+    """A NaN or inf loss: ``raise`` (stop; the nested trainer keeps its last good checkpoint)
+    or ``skip`` (drop that update and count it in ``skipped_updates``)."""
     num_threads: int = 0
     """torch intra-op threads; 0 keeps torch's default."""
     hurl: HuRLConfig = field(default_factory=HuRLConfig)
@@ -227,6 +230,7 @@ class SACConfig:
             raise _err("utd_ratio", self.utd_ratio, "must be finite and >= 0")
         _choice("backend", self.backend, BACKENDS)
         self.eval_episodes = _int("eval_episodes", self.eval_episodes, 1)
+        _choice("nonfinite", self.nonfinite, ("raise", "skip"))
         self.num_threads = _int("num_threads", self.num_threads, 0)
 
     def to_dict(self) -> dict[str, Any]:

@@ -35,6 +35,7 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
 from ..checkpoint import load_checkpoint, save_atomic
+from ..guards import NonFiniteError
 from ..seeding import rng_state, seed_everything, set_rng_state
 from . import hurl as hurl_mod
 from .config import SACConfig
@@ -77,12 +78,24 @@ def reacher_env_factory(reacher_cfg=None, *, target=None) -> EnvFactory:
 # ---------------------------------------------------------------- update paths
 
 
+def _finite_or_skip(total: Tensor, out: dict, policy: str) -> bool:
+    """True when the update may go on; False to skip it (``nonfinite="skip"``); else raise."""
+    if bool(torch.isfinite(total)):
+        return True
+    if policy == "skip":
+        return False
+    vals = {k: float(v) for k, v in out.items()}
+    raise NonFiniteError(f"SAC update: non-finite loss {vals} (sac.nonfinite=skip skips such "
+                         f"batches instead)")
+
+
 class TorchRLBackend:
     """Reference update: ``SACLoss`` + ``SoftUpdate`` + three Adam optimizers."""
 
     name = "torchrl"
 
     def __init__(self, cfg: SACConfig, actor, qvalue, action_spec, device):
+        self.cfg = cfg
         self.loss = SACLoss(
             actor,
             qvalue,
@@ -117,9 +130,12 @@ class TorchRLBackend:
     def update(self, batch: TensorDictBase) -> dict[str, Tensor]:
         """One gradient step of critics, actor and temperature, then Polyak."""
         out = self.losses(batch)
+        total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
+        if not _finite_or_skip(total, out, self.cfg.nonfinite):
+            return {"skipped_updates": torch.ones(())}
         # Actor loss reads detached critic params, critic loss reads no actor
         # graph: one backward of the sum gives each its own gradient.
-        (out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]).backward()
+        total.backward()
         for opt in self.optimizers.values():
             opt.step()
             opt.zero_grad(set_to_none=True)
@@ -228,7 +244,10 @@ class FusedBackend:
 
     def update(self, batch: TensorDictBase) -> dict[str, Tensor]:
         out = self.losses(batch)
-        (out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]).backward()
+        total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
+        if not _finite_or_skip(total, out, self.cfg.nonfinite):
+            return {"skipped_updates": torch.ones(())}
+        total.backward()
         self.opt.step()
         self.opt.zero_grad(set_to_none=True)
         with torch.no_grad():
@@ -450,19 +469,22 @@ class SACLearner:
 
     # -------------------------------------------------------------- public API
 
-    def train(self, frames: int) -> dict[str, float]:
+    def train(self, frames: int, should_stop: Callable[[], bool] | None = None
+              ) -> dict[str, float]:
         """Collect about ``frames`` inner frames (whole collector batches) and update.
 
         ``utd_ratio`` updates follow each collected frame once the buffer holds
         ``init_random_frames`` frames. Returns mean losses, alpha, entropy, lam,
         the mean return of the training episodes that ended, frames and updates
-        done, and frames/updates per second.
+        done, and frames/updates per second. When ``should_stop()`` turns true the
+        loop ends after the current collector batch and its updates (a clean stop).
         """
         if isinstance(frames, bool) or not isinstance(frames, int) or frames < 0:
             raise ValueError(f"frames: must be an int >= 0, got {frames!r}")
         self._ensure_collector()
         start_frames, start_updates = self.frames, self.updates
         sums: dict[str, Tensor] = {}
+        counts: dict[str, int] = {}
         ep_returns: list[Tensor] = []
         t0 = time.perf_counter()
         t_collect = t_update = 0.0
@@ -489,12 +511,18 @@ class SACLearner:
                         out = self.update(batch)
                         for key, v in out.items():
                             sums[key] = sums.get(key, 0.0) + v
+                            counts[key] = counts.get(key, 0) + 1
             t_update += time.perf_counter() - tu
+            if should_stop is not None and should_stop():
+                break
         elapsed = time.perf_counter() - t0
         self.timings["collect"] += t_collect
         self.timings["update"] += t_update
         du, df = self.updates - start_updates, self.frames - start_frames
-        metrics = {k: float(v) / du for k, v in sums.items()} if du else {}
+        # Means over the updates that reported each key (a skipped update reports no loss).
+        metrics = {k: float(v) / counts[k] for k, v in sums.items()}
+        if "skipped_updates" in metrics:
+            metrics["skipped_updates"] = float(sums["skipped_updates"])
         metrics.update(
             lam=self.lam,
             frames=df,
