@@ -13,7 +13,7 @@ from .lanes import PerLane, SACLanes
 from .outer import PPOConfigurator
 from .outer.baselines import FixedConfigurator, RandomConfigurator
 from .seeding import seed_everything
-from .trainer import NestedTrainer, oracle_grid_size
+from .trainer import NestedTrainer, observation_dim, oracle_grid_size
 
 
 def resolve_device(name: str) -> str:
@@ -107,8 +107,7 @@ def make_trainer(cfg: BilevelConfig) -> NestedTrainer:
     Seeds Python, NumPy and torch from ``trainer.seed`` first: this is the one place.
     """
     seed_everything(cfg.trainer.seed)
-    obs_dim = 2 + len(cfg.upper.features)
     oracle = make_oracle(cfg)
-    configurator = make_configurator(cfg, obs_dim)
+    configurator = make_configurator(cfg, observation_dim(cfg.upper))
     return NestedTrainer(cfg.trainer, cfg.upper, oracle, configurator, run_dir=cfg.run_dir,
                          resolved_config=cfg.to_dict())

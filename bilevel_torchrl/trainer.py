@@ -1,6 +1,6 @@
 """NestedTrainer: the one module that knows both levels.
 
-Schedule (time units as in docs/schedule.md):
+Schedule (time units as in docs/bilevel.md):
 
     for each outer iteration:
         reset each lane's configuration (fixed start or uniform over the box)
@@ -20,10 +20,11 @@ hands shifts down and returns J up.
 
 from __future__ import annotations
 
+import inspect
 import os
 import signal
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict
@@ -106,6 +107,11 @@ class TrainerConfig:
         self.tensorboard = v.boolean(f"{o}.tensorboard", self.tensorboard)
 
 
+def observation_dim(upper: ConfiguratorConfig) -> int:
+    """Size of the configurator's observation: the target, then ``upper.features``."""
+    return 2 + len(upper.features)
+
+
 def oracle_grid_size(cfg: TrainerConfig, upper: ConfiguratorConfig) -> int:
     """Grid points per axis: ``cfg.oracle_grid``, or (0) spacing = ``upper.max_shift``."""
     return cfg.oracle_grid or int(round(2 * upper.bounds / upper.max_shift)) + 1
@@ -148,7 +154,8 @@ class NestedTrainer:
         self.dashboard: Dashboard | None = None
         self._stop = False
         self.partial: dict | None = None
-        self.obs_dim = 2 + len(upper.features)
+        # Oracles that accept should_stop can end an inner phase early on SIGINT/SIGTERM.
+        self._stoppable = "should_stop" in inspect.signature(oracle.train).parameters
         self.grid_n = oracle_grid_size(cfg, upper)
         self.grid = GridOracleConfigurator(
             grid_points(self.grid_n, upper.bounds), shift_grid(upper.max_shift, cfg.oracle_shifts),
@@ -254,12 +261,9 @@ class NestedTrainer:
 
     def inner_phase(self, frames: int) -> dict:
         """``oracle.train(frames)``, told to stop early on a stop request when it can."""
-        try:
+        if self._stoppable:
             return self.oracle.train(frames, should_stop=lambda: self._stop)
-        except TypeError as err:  # an oracle without the should_stop argument
-            if "should_stop" not in str(err):
-                raise
-            return self.oracle.train(frames)
+        return self.oracle.train(frames)
 
     def reference(self) -> dict:
         """J on the grid from the current inner learner(s), and the grid oracle's W*."""
@@ -475,9 +479,3 @@ def _install_stop_handlers(trainer: NestedTrainer):
 def _restore_handlers(old) -> None:
     for s, h in (old or {}).items():
         signal.signal(s, h)
-
-
-def config_dict(*configs) -> dict:
-    """Plain dict of dataclass configs, for checkpoints and logs."""
-    return {type(c).__name__: asdict(c) for c in configs}
-
