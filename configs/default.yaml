@@ -1,5 +1,5 @@
 # The main job (`make train`): PPO configurator over a shared SAC inner learner on
-# configurable Reacher. About 10 minutes on 2 CPU cores; shows the configurator
+# configurable Reacher. About 7.5 minutes on 2 CPU cores; shows the configurator
 # learning to move the target from an unreachable corner into the arm's reach.
 # Every field is documented where its dataclass defines it (docs/config.md).
 # Time units: inner frames (env steps of one sub-env), outer steps, outer iterations.
