@@ -127,12 +127,8 @@ class TorchRLBackend:
         return {k: out[k] for k in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha",
                                     "entropy")}
 
-    def update(self, batch: TensorDictBase) -> dict[str, Tensor]:
-        """One gradient step of critics, actor and temperature, then Polyak."""
-        out = self.losses(batch)
-        total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
-        if not _finite_or_skip(total, out, self.cfg.nonfinite):
-            return {"skipped_updates": torch.ones(())}
+    def step(self, total: Tensor) -> None:
+        """One gradient step of critics, actor and temperature on ``total``, then Polyak."""
         # Actor loss reads detached critic params, critic loss reads no actor
         # graph: one backward of the sum gives each its own gradient.
         total.backward()
@@ -140,7 +136,6 @@ class TorchRLBackend:
             opt.step()
             opt.zero_grad(set_to_none=True)
         self.target_updater.step()
-        return {k: v.detach() for k, v in out.items()}
 
     @property
     def log_alpha(self) -> Tensor:
@@ -242,17 +237,13 @@ class FusedBackend:
         return {"loss_qvalue": loss_q, "loss_actor": loss_actor, "loss_alpha": loss_alpha,
                 "alpha": alpha, "entropy": -logp.detach().mean()}
 
-    def update(self, batch: TensorDictBase) -> dict[str, Tensor]:
-        out = self.losses(batch)
-        total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
-        if not _finite_or_skip(total, out, self.cfg.nonfinite):
-            return {"skipped_updates": torch.ones(())}
+    def step(self, total: Tensor) -> None:
+        """One fused-Adam step on ``total``, then the foreach Polyak step."""
         total.backward()
         self.opt.step()
         self.opt.zero_grad(set_to_none=True)
         with torch.no_grad():
             torch._foreach_lerp_(self._target, self._online, self.cfg.tau)
-        return {k: v.detach() for k, v in out.items()}
 
     def critic_value(self, obs: Tensor, action: Tensor, target: bool = False) -> Tensor:
         net = self.critic_target if target else self.critic
@@ -462,10 +453,15 @@ class SACLearner:
         return self.sample_batches(1)[0]
 
     def update(self, batch: TensorDictBase | None = None) -> dict[str, Tensor]:
-        """One gradient step on ``batch`` (a fresh one when None)."""
-        out = self.backend.update(self.sample_batch() if batch is None else batch)
+        """One gradient step on ``batch`` (a fresh one when None). A NaN or inf loss raises
+        :class:`NonFiniteError`, or with ``nonfinite="skip"`` skips the step."""
+        out = self.backend.losses(self.sample_batch() if batch is None else batch)
+        total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
         self.updates += 1
-        return out
+        if not _finite_or_skip(total, out, self.cfg.nonfinite):
+            return {"skipped_updates": torch.ones(())}
+        self.backend.step(total)
+        return {k: v.detach() for k, v in out.items()}
 
     # -------------------------------------------------------------- public API
 
