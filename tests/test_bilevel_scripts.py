@@ -152,3 +152,10 @@ def test_per_lane_sharing_and_inner_init_warm_start(tmp_path):
     bad = script("train_bilevel.py", "--config-name", "smoke", f"run_dir={tmp_path / 'bad'}",
                  f"inner_init={sac_dir / 'ckpt.pt'}", "sac.actor_hidden=[16,16]", check=False)
     assert bad.returncode != 0 and "do not fit sac.actor_hidden=[16, 16]" in bad.stderr
+
+
+def test_config_reference_is_up_to_date():
+    from bilevel_torchrl._docs import config_reference
+
+    with open(os.path.join(ROOT, "docs", "config.md")) as f:
+        assert f.read() == config_reference(), "regenerate: python -m bilevel_torchrl._docs > docs/config.md"
