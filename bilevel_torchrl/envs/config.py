@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .. import _validate as v
+from ..objective import OBJECTIVES
 
 #: Range of Reacher's target slide joints in ``reacher.xml``: a target outside
 #: it would be pushed back by the joint limit, so no box may extend past it.
@@ -140,7 +141,7 @@ class ConfiguratorConfig:
         self.reset_mode = _choice(o, "reset_mode", self.reset_mode, ("fixed", "uniform"))
         self.bounds = _real(o, "bounds", self.bounds, low=0.0, low_open=True)
         self.start_target = _point(o, "start_target", self.start_target, self.bounds)
-        self.objective = _choice(o, "objective", self.objective, ("cooperative", "adversarial"))
+        self.objective = _choice(o, "objective", self.objective, OBJECTIVES)
         self.upper_discount = _real(o, "upper_discount", self.upper_discount, low=0.0, high=1.0,
                                     high_open=True)
         self.inner_frames = _int(o, "inner_frames", self.inner_frames, 0)
