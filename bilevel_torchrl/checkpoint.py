@@ -104,6 +104,15 @@ def load_any(path: str, map_location="cpu"):
     return record
 
 
+def file_sha256(path: str) -> str:
+    """SHA-256 of a whole file (the digest a run's checkpoint lists for each group file)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
 def checkpoint_path(run_dir: str, iteration: int, partial: bool = False) -> str:
     return os.path.join(run_dir, "checkpoints", (_PARTIAL if partial else _NAME).format(iteration))
 

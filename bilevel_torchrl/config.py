@@ -3,11 +3,13 @@
 ``BilevelConfig`` groups the typed config of every part (each documented field
 by field where it is defined):
 
+    inner     InnerConfig              the lower level's kind and its lane groups
     reacher   envs.ReacherConfig       the configurable Reacher (lower level)
     upper     envs.ConfiguratorConfig  the upper MDP: shifts, K, lambda_cost, N, reset
     ppo       outer.PPOConfig          the PPO configurator
     sac       inner.SACConfig          the SAC inner learner (with its HuRL options)
     trainer   trainer.TrainerConfig    the nested loop
+    ray       RayConfig                where the lane groups run under ``executor: ray``
 
 :func:`load_config` builds it from a plain mapping (a Hydra config) and reports
 *every* bad or unknown field in one ``ConfigError`` before any work starts.
@@ -25,7 +27,8 @@ from .outer.config import PPOConfig
 from .trainer import TrainerConfig
 
 INNER_KINDS = ("sac", "analytic", "tabular")
-SHARING = ("shared", "per_lane")
+SHARING = ("shared", "per_lane")  # the former ``inner_sharing`` key, mapped to lane groups
+EXECUTORS = ("serial", "ray")
 
 
 class ConfigError(ValueError):
@@ -34,6 +37,55 @@ class ConfigError(ValueError):
     def __init__(self, errors: list[str]):
         self.errors = errors
         super().__init__("invalid config:\n  - " + "\n  - ".join(errors))
+
+
+@dataclass
+class InnerConfig:
+    """The lower level: which kind, and how its lanes are grouped into learners."""
+
+    kind: str = "sac"
+    """"sac" (deep RL on Reacher), or an oracle with no learning: "analytic" (J = -distance
+    from the fingertip's start) or "tabular" (exact VI on a grid)."""
+
+    lane_groups: int = 1
+    """G: inner learners, each serving ``trainer.lanes / G`` lanes (goal-conditioned within its
+    group: Reacher's observation holds the target). 1: one learner shared by all lanes (the
+    former ``inner_sharing=shared``); ``trainer.lanes``: one per lane (``per_lane``). A group
+    is what an executor places: one Ray actor per group under ``executor: ray``."""
+
+    envs_per_lane: int = 1
+    """Reacher sub-envs per lane in its group's training env."""
+
+    def __post_init__(self):
+        self.kind = v.choice("inner.kind", self.kind, INNER_KINDS)
+        self.lane_groups = v.integer("inner.lane_groups", self.lane_groups, 1)
+        self.envs_per_lane = v.integer("inner.envs_per_lane", self.envs_per_lane, 1)
+
+
+@dataclass
+class RayConfig:
+    """Where the lane groups run under ``executor: ray`` (one actor per group)."""
+
+    address: str | None = None
+    """null: start a local Ray in this process; "auto": join the cluster that ``ray start``
+    runs on this machine; "HOST:PORT": join that cluster's head. Checked before any work."""
+
+    num_cpus: int = 0
+    """CPUs of a local Ray started by the run (0: all of this machine's); unused when joining."""
+
+    cpus_per_actor: float = 1.0
+    """CPUs Ray reserves for each group's actor (its scheduling unit)."""
+
+    threads_per_actor: int = 1
+    """torch threads inside each group's actor (overrides ``sac.num_threads`` there; 0 keeps
+    ``sac.num_threads``)."""
+
+    def __post_init__(self):
+        if self.address is not None and (not isinstance(self.address, str) or not self.address):
+            raise ValueError(f"ray.address: must be null, \"auto\" or HOST:PORT, got {self.address!r}")
+        self.num_cpus = v.integer("ray.num_cpus", self.num_cpus, 0)
+        self.cpus_per_actor = v.real("ray.cpus_per_actor", self.cpus_per_actor, low=0.0)
+        self.threads_per_actor = v.integer("ray.threads_per_actor", self.threads_per_actor, 0)
 
 
 @dataclass
@@ -49,31 +101,28 @@ class BilevelConfig:
     inner_init: str | None = None
     """A scripts/train_sac.py checkpoint whose weights warm-start the inner learner(s)."""
 
-    inner: str = "sac"
-    """The lower level: "sac" (deep RL on Reacher), or an oracle with no learning:
-    "analytic" (J = -distance from the fingertip's start) or "tabular" (exact VI on a grid)."""
-
-    inner_sharing: str = "shared"
-    """"shared": one goal-conditioned SAC for all lanes; "per_lane": one SAC per lane."""
-
-    envs_per_lane: int = 1
-    """Reacher sub-envs per lane in the inner learner's training env."""
+    executor: str = "serial"
+    """Where the lane groups run: "serial" (in this process, one after another) or "ray"
+    (one Ray actor per group, all groups of an outer step at once; see ``ray``)."""
 
     device: str = "auto"
     """Device of both learners: "auto" (CUDA when present), "cpu", "cuda", "cuda:N"."""
+
+    inner: InnerConfig = field(default_factory=InnerConfig)
 
     reacher: ReacherConfig = field(default_factory=ReacherConfig)
     upper: ConfiguratorConfig = field(default_factory=ConfiguratorConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    ray: RayConfig = field(default_factory=RayConfig)
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-SECTIONS = {"reacher": ReacherConfig, "upper": ConfiguratorConfig, "ppo": PPOConfig,
-            "sac": SACConfig, "trainer": TrainerConfig}
+SECTIONS = {"inner": InnerConfig, "reacher": ReacherConfig, "upper": ConfiguratorConfig, "ppo": PPOConfig,
+            "sac": SACConfig, "trainer": TrainerConfig, "ray": RayConfig}
 _TUPLE_FIELDS = {"hidden", "actor_hidden", "critic_hidden", "mc_hidden", "features",
                  "start_target"}
 
@@ -125,7 +174,7 @@ def _strip(msg: str) -> str:
 def load_config(d: Mapping | None = None) -> BilevelConfig:
     """A validated :class:`BilevelConfig` from a mapping; raises :class:`ConfigError`
     listing every bad or unknown field."""
-    d = dict(d or {})
+    d = _migrate(dict(d or {}))
     errors: list[str] = []
     known = {f.name for f in fields(BilevelConfig)}
     for k in sorted(set(d) - known):
@@ -133,9 +182,7 @@ def load_config(d: Mapping | None = None) -> BilevelConfig:
     parts = {name: _build(cls, name, d.get(name), errors) for name, cls in SECTIONS.items()}
     top = {}
     checks = {
-        "inner": lambda x: v.choice("inner", x, INNER_KINDS),
-        "inner_sharing": lambda x: v.choice("inner_sharing", x, SHARING),
-        "envs_per_lane": lambda x: v.integer("envs_per_lane", x, 1),
+        "executor": lambda x: v.choice("executor", x, EXECUTORS),
         "device": lambda x: (v.device("device", x), x)[1],  # kept as given; resolved when built
         "run_dir": lambda x: x if isinstance(x, str) and x else _bad("run_dir", x, "a folder path"),
         "resume": lambda x: x if x is None or isinstance(x, str) else _bad("resume", x, "a path"),
@@ -153,12 +200,43 @@ def load_config(d: Mapping | None = None) -> BilevelConfig:
             and tr.oracle_shifts % 2 == 0:
         errors.append(f"trainer.oracle_shifts: must be odd for the grid oracle (so that 0 is a "
                       f"shift), got {tr.oracle_shifts}")
+    inn = parts["inner"]
+    if inn is not None and tr is not None and tr.lanes % inn.lane_groups:
+        errors.append(f"inner.lane_groups: must divide trainer.lanes ({tr.lanes}), "
+                      f"got {inn.lane_groups}")
     rc = parts["reacher"]
     if up is not None and rc is not None and up.bounds != rc.bounds:
         errors.append(f"upper.bounds: must equal reacher.bounds ({rc.bounds}), got {up.bounds}")
     if errors:
         raise ConfigError(errors)
     return BilevelConfig(**top, **parts)
+
+
+def _migrate(d: dict) -> dict:
+    """Older keys in today's layout: ``inner: KIND`` is ``inner.kind``; the top-level
+    ``inner_sharing`` (shared | per_lane) is ``inner.lane_groups`` (1 | trainer.lanes) and
+    ``envs_per_lane`` is ``inner.envs_per_lane``. A bad old value is reported as itself."""
+    inner = d.get("inner")
+    if isinstance(inner, str):
+        inner = {"kind": inner}
+    elif inner is None:
+        inner = {}
+    elif not isinstance(inner, Mapping):
+        return d  # reported by _build
+    inner = dict(inner)
+    if "envs_per_lane" in d:
+        inner.setdefault("envs_per_lane", d.pop("envs_per_lane"))
+    if "inner_sharing" in d:
+        sharing = d.pop("inner_sharing")
+        lanes = (d.get("trainer") or {}).get("lanes", TrainerConfig.lanes) \
+            if isinstance(d.get("trainer") or {}, Mapping) else TrainerConfig.lanes
+        groups = {"shared": 1, "per_lane": lanes}.get(sharing)
+        if groups is None:
+            inner["lane_groups"] = f"inner_sharing={sharing!r} (must be one of {SHARING})"
+        else:
+            inner.setdefault("lane_groups", groups)
+    d["inner"] = inner
+    return d
 
 
 def _bad(name, value, what):

@@ -9,11 +9,13 @@ import torch
 
 from .config import BilevelConfig
 from .envs.oracles import AnalyticOracle, TabularOracle
+from .executors import make_executor
 from .lanes import PerLane, SACLanes
 from .outer import PPOConfigurator
 from .outer.baselines import FixedConfigurator, RandomConfigurator
 from .seeding import seed_everything
-from .trainer import NestedTrainer, observation_dim, oracle_grid_size
+from .trainer import NestedTrainer, oracle_grid_size
+from .upper import observation_dim
 
 
 def resolve_device(name: str) -> str:
@@ -67,25 +69,21 @@ def load_inner_weights(learner, path: str) -> None:
     learner.frames = max(learner.frames, learner.cfg.init_random_frames)
 
 
-def make_oracle(cfg: BilevelConfig):
-    """The lane oracle of ``cfg.inner`` with ``cfg.trainer.lanes`` lanes."""
-    L, up, seed = cfg.trainer.lanes, cfg.upper, cfg.trainer.seed
-    if cfg.inner == "analytic":
+def make_lanes(cfg: BilevelConfig, index: int = 0):
+    """The lower level of lane group ``index``: ``trainer.lanes / inner.lane_groups`` lanes,
+    one SAC learner on their sub-envs (seed ``trainer.seed + 1000 * index``), or oracles."""
+    G = cfg.inner.lane_groups
+    n, seed = cfg.trainer.lanes // G, cfg.trainer.seed + 1000 * index
+    up, first = cfg.upper, index * n  # global index of the group's first lane
+    if cfg.inner.kind == "analytic":
         return PerLane([AnalyticOracle(bounds=up.bounds, config_noise=cfg.reacher.config_noise,
-                                       seed=seed + i) for i in range(L)])
-    if cfg.inner == "tabular":
+                                       seed=cfg.trainer.seed + first + i) for i in range(n)])
+    if cfg.inner.kind == "tabular":
         base = TabularOracle.reacher_grid(n=oracle_grid_size(cfg.trainer, up), bounds=up.bounds)
         return PerLane([TabularOracle(base.points, base.returns, bounds=up.bounds)
-                        for _ in range(L)])
-    e, ep = cfg.envs_per_lane, cfg.trainer.eval_episodes
-    if cfg.inner_sharing == "shared":
-        learner, rc = make_sac_learner(cfg, L * e, seed)
-        return SACLanes(learner, rc, L, eval_episodes=ep, seed=seed)
-    lanes = []
-    for i in range(L):
-        learner, rc = make_sac_learner(cfg, e, seed + 1000 * i)
-        lanes.append(SACLanes(learner, rc, 1, eval_episodes=ep, seed=seed + 1000 * i))
-    return PerLane(lanes)
+                        for _ in range(n)])
+    learner, rc = make_sac_learner(cfg, n * cfg.inner.envs_per_lane, seed)
+    return SACLanes(learner, rc, n, eval_episodes=cfg.trainer.eval_episodes, seed=seed)
 
 
 def make_configurator(cfg: BilevelConfig, obs_dim: int):
@@ -104,10 +102,11 @@ def make_configurator(cfg: BilevelConfig, obs_dim: int):
 def make_trainer(cfg: BilevelConfig) -> NestedTrainer:
     """Everything of a run, wired: oracle (inner level), configurator (outer level), trainer.
 
-    Seeds Python, NumPy and torch from ``trainer.seed`` first: this is the one place.
+    Seeds Python, NumPy and torch from ``trainer.seed`` first: this is the one place for
+    the driver's streams; each lane group seeds and keeps its own (``executors``).
     """
     seed_everything(cfg.trainer.seed)
-    oracle = make_oracle(cfg)
+    executor = make_executor(cfg)
     configurator = make_configurator(cfg, observation_dim(cfg.upper))
-    return NestedTrainer(cfg.trainer, cfg.upper, oracle, configurator, run_dir=cfg.run_dir,
+    return NestedTrainer(cfg.trainer, cfg.upper, executor, configurator, run_dir=cfg.run_dir,
                          resolved_config=cfg.to_dict())

@@ -8,6 +8,7 @@ and tabular ones, or one inner learner per lane) to it.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Protocol, runtime_checkable
 
 import torch
@@ -108,9 +109,9 @@ class SACLanes:
     """One SAC learner serving ``num_lanes`` lanes: sub-envs ``i*e .. i*e+e-1`` of its
     training env belong to lane i (``e = learner.cfg.num_envs // num_lanes``).
 
-    With ``num_lanes`` lanes this is the ``shared`` mode (one goal-conditioned
-    SAC: Reacher's observation holds the target); ``per_lane`` puts one
-    ``SACLanes(num_lanes=1)`` per lane in a :class:`PerLane`.
+    Each lane group of a run is one ``SACLanes`` (``inner.lane_groups``: one group is one
+    goal-conditioned SAC for all lanes, Reacher's observation holding the target; as many
+    groups as lanes is one SAC per lane).
 
     Reproducibility: the training env is re-seeded at every ``configure`` and the
     evaluation env before every evaluation, from ``seed`` and a counter that the
@@ -169,23 +170,27 @@ class SACLanes:
         return out
 
     def evaluate(self) -> Tensor:
+        """J of each lane at its realized target (the one ``configure`` returned)."""
         return self.evaluate_at(self.targets)
 
     @torch.no_grad()
-    def evaluate_at(self, targets: Tensor) -> Tensor:
-        """Mean return of ``eval_episodes`` deterministic episodes at each target ``[n, 2]``."""
+    def evaluate_at(self, targets: Tensor, episodes: int | None = None) -> Tensor:
+        """Mean return of ``episodes`` (default ``eval_episodes``) deterministic episodes at
+        each target ``[n, 2]``, exactly there: the evaluation env has no realization noise
+        (a realized target is evaluated as realized, not perturbed a second time)."""
         from torchrl.envs.utils import ExplorationType, set_exploration_type
 
         from .envs import set_targets
 
+        episodes = self.eval_episodes if episodes is None else int(episodes)
         targets = torch.as_tensor(targets, dtype=torch.float32).reshape(-1, 2)
-        todo = targets.repeat_interleave(self.eval_episodes, 0)
+        todo = targets.repeat_interleave(episodes, 0)
         E = min(len(todo), self.max_eval_envs)
         if self._eval_env is None or self._eval_env.batch_size[0] != E:
             if self._eval_env is not None:
                 self._eval_env.close()
-            self._eval_env = self._make_env(self.reacher_cfg, num_envs=E,
-                                            device=self.learner.device)
+            self._eval_env = self._make_env(dataclasses.replace(self.reacher_cfg, config_noise=0.0),
+                                            num_envs=E, device=self.learner.device)
         env, T = self._eval_env, self.learner.max_episode_steps
         returns = []
         for i in range(0, len(todo), E):
@@ -200,7 +205,7 @@ class SACLanes:
                 td = env.rollout(T, self.learner.actor, break_when_any_done=False)
             ret = td.get(("next", "reward")).reshape(E, T).sum(-1).cpu()
             returns.append(ret[:E - pad] if pad else ret)
-        return torch.cat(returns).reshape(-1, self.eval_episodes).mean(-1)
+        return torch.cat(returns).reshape(-1, episodes).mean(-1)
 
     def state_dict(self) -> dict:
         return {"learner": self.learner.state_dict(include_buffer=self.include_buffer),
@@ -212,3 +217,9 @@ class SACLanes:
         self.configures = int(state["configures"])
         self.evaluations = int(state["evaluations"])
         self.targets = state["targets"].clone()
+
+    def close(self) -> None:
+        """Close the evaluation env and the learner's collector and envs."""
+        if self._eval_env is not None and not self._eval_env.is_closed:
+            self._eval_env.close()
+        self.learner.close()

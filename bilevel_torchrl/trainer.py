@@ -1,28 +1,22 @@
-"""NestedTrainer: the one module that knows both levels.
-
-Schedule (time units as in docs/bilevel.md):
+"""NestedTrainer: the one module that knows both levels. It holds the schedule only.
 
     for each outer iteration:
-        reset each lane's configuration (fixed start or uniform over the box)
-        for k in 0..K-1 (outer steps):
-            the configurator picks b_k for every lane         (upper level)
-            requested target = clip(target + clip(b_k))
-            the inner env(s) are configured                   (lower level)
-            an inner phase runs: N inner frames per lane      (lower level)
-            J is evaluated per lane                           (lower level)
-            R_k = +/-J - lambda_cost ||b_k||                  (cross-level reward)
+        (every oracle_every iterations) J on the grid and the grid oracle's W*
+        roll out the upper MDP (``upper.UpperMDP``) on every lane for K outer steps:
+            the configurator picks b_k for every lane                (upper level)
+            one executor call: configure, inner phase, J per lane    (lower level)
+            R_k = +/-J - lambda_cost ||b_k||                         (cross-level reward)
         one configurator (PPO) update over all lanes x K transitions
-        log both levels; write a checkpoint
+        callbacks: log both levels, draw figures, write a checkpoint
 
-The configurator never sees the inner learner and vice versa: the trainer
-hands shifts down and returns J up.
+The configurator never sees the inner learners and vice versa: the trainer hands
+shifts to the executor and returns J to the configurator. Dashboards, checkpoints,
+progress bars and stop signals hang on the loop as callbacks (``callbacks``).
 """
 
 from __future__ import annotations
 
-import inspect
-import os
-import signal
+import copy
 import time
 from dataclasses import dataclass
 
@@ -30,15 +24,14 @@ import torch
 from tensordict import TensorDict
 
 from . import _validate as v
-from .checkpoint import load_latest, save_run_checkpoint
-from .dashboard import Dashboard
+from .checkpoint import CheckpointError, load_latest
 from .envs.config import ConfiguratorConfig
 from .envs.oracles import grid_points
-from .guards import check_finite
-from .objective import change_cost, configurator_reward, next_target
+from .executors import GroupFailure, LaneGroup, SerialExecutor
 from .outer.baselines import GridOracleConfigurator, shift_grid
 from .plotting import pyplot
 from .seeding import rng_state, set_rng_state
+from .upper import UpperMDP, UpperState
 
 CONFIGURATORS = ("ppo", "fixed", "random", "grid_oracle")
 
@@ -88,6 +81,10 @@ class TrainerConfig:
     tensorboard: bool = True
     """Write TensorBoard events under <run_dir>/tb."""
 
+    max_group_restarts: int = 3
+    """Times a run replaces lane groups whose process died (executor: ray) and re-runs the
+    outer iteration from the last checkpoint, before it gives up."""
+
     def __post_init__(self):
         o = "TrainerConfig"
         self.outer_iterations = v.integer(f"{o}.outer_iterations", self.outer_iterations, 1)
@@ -105,11 +102,7 @@ class TrainerConfig:
         self.keep_checkpoints = v.integer(f"{o}.keep_checkpoints", self.keep_checkpoints, 1)
         self.progress = v.boolean(f"{o}.progress", self.progress)
         self.tensorboard = v.boolean(f"{o}.tensorboard", self.tensorboard)
-
-
-def observation_dim(upper: ConfiguratorConfig) -> int:
-    """Size of the configurator's observation: the target, then ``upper.features``."""
-    return 2 + len(upper.features)
+        self.max_group_restarts = v.integer(f"{o}.max_group_restarts", self.max_group_restarts, 0)
 
 
 def oracle_grid_size(cfg: TrainerConfig, upper: ConfiguratorConfig) -> int:
@@ -122,40 +115,49 @@ class Interrupted(Exception):
 
 
 class NestedTrainer:
-    """Coordinates a configurator and a lane oracle (the inner learner(s)).
+    """Coordinates a configurator and the lower level (an executor of lane groups).
 
     Args:
         cfg: the nested loop's config.
         upper: the upper MDP (max_shift, K = horizon, lambda_cost, reset, bounds,
             objective, inner_frames N, observation features).
-        oracle: a :class:`~bilevel_torchrl.lanes.LaneOracle` with ``cfg.lanes`` lanes.
+        lower: an executor (``executors.SerialExecutor`` / ``RayExecutor``) with ``cfg.lanes``
+            lanes, or one :class:`~bilevel_torchrl.lanes.LaneOracle` (run as one group here).
         configurator: a PPO configurator or a baseline (``act``/``update``/``state_dict``);
             None with ``cfg.configurator == "grid_oracle"`` uses the trainer's grid oracle.
         run_dir: where TensorBoard events and checkpoints go (None: nothing is written).
         resolved_config: the whole run's config, stored in every checkpoint.
+        callbacks: extra :class:`~bilevel_torchrl.callbacks.Callback` objects, fired after the
+            default ones (progress bars, stop signals, dashboard, checkpoints).
     """
 
-    def __init__(self, cfg: TrainerConfig, upper: ConfiguratorConfig, oracle, configurator,
-                 run_dir: str | None = None, resolved_config: dict | None = None):
-        if oracle.num_lanes != cfg.lanes:
-            raise ValueError(f"oracle: has {oracle.num_lanes} lanes, TrainerConfig.lanes is "
+    def __init__(self, cfg: TrainerConfig, upper: ConfiguratorConfig, lower, configurator,
+                 run_dir: str | None = None, resolved_config: dict | None = None,
+                 callbacks: list | None = None):
+        from .callbacks import default_callbacks
+
+        if not hasattr(lower, "step"):  # a lane oracle: one group in this process
+            lower = SerialExecutor([LaneGroup(lower)])
+        if lower.num_lanes != cfg.lanes:
+            raise ValueError(f"lower level: has {lower.num_lanes} lanes, TrainerConfig.lanes is "
                              f"{cfg.lanes}")
         self.cfg, self.upper = cfg, upper
-        self.oracle, self.configurator = oracle, configurator
+        self.executor, self.configurator = lower, configurator
         self.run_dir = run_dir
         self.resolved_config = resolved_config or {}
         # Global RNGs are seeded once, before any part is built (factory.make_trainer);
         # the trainer's own draws (reset configurations) use this generator.
         self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.mdp = UpperMDP(upper, lower, generator=self.gen, return_scale=cfg.reward_scale)
         self.iteration = 0
         self.outer_steps = 0  # per lane: iteration * K + k
         self.inner_frames = 0  # summed over lanes
         self.history: list[dict] = []
-        self.dashboard: Dashboard | None = None
         self._stop = False
         self.partial: dict | None = None
-        # Oracles that accept should_stop can end an inner phase early on SIGINT/SIGTERM.
-        self._stoppable = "should_stop" in inspect.signature(oracle.train).parameters
+        self.group_files: list[dict] | None = None  # the last checkpoint's lane-group files
+        self.group_restarts = 0
+        self.last_checkpoint: str | None = None
         self.grid_n = oracle_grid_size(cfg, upper)
         self.grid = GridOracleConfigurator(
             grid_points(self.grid_n, upper.bounds), shift_grid(upper.max_shift, cfg.oracle_shifts),
@@ -166,26 +168,24 @@ class NestedTrainer:
                 raise ValueError(f"configurator: None needs TrainerConfig.configurator='grid_oracle', "
                                  f"got {cfg.configurator!r}")
             self.configurator = self.grid
-        self.timings = {"inner": 0.0, "evaluate": 0.0, "update": 0.0, "reference": 0.0}
+        self.timings = {"inner": 0.0, "update": 0.0, "reference": 0.0}
+        self.callbacks = default_callbacks(self) + list(callbacks or [])
+
+    @property
+    def oracle(self):
+        """The lower level (the executor); the name older code used."""
+        return self.executor
+
+    def _fire(self, event: str, *args) -> None:
+        for cb in self.callbacks:
+            getattr(cb, event)(self, *args)
 
     # ------------------------------------------------------------------ pieces
     def observation(self, targets: torch.Tensor, k: int, J: torch.Tensor) -> torch.Tensor:
-        """The configurator's view: target / bounds, then the optional features."""
-        feats = [targets / self.upper.bounds]
-        for f in self.upper.features:
-            if f == "time":
-                feats.append(torch.full((targets.shape[0], 1), k / self.upper.horizon))
-            else:
-                feats.append(J.reshape(-1, 1) * self.cfg.reward_scale)
-        return torch.cat(feats, -1).float()
+        """The configurator's view (the upper MDP's observation)."""
+        return self.mdp.observation(UpperState(targets, J, k))
 
-    def reset_targets(self) -> torch.Tensor:
-        L, b = self.cfg.lanes, self.upper.bounds
-        if self.upper.reset_mode == "fixed":
-            return torch.tensor(self.upper.start_target, dtype=torch.float32).expand(L, 2).clone()
-        return ((torch.rand(L, 2, generator=self.gen) * 2 - 1) * b).float()
-
-    def collect(self, pbar=None, deterministic: bool = False) -> TensorDict:
+    def collect(self, deterministic: bool = False) -> TensorDict:
         """One outer episode per lane: a TensorDict ``[lanes, K]`` of outer transitions.
 
         ``deterministic`` asks the configurator for its mean shift (evaluation). A stop
@@ -193,82 +193,58 @@ class NestedTrainer:
         update; the episode so far is kept in ``self.partial`` and :class:`Interrupted` is
         raised, so that :meth:`run` can checkpoint it and a resume can finish it.
         """
-        up, L, K = self.upper, self.cfg.lanes, self.upper.horizon
+        mdp, L, K = self.mdp, self.cfg.lanes, self.upper.horizon
         p, self.partial = self.partial, None
         if p is None:
-            targets = self.oracle.configure(self.reset_targets())
-            J = self.oracle.evaluate() if "return" in up.features else torch.zeros(L)
-            p = {"k": 0, "steps": [], "targets": targets, "J": J, "pending": None,
+            p = {"k": 0, "steps": [], "state": mdp.reset().to_dict(), "pending": None,
                  "frames_done": 0}
-        steps, targets, J = list(p["steps"]), p["targets"], p["J"]
+        steps, s = list(p["steps"]), UpperState.from_dict(p["state"])
         for k in range(p["k"], K):
+            where = f"outer iteration {self.iteration + 1}, outer step {k}"
+            t0 = time.perf_counter()
             if p["pending"] is None or k > p["k"]:
-                td = TensorDict({"observation": self.observation(targets, k, J),
-                                 "target": targets.clone(),
+                td = TensorDict({"observation": mdp.observation(s), "target": s.targets.clone(),
                                  "step": torch.full((L,), k, dtype=torch.long)}, batch_size=[L])
                 td = self.configurator.act(td, deterministic)                # propose shifts
-                requested, shift = next_target(targets, td["action"].cpu().float(),
-                                               up.max_shift, up.bounds)
+                out, res, shift = mdp.step(s, td["action"], where)          # lower level
                 td["shift"] = shift
-                targets = self.oracle.configure(requested)                   # configure
                 done_before = 0
             else:  # resuming an inner phase that a stop request cut short
                 td, done_before = p["pending"], p["frames_done"]
-                shift = td["shift"]
-            t0 = time.perf_counter()
-            inner = self.inner_phase(up.inner_frames - done_before)          # inner phase
+                out, res = mdp.finish(s, td["shift"], self.upper.inner_frames - done_before, where)
             self.timings["inner"] += time.perf_counter() - t0
-            ran = int((inner or {}).pop("lane_frames", up.inner_frames - done_before))
-            self.inner_frames += ran * L
-            if done_before + ran < up.inner_frames:  # stopped inside the phase
-                self.partial = {"k": k, "steps": steps, "targets": targets, "J": J,
-                                "pending": td, "frames_done": done_before + ran}
+            self.inner_frames += res.frames * L
+            if out is None:  # stopped inside the phase
+                self.partial = {"k": k, "steps": steps, "state": s.to_dict(), "pending": td,
+                                "frames_done": done_before + res.frames}
                 raise Interrupted
-            t1 = time.perf_counter()
-            J = self.oracle.evaluate().float()                               # evaluate J
-            self.timings["evaluate"] += time.perf_counter() - t1
-            check_finite(f"outer iteration {self.iteration + 1}, outer step {k}", J=J,
-                         **{f"inner/{n}": val for n, val in (inner or {}).items()})
-            if (inner or {}).get("mujoco_warnings"):
-                _warn(f"MuJoCo reported {inner['mujoco_warnings']} instability warning(s) in the "
-                      f"inner phase of outer step {k} (iteration {self.iteration + 1})")
-            R = configurator_reward(J, shift, up.lambda_cost, up.objective)   # upper reward
-            done = torch.full((L, 1), k == K - 1)
+            R = out.reward
             td["next"] = TensorDict({
-                "observation": self.observation(targets, k + 1, J),
+                "observation": mdp.observation(out.state),
                 "reward": (R * self.cfg.reward_scale).reshape(L, 1),
                 "raw_reward": R.reshape(L, 1),
-                "J": J.reshape(L, 1),
-                "cost": change_cost(shift, up.lambda_cost).reshape(L, 1),
-                "shift": shift,
-                "target": targets.clone(),
-                "done": done, "terminated": done.clone(),  # K steps is the whole upper MDP
-                "truncated": torch.zeros_like(done),
+                "J": out.state.J.reshape(L, 1),
+                "cost": out.cost.reshape(L, 1),
+                "shift": out.shift,
+                "target": out.state.targets.clone(),
+                "done": torch.full((L, 1), out.done),
+                "terminated": torch.full((L, 1), out.done),  # K steps is the whole upper MDP
+                "truncated": torch.zeros(L, 1, dtype=torch.bool),
             }, batch_size=[L])
             steps.append(td)
+            s = out.state
             self.outer_steps += 1
-            if self.dashboard:
-                self.dashboard.log_inner({**(inner or {}), "eval_return": float(J.mean())},
-                                         self.inner_frames)
-            if pbar is not None:
-                pbar.update(1)
-                pbar.set_postfix(J=f"{float(J.mean()):.3f}")
+            self._fire("on_outer_step", k, res, out)
             if self._stop and k < K - 1:  # stop between two outer steps
-                self.partial = {"k": k + 1, "steps": steps, "targets": targets, "J": J,
+                self.partial = {"k": k + 1, "steps": steps, "state": s.to_dict(),
                                 "pending": None, "frames_done": 0}
                 raise Interrupted
         return torch.stack(steps, dim=1)
 
-    def inner_phase(self, frames: int) -> dict:
-        """``oracle.train(frames)``, told to stop early on a stop request when it can."""
-        if self._stoppable:
-            return self.oracle.train(frames, should_stop=lambda: self._stop)
-        return self.oracle.train(frames)
-
     def reference(self) -> dict:
         """J on the grid from the current inner learner(s), and the grid oracle's W*."""
         t0 = time.perf_counter()
-        J_grid = self.oracle.evaluate_at(self.grid.points.float())
+        J_grid = self.executor.evaluate_at(self.grid.points.float(), self.cfg.eval_episodes)
         W = self.grid.refresh(J_grid)
         if self.upper.reset_mode == "fixed":
             w_star = float(W[self.grid.snap(torch.tensor([self.upper.start_target]))].mean())
@@ -288,35 +264,39 @@ class NestedTrainer:
     # ------------------------------------------------------------------ the loop
     def run(self) -> list[dict]:
         """Run outer iterations until ``cfg.outer_iterations`` (or a stop signal)."""
-        cfg = self.cfg
-        if self.run_dir and cfg.tensorboard and self.dashboard is None:
-            resumed = self.iteration > 0
-            # Steps up to the checkpoint's counters are kept; later ones (written after
-            # the checkpoint by a run that then died) are purged and written again.
-            self.dashboard = Dashboard(self.run_dir,
-                                       purge_outer=self.outer_steps + 1 if resumed else None,
-                                       purge_inner=self.inner_frames + 1 if resumed else None)
-        bars = _bars(cfg.progress, cfg.outer_iterations, self.iteration, self.upper.horizon)
-        old = _install_stop_handlers(self)
+        self._fire("on_run_start")
         try:
-            while self.iteration < cfg.outer_iterations and not self._stop:
+            while self.iteration < self.cfg.outer_iterations and not self._stop:
+                restore = self._driver_state()
                 try:
-                    self.history.append(self.run_iteration(bars))
+                    stats = self.run_iteration()
                 except Interrupted:  # mid-iteration: checkpoint the episode so far
-                    self.save(partial=True)
+                    self._fire("on_interrupt")
                     break
-                self.save()
-                if bars:
-                    bars[0].update(1)
+                except GroupFailure as err:
+                    self._recover(err, restore)
+                    continue
+                self.history.append(stats)
+                self._fire("on_iteration_end", stats)
         finally:
-            _restore_handlers(old)
-            for b in bars or []:
-                b.close()
-            if self.dashboard:
-                self.dashboard.flush()
+            self._fire("on_run_end")
         return self.history
 
-    def run_iteration(self, bars=None) -> dict:
+    def _recover(self, err: GroupFailure, restore: dict) -> None:
+        """A lane group's process died: replace the groups from the last checkpoint's files
+        (or rebuild them, before the first one) and re-run the outer iteration."""
+        if not hasattr(self.executor, "restore") or self.group_restarts >= self.cfg.max_group_restarts:
+            raise err
+        self.group_restarts += 1
+        from .callbacks import warn
+
+        warn(f"{err}; restarting the lane groups from "
+             f"{self.last_checkpoint or 'the run start'} and re-running outer iteration "
+             f"{self.iteration + 1} ({self.group_restarts} of {self.cfg.max_group_restarts})")
+        self.executor.restore(self.run_dir, self.group_files)
+        self._load_driver_state(restore)
+
+    def run_iteration(self) -> dict:
         cfg, up = self.cfg, self.upper
         t_start = time.perf_counter()
         refresh = cfg.oracle_every > 0 and self.iteration % cfg.oracle_every == 0
@@ -327,10 +307,9 @@ class NestedTrainer:
             ref = self.reference()
         else:
             ref = {}
-        if bars:
-            bars[1].reset()
+        self._fire("on_iteration_start")
         try:
-            batch = self.collect(bars[1] if bars else None)
+            batch = self.collect()
         except Interrupted:
             self.partial["ref"] = ref
             raise
@@ -353,17 +332,11 @@ class NestedTrainer:
         }
         if "oracle_W_star" in ref:
             stats["oracle_gap"] = ref["oracle_W_star"] - stats["episode_return"]
-        if self.dashboard:
-            self.dashboard.log_outer(stats, self.outer_steps)
-            self.dashboard.log_outer(ppo, self.outer_steps, prefix="outer/ppo/")
-            if cfg.figure_every and self.iteration % cfg.figure_every == 0 and self.grid.J is not None:
-                self.dashboard.figure("outer/targets_over_J", self.trajectory_figure(batch),
-                                      self.outer_steps)
         self.iteration += 1
+        self.last_batch, self.last_update = batch, ppo
         stats.update({f"ppo/{k}": val for k, val in ppo.items()})
         stats.update(iteration=self.iteration, outer_steps=self.outer_steps,
                      inner_frames=self.inner_frames)
-        self.last_batch = batch
         return stats
 
     def trajectory_figure(self, batch: TensorDict):
@@ -387,32 +360,26 @@ class NestedTrainer:
         return fig
 
     # --------------------------------------------------------------- checkpoints
-    def state_dict(self) -> dict:
-        """Everything a resume needs: both levels, counters, RNG states and the config."""
-        inner = self.oracle.state_dict() if hasattr(self.oracle, "state_dict") else {}
-        return {
-            "kind": "bilevel_torchrl.NestedTrainer",
-            "config": self.resolved_config,
+    def _driver_state(self) -> dict:
+        """The driver's side of the run (everything but the lane groups), copied."""
+        return copy.deepcopy({
             "iteration": self.iteration,
             "outer_steps": self.outer_steps,
             "inner_frames": self.inner_frames,
             "configurator": self.configurator.state_dict(),
-            "inner": inner,
             "grid_J": self.grid.J,
             "rng": rng_state(),
             "trainer_gen": self.gen.get_state(),
             "history": self.history,
             "timings": dict(self.timings),
             "partial": self.partial,  # an outer iteration cut short by a stop request
-        }
+        })
 
-    def load_state_dict(self, state: dict) -> None:
+    def _load_driver_state(self, state: dict) -> None:
         self.iteration = int(state["iteration"])
         self.outer_steps = int(state["outer_steps"])
         self.inner_frames = int(state["inner_frames"])
         self.configurator.load_state_dict(state["configurator"])
-        if state.get("inner") and hasattr(self.oracle, "load_state_dict"):
-            self.oracle.load_state_dict(state["inner"])
         if state.get("grid_J") is not None:
             self.grid.refresh(state["grid_J"])
         set_rng_state(state["rng"])
@@ -421,61 +388,58 @@ class NestedTrainer:
         self.partial = state.get("partial")
         self.timings.update(state.get("timings", {}))
 
+    def state_dict(self, groups: list[dict] | None = None) -> dict:
+        """Everything a resume needs: the driver's state, the config and the list of lane-group
+        files (``groups``: ``{"file", "sha256"}`` each, relative to the run folder)."""
+        state = self._driver_state()
+        state.update(kind="bilevel_torchrl.NestedTrainer", config=self.resolved_config,
+                     groups=groups if groups is not None else self.group_files)
+        return state
+
+    def load_state_dict(self, state: dict, run_dir: str | None = None) -> None:
+        """Restore a :meth:`state_dict`; the lane groups from their files under ``run_dir``
+        (older checkpoints held the lower level inline, under ``inner``)."""
+        if state.get("groups"):
+            self.executor.load(run_dir or self.run_dir, state["groups"])
+            self.group_files = state["groups"]
+        elif state.get("inner"):
+            inner = state["inner"]
+            G = len(getattr(self.executor, "sizes", [1]))
+            subs = inner["lanes"] if G > 1 and "lanes" in inner else [inner]
+            if len(subs) != G:
+                raise CheckpointError(f"the checkpoint's lower level has {len(subs)} learner(s), "
+                                      f"this run has inner.lane_groups={G}")
+            self.executor.load_states([{"lanes": s, "rng": state["rng"]} for s in subs])
+        self._load_driver_state(state)
+
     def save(self, partial: bool = False) -> str | None:
         """Checkpoint ``ckpt_<iteration>.pt``, or ``ckpt_<iteration>p.pt`` for an outer
-        iteration in progress (``iteration`` counts the finished ones)."""
-        if not self.run_dir:
-            return None
-        self.last_checkpoint = save_run_checkpoint(self.state_dict(), self.run_dir,
-                                                   self.iteration, self.cfg.keep_checkpoints,
-                                                   partial=partial)
-        return self.last_checkpoint
+        iteration in progress (``iteration`` counts the finished ones), after each lane group
+        has written its own file."""
+        from .callbacks import save_checkpoint
+
+        return save_checkpoint(self, partial)
 
     def resume(self, path: str) -> str:
         """Load the newest good checkpoint of a run folder (or a file); returns its path."""
+        import os
+
         state, used, skipped = load_latest(path)
         for s in skipped:
             print(f"warning: skipped checkpoint: {s}")
-        self.load_state_dict(state)
+        self.load_state_dict(state, os.path.dirname(os.path.dirname(os.path.abspath(used))))
         return used
 
     def request_stop(self) -> None:
-        """Finish the current outer iteration, checkpoint, and return from ``run``."""
+        """End the current inner phase after its current update, checkpoint the outer
+        iteration in progress, and return from ``run`` (the SIGINT/SIGTERM handler)."""
         self._stop = True
+        self.executor.request_stop()
 
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop
 
-def _warn(msg: str) -> None:
-    from tqdm.auto import tqdm
-
-    tqdm.write(f"warning: {msg}")
-
-
-def _bars(enabled: bool, total: int, done: int, K: int):
-    if not enabled:
-        return None
-    from tqdm.auto import tqdm
-
-    outer = tqdm(total=total, initial=done, desc="outer iterations", position=0)
-    inner = tqdm(total=K, desc="  outer steps (inner phases)", position=1, leave=False)
-    return [outer, inner]
-
-
-def _install_stop_handlers(trainer: NestedTrainer):
-    if os.name != "posix":
-        return None
-    try:
-        old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-
-        def handler(signum, frame):
-            trainer.request_stop()
-
-        for s in old:
-            signal.signal(s, handler)
-        return old
-    except ValueError:  # not the main thread
-        return None
-
-
-def _restore_handlers(old) -> None:
-    for s, h in (old or {}).items():
-        signal.signal(s, h)
+    def close(self) -> None:
+        """Release the lower level (the executor's groups: envs, actors)."""
+        self.executor.close()

@@ -12,10 +12,19 @@ defaults:
 run_dir: runs/bilevel       # tb/ (TensorBoard) and checkpoints/ go here
 resume: null                # a run folder or checkpoint file to continue from
 inner_init: null            # a scripts/train_sac.py checkpoint to warm-start the inner SAC
-inner: sac                  # sac | analytic | tabular
-inner_sharing: shared       # shared (one goal-conditioned SAC) | per_lane
-envs_per_lane: 1
+executor: serial            # serial (this process) | ray (one Ray actor per lane group)
 device: auto                # CUDA when present
+
+inner:
+  kind: sac                 # sac | analytic | tabular (`inner=analytic` works too)
+  lane_groups: 1            # G inner learners, each serving trainer.lanes / G lanes
+  envs_per_lane: 1
+
+ray:                        # used by executor=ray
+  address: null             # null: a local Ray; auto or HOST:PORT: join a cluster
+  num_cpus: 0               # CPUs of a local Ray (0: all)
+  cpus_per_actor: 1
+  threads_per_actor: 1      # torch threads inside each group's actor
 
 reacher:
   sparse: false
@@ -77,6 +86,7 @@ trainer:
   keep_checkpoints: 3
   progress: true
   tensorboard: true
+  max_group_restarts: 3
 
 hydra:
   run:

@@ -37,11 +37,12 @@ def evaluate(path: str, grid: int = 5, inner_frames: int = 0, plot: bool = True)
     raw["trainer"] = dict(raw["trainer"], progress=False, tensorboard=False, oracle_grid=grid)
     raw["upper"] = dict(raw["upper"], inner_frames=inner_frames)
     cfg = load_config(raw)
-    trainer = make_trainer(dataclasses.replace(cfg, run_dir=os.path.dirname(os.path.abspath(used))))
+    run_dir = os.path.dirname(os.path.dirname(os.path.abspath(used)))
+    trainer = make_trainer(dataclasses.replace(cfg, run_dir=run_dir))
     trainer.run_dir = None  # evaluation writes no checkpoints
-    trainer.load_state_dict(dict(state, grid_J=None))  # the grid is re-evaluated below
+    trainer.load_state_dict(dict(state, grid_J=None), run_dir)  # the grid is re-evaluated below
     points = grid_points(grid, cfg.upper.bounds).float()
-    J = trainer.oracle.evaluate_at(points)
+    J = trainer.executor.evaluate_at(points, cfg.trainer.eval_episodes)
     trainer.grid.refresh(J)
     batch = trainer.collect(deterministic=True)
     lam = cfg.upper.upper_discount

@@ -30,10 +30,13 @@ def run(raw: dict) -> dict:
     if cfg.resume and os.path.isdir(cfg.resume) and raw.get("run_dir") in (None, "runs/bilevel"):
         cfg.run_dir = cfg.resume  # resume=DIR continues the run in DIR
     trainer = make_trainer(cfg)
-    if cfg.resume:
-        used = trainer.resume(cfg.resume)
-        print(f"resumed from {used} at outer iteration {trainer.iteration}")
-    history = trainer.run()
+    try:
+        if cfg.resume:
+            used = trainer.resume(cfg.resume)
+            print(f"resumed from {used} at outer iteration {trainer.iteration}")
+        history = trainer.run()
+    finally:
+        trainer.close()
     last = history[-1] if history else {}
     summary = {
         "run_dir": cfg.run_dir,
@@ -68,7 +71,7 @@ def main(cfg: DictConfig) -> None:
     except ConfigError as err:
         print(f"train_bilevel.py: {err}", file=sys.stderr)
         sys.exit(2)
-    except (CheckpointError, FileNotFoundError) as err:  # resume / inner_init
+    except (CheckpointError, FileNotFoundError, ConnectionError) as err:  # resume / inner_init / ray
         print(f"train_bilevel.py: error: {err}", file=sys.stderr)
         sys.exit(2)
     except NonFiniteError as err:  # the last checkpoint on disk is the last good state

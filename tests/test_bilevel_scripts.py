@@ -10,6 +10,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from bilevel_torchrl.checkpoint import load_latest
 from bilevel_torchrl.config import ConfigError, load_config
+from bilevel_torchrl.executors import read_group_states
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -47,10 +48,13 @@ def test_smoke_run_writes_both_levels_events_and_checkpoints(smoke_run):
     assert "outer/targets_over_J" in outer.Tags()["images"]
     state, path, _ = load_latest(str(smoke_run))
     assert path.endswith("ckpt_00000002.pt")
-    for key in ("configurator", "inner", "rng", "config", "iteration", "outer_steps"):
+    for key in ("configurator", "groups", "rng", "config", "iteration", "outer_steps"):
         assert key in state
     assert state["iteration"] == 2 and state["config"]["trainer"]["lanes"] == 2
-    assert "buffer" in state["inner"]["learner"]
+    # one lane group (one shared SAC): its own file, listed with its SHA-256
+    assert [e["file"] for e in state["groups"]] == ["groups/group000_00000002.pt"]
+    (group,) = read_group_states(str(smoke_run), state)
+    assert "buffer" in group["lanes"]["learner"] and group["num_lanes"] == 2
     summary = json.loads((smoke_run / "summary.json").read_text())
     assert summary["iterations"] == 2 and summary["inner_frames"] == 400
 
@@ -103,7 +107,7 @@ def test_load_config_round_trips_and_rejects():
     with pytest.raises(ConfigError) as e:
         load_config({"inner": "qlearning", "sac": {"hurl": {"lam0": 2.0}}, "nope": 1})
     text = str(e.value)
-    assert "inner: must be one of" in text and "sac.hurl.lam0" in text and "nope: unknown" in text
+    assert "inner.kind: must be one of" in text and "sac.hurl.lam0" in text and "nope: unknown" in text
     assert len(e.value.errors) == 3
 
 
@@ -132,8 +136,11 @@ def test_per_lane_sharing_and_inner_init_warm_start(tmp_path):
     script("train_bilevel.py", "--config-name", "smoke", f"run_dir={tmp_path / 'pl'}",
            "inner_sharing=per_lane", "trainer.outer_iterations=1")
     state = load_latest(str(tmp_path / "pl"))[0]
-    lanes = state["inner"]["lanes"]
-    assert len(lanes) == 2 and all(lane["learner"]["counters"]["frames"] == 100 for lane in lanes)
+    groups = read_group_states(str(tmp_path / "pl"), state)  # inner_sharing=per_lane: G = lanes
+    assert len(groups) == 2 and all(g["num_lanes"] == 1 for g in groups)
+    assert all(g["lanes"]["learner"]["counters"]["frames"] == 100 for g in groups)
+    assert groups[0]["lanes"]["learner"]["config"]["seed"] == 0
+    assert groups[1]["lanes"]["learner"]["config"]["seed"] == 1000
     # a train_sac.py checkpoint warm-starts the inner learner (same network sizes)
     sac_dir = tmp_path / "sac"
     script("train_sac.py", "--config-name", "sac_smoke", f"run_dir={sac_dir}")
@@ -143,7 +150,7 @@ def test_per_lane_sharing_and_inner_init_warm_start(tmp_path):
     out = tmp_path / "warm"
     script("train_bilevel.py", "--config-name", "smoke", f"run_dir={out}",
            f"inner_init={sac_dir / 'ckpt.pt'}", "trainer.outer_iterations=1", "upper.inner_frames=0")
-    warm = load_latest(str(out))[0]["inner"]["learner"]
+    warm = read_group_states(str(out), load_latest(str(out))[0])[0]["lanes"]["learner"]
     import torch
 
     for k, w in sac_state["actor"].items():

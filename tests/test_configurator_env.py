@@ -74,8 +74,9 @@ def test_reward_equals_formula_under_analytic_oracle(objective, sign):
         assert nxt["reward"].item() == pytest.approx(R, abs=1e-6)
         assert nxt["inner_return"].item() == pytest.approx(J, abs=1e-6)
         assert nxt["cost"].item() == pytest.approx(lam * np.linalg.norm(applied), abs=1e-6)
+        # upper.UpperMDP's observation, the trainer's too: target / bounds, k / K, J
         np.testing.assert_allclose(nxt["observation"].numpy(),
-                                   [*target, (k + 1) / 6, J], atol=1e-6)
+                                   [*(target / b), (k + 1) / 6, J], atol=1e-6)
         assert nxt["done"].item() == (k == 5) and nxt["terminated"].item() == (k == 5)
         assert not nxt["truncated"].item()
         td = nxt
@@ -236,8 +237,10 @@ def test_bad_oracle_and_config_objects():
         def evaluate(self):
             return float("nan")
 
+    from bilevel_torchrl.guards import NonFiniteError
+
     env = ConfiguratorEnv(ConfiguratorConfig(), BadJ())
-    with pytest.raises(ValueError, match="oracle.evaluate"):
+    with pytest.raises(NonFiniteError, match=r"oracle.evaluate\): non-finite J=\[nan\]"):
         step(env, env.reset(), (0.0, 0.0))
 
 

@@ -1,31 +1,29 @@
 """ConfiguratorEnv: seed 000's upper-level MDP M_U over Reacher targets, as a TorchRL env.
 
-State: the realized target (x, y) in [-bounds, bounds]^2 (plus optional
-features). Action b = (dx, dy), each component in [-max_shift, max_shift].
-One outer step: requested target = clip(realized + b), the oracle configures
-it (returning the realized target), trains for ``inner_frames`` inner frames
-and evaluates J; the reward is
+A TorchRL face of ``bilevel_torchrl.upper.UpperMDP``, the one definition of M_U that
+the nested trainer rolls out too: one lane (batch size ``[]``) over one inner oracle.
+State: the realized target (x, y) in [-bounds, bounds]^2 (plus optional features).
+Action b = (dx, dy), each component in [-max_shift, max_shift]. One outer step:
+requested target = clip(realized + b), the oracle configures it (returning the
+realized target), trains for ``inner_frames`` inner frames and evaluates J; the
+reward is
 
     R = J(new target) - lambda_cost * ||b||_2      ("cooperative")
     R = -J(new target) - lambda_cost * ||b||_2     ("adversarial")
 
 An outer episode has K = ``horizon`` outer steps (``terminated`` at the end: the
 K steps are the whole upper MDP M_U, whose optimum is K sweeps of upper VI),
-from a fixed start or a uniform draw over the box. The reward and the
-configuration step are ``bilevel_torchrl.objective``'s, shared with the
-nested trainer.
+from a fixed start or a uniform draw over the box.
 """
 
 from __future__ import annotations
-
-import math
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from ..objective import change_cost, configurator_reward, next_target
+from ..objective import configurator_reward
 from .config import ConfiguratorConfig
 from .oracles import AnalyticOracle, InnerOracle, TabularOracle
 
@@ -40,20 +38,23 @@ class ConfiguratorEnv(EnvBase):
         oracle: an :class:`InnerOracle` (configure / train / evaluate).
         seed: seeds the uniform reset draws; ``set_seed`` re-seeds them.
 
-    Keys: ``observation`` ``[2 + len(cfg.features)]`` (the realized target,
-    then "time" = k / K and/or "return" = J of the current target), ``target``
-    ``[2]`` (realized), ``inner_return`` ``[1]`` (J after the step; J of the
-    start at a reset when the "return" feature is on, else 0), ``cost``
-    ``[1]``, ``action`` ``[2]``, ``reward`` ``[1]``, ``done`` / ``terminated`` /
-    ``truncated``. All float32. The last ``oracle.train`` output is in
-    ``last_train_info``. Run several lanes with ``SerialEnv``/``ParallelEnv``,
-    one oracle per lane.
+    Keys: ``observation`` ``[2 + len(cfg.features)]`` (``upper.UpperMDP``'s: the realized
+    target / bounds, then "time" = k / K and/or "return" = J of the current target),
+    ``target`` ``[2]`` (realized), ``inner_return`` ``[1]`` (J after the step; J of the
+    start at a reset when the "return" feature is on, else 0), ``cost`` ``[1]``,
+    ``action`` ``[2]``, ``reward`` ``[1]``, ``done`` / ``terminated`` / ``truncated``. All
+    float32. The last ``oracle.train`` output is in ``last_train_info``. Run several lanes
+    with ``SerialEnv``/``ParallelEnv``, one oracle per lane.
 
     Actions outside the bounds are clipped to them, and the cost is that of
     the clipped (applied) shift; a NaN or inf action raises ValueError.
     """
 
     def __init__(self, cfg: ConfiguratorConfig, oracle: InnerOracle, seed: int | None = None):
+        from ..executors import LaneGroup, SerialExecutor
+        from ..lanes import PerLane
+        from ..upper import UpperMDP
+
         if not isinstance(cfg, ConfiguratorConfig):
             raise ValueError(f"cfg: must be a ConfiguratorConfig, got {type(cfg).__name__}")
         missing = [m for m in ("configure", "train", "evaluate")
@@ -70,11 +71,13 @@ class ConfiguratorEnv(EnvBase):
         # still makes runs repeat.
         self._gen = torch.Generator()
         self._gen.manual_seed(seed if seed is not None else int(torch.randint(2**62, ())))
-        self._k = 0
-        self._target = torch.tensor(cfg.start_target, dtype=torch.float32)
-        self._J = 0.0
+        # The oracle's calls share this process's random streams (rng=None is a snapshot
+        # that the group then keeps as its own).
+        self.mdp = UpperMDP(cfg, SerialExecutor([LaneGroup(PerLane([oracle]))]),
+                            generator=self._gen)
+        self._state = None
         self.last_train_info: dict = {}
-        obs_dim = 2 + len(cfg.features)
+        obs_dim = self.mdp.obs_dim
         f32 = torch.float32
         self.observation_spec = Composite(
             observation=Unbounded((obs_dim,), dtype=f32),
@@ -91,25 +94,12 @@ class ConfiguratorEnv(EnvBase):
             truncated=Categorical(2, (1,), dtype=torch.bool),
         )
 
-    # -------------------------------------------------------------------- helpers
-    def _configure(self, target: torch.Tensor) -> torch.Tensor:
-        real = self.oracle.configure(target)
-        real = torch.as_tensor(real, dtype=torch.float32).reshape(-1)
-        if real.shape != (2,) or not bool(torch.isfinite(real).all()):
-            raise ValueError(f"oracle.configure: must return a finite target [2], got {real}")
-        return real
-
     def _obs(self, cost: float) -> dict:
-        feats = [self._target]
-        for f in self.cfg.features:
-            if f == "time":
-                feats.append(torch.tensor([self._k / self.cfg.horizon], dtype=torch.float32))
-            else:
-                feats.append(torch.tensor([self._J], dtype=torch.float32))
+        st = self._state
         return {
-            "observation": torch.cat(feats),
-            "target": self._target.clone(),
-            "inner_return": torch.tensor([self._J], dtype=torch.float32),
+            "observation": self.mdp.observation(st)[0],
+            "target": st.targets[0].clone(),
+            "inner_return": st.J.reshape(1).clone(),
             "cost": torch.tensor([cost], dtype=torch.float32),
         }
 
@@ -121,14 +111,7 @@ class ConfiguratorEnv(EnvBase):
 
     # -------------------------------------------------------------------- EnvBase
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        b = self.cfg.bounds
-        if self.cfg.reset_mode == "fixed":
-            start = torch.tensor(self.cfg.start_target, dtype=torch.float32)
-        else:
-            start = (torch.rand(2, generator=self._gen) * 2 - 1) * b
-        self._target = self._configure(start)
-        self._k = 0
-        self._J = float(self.oracle.evaluate()) if "return" in self.cfg.features else 0.0
+        self._state = self.mdp.reset()
         false = torch.zeros(1, dtype=torch.bool)
         out = self._obs(0.0)
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
@@ -138,19 +121,12 @@ class ConfiguratorEnv(EnvBase):
         action = tensordict.get("action").detach().to(torch.float32).reshape(-1)
         if action.shape != (2,) or not bool(torch.isfinite(action).all()):
             raise ValueError(f"action: must be a finite (dx, dy), got {action.tolist()}")
-        requested, shift = next_target(self._target, action, self.cfg.max_shift, self.cfg.bounds)
-        self._target = self._configure(requested)
-        self.last_train_info = dict(self.oracle.train(self.cfg.inner_frames) or {})
-        J = float(self.oracle.evaluate())
-        if not math.isfinite(J):
-            raise ValueError(f"oracle.evaluate: must return a finite J, got {J}")
-        self._J = J
-        self._k += 1
-        reward = self.upper_reward(J, shift)
-        cost = float(change_cost(shift.to(torch.float64), self.cfg.lambda_cost))
-        end = torch.tensor([self._k >= self.cfg.horizon])
-        out = self._obs(cost)
-        out.update(reward=torch.tensor([reward], dtype=torch.float32), done=end.clone(),
+        step, res, _ = self.mdp.step(self._state, action.reshape(1, 2))
+        self.last_train_info = dict(res.metrics)
+        self._state = step.state
+        end = torch.tensor([step.done])
+        out = self._obs(float(step.cost[0]))
+        out.update(reward=step.reward.reshape(1).float(), done=end.clone(),
                    terminated=end, truncated=torch.zeros(1, dtype=torch.bool))
         return TensorDict(out, batch_size=self.batch_size)
 
