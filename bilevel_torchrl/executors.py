@@ -354,6 +354,7 @@ def connect_ray(ray_cfg):
     if ray_cfg.address is None:
         ray.init(num_cpus=ray_cfg.num_cpus or None, **kw)
     else:
+        _probe(ray_cfg.address)  # Ray itself retries an unreachable head for minutes
         try:
             ray.init(address=ray_cfg.address, **kw)
         except Exception as err:  # ConnectionError, ValueError, ...
@@ -361,6 +362,21 @@ def connect_ray(ray_cfg):
                                   f"{ray_cfg.address!r} ({type(err).__name__}: "
                                   f"{str(err).splitlines()[0] if str(err) else ''})") from None
     return ray
+
+
+def _probe(address: str, timeout: float = 5.0) -> None:
+    """A TCP connection to a HOST:PORT head address, or a ConnectionError naming it."""
+    import socket
+
+    addr = address.removeprefix("ray://")
+    host, sep, port = addr.rpartition(":")
+    if address == "auto" or not sep or not port.isdigit():
+        return  # "auto": Ray finds the local cluster's address itself, or says there is none
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as err:
+        raise ConnectionError(f"ray.address: no Ray cluster answers at {address!r} "
+                              f"({err.strerror or err})") from None
 
 
 class RayExecutor:
