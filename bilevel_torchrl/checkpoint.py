@@ -5,6 +5,15 @@ File layout: ``torch.save({"format_version", "sha256", "payload"})`` where
 digest. A write goes to a temporary file in the same folder, is fsynced, then
 renamed over the target (and the folder fsynced), so a crash leaves either the
 old file or the new one, never half of one.
+
+Checkpoints are data, not code: every file is read with PyTorch's weights-only
+unpickler, which builds tensors, TensorDicts and plain containers (dicts, lists,
+tuples, numbers, strings, bytes) and refuses any other global *before* calling
+anything, so a crafted file cannot run code. NumPy arrays (the NumPy RNG state)
+are written as marked plain dicts of bytes (:func:`encode`) and rebuilt on load.
+Version 1 files, written before that, held the NumPy RNG key as a pickled
+``uint32`` array: for them, and them only, exactly the globals that rebuild such an
+array are allowed. The SHA-256 proves that the payload is intact, not who wrote it.
 """
 
 from __future__ import annotations
@@ -13,19 +22,38 @@ import glob
 import hashlib
 import io
 import os
+import pickle
 import re
 import tempfile
 
+import numpy as np
+import tensordict  # noqa: F401  (registers TensorDict with the weights-only unpickler)
 import torch
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""1: NumPy arrays pickled as such; 2: NumPy arrays encoded as plain data (:func:`encode`)."""
 _NAME = "ckpt_{:08d}.pt"
 _PARTIAL = "ckpt_{:08d}p.pt"  # an iteration in progress: sorts after ckpt_<same>.pt
 _PATTERN = re.compile(r"ckpt_(\d{8})p?\.pt$")
+_NDARRAY = "__bilevel_torchrl.ndarray__"  # marks an encoded NumPy array or scalar
+
+# Version 1 only: what rebuilds the uint32 key of a pickled NumPy RNG state (NumPy 2
+# names, and NumPy 1's name of the same function); no other dtype, no object arrays.
+_V1_NUMPY = [np._core.multiarray._reconstruct,
+             (np._core.multiarray._reconstruct, "numpy.core.multiarray._reconstruct"),
+             np.ndarray, np.dtype, np.dtypes.UInt32DType]
 
 
 class CheckpointError(RuntimeError):
     """A checkpoint file that cannot be used (truncated, corrupted, wrong format)."""
+
+
+class UnsafeCheckpointError(CheckpointError):
+    """A file that needs a type the weights-only unpickler refuses (nothing of it ran)."""
+
+
+class NewerFormatError(CheckpointError):
+    """A checkpoint written by a newer format version than this code reads."""
 
 
 def _fsync_dir(path: str) -> None:
@@ -43,7 +71,7 @@ def _fsync_dir(path: str) -> None:
 
 def atomic_torch_save(obj, path: str) -> str:
     """``torch.save(obj)`` to ``path`` through a fsynced temporary file and a rename (plain
-    format, for data files read with ``torch.load``); returns ``path``."""
+    format, for data files read with :func:`load_data`); returns ``path``."""
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=".pt", dir=folder)
@@ -61,46 +89,140 @@ def atomic_torch_save(obj, path: str) -> str:
     return path
 
 
+# ------------------------------------------------------------------ plain data
+def encode(obj):
+    """``obj`` with every NumPy array or scalar inside dicts, lists and tuples replaced by
+    a marked dict of its bytes, dtype and shape (plain data); containers without one are
+    returned as they are (a module's state dict keeps its ``_metadata``)."""
+    if isinstance(obj, np.ndarray | np.generic):
+        a = np.asarray(obj)
+        if a.dtype.hasobject:
+            raise TypeError(f"checkpoint: cannot store a NumPy array of Python objects ({a.dtype})")
+        raw = a.tobytes()
+        raw = torch.frombuffer(bytearray(raw), dtype=torch.uint8) if raw else \
+            torch.zeros(0, dtype=torch.uint8)
+        return {_NDARRAY: raw, "dtype": a.dtype.str, "shape": tuple(a.shape),
+                "scalar": isinstance(obj, np.generic)}
+    return _map_children(obj, encode)
+
+
+def decode(obj):
+    """The inverse of :func:`encode`."""
+    if isinstance(obj, dict) and _NDARRAY in obj:
+        dtype = np.dtype(obj["dtype"])
+        if dtype.hasobject:
+            raise ValueError(f"a NumPy array of dtype {dtype} (Python objects)")
+        a = np.frombuffer(obj[_NDARRAY].numpy().tobytes(), dtype=dtype)
+        a = a.reshape(obj["shape"]).copy()
+        return a[()] if obj.get("scalar") else a
+    return _map_children(obj, decode)
+
+
+def _map_children(obj, fn):
+    if type(obj) in (list, tuple):
+        new = [fn(x) for x in obj]
+        if any(n is not o for n, o in zip(new, obj, strict=True)):
+            return type(obj)(new)
+        return obj
+    if isinstance(obj, dict):
+        new = {k: fn(x) for k, x in obj.items()}
+        if any(new[k] is not x for k, x in obj.items()):
+            out = obj.copy()  # keeps the dict's type (OrderedDict) and attributes' absence
+            out.update(new)
+            if hasattr(obj, "_metadata"):
+                out._metadata = obj._metadata
+            return out
+        return obj
+    return obj
+
+
+def _refused(err: Exception) -> str | None:
+    """The global or type that the weights-only unpickler refused, from its message."""
+    msg = str(err)
+    if "WeightsUnpickler error" not in msg and "Weights only load failed" not in msg:
+        return None
+    for pattern in (r"GLOBAL (\S+)", r"but got <class '([^']+)'>",
+                    r"unrecognized function (.+?)(?: which belongs to|$)"):
+        m = re.search(pattern, msg, re.MULTILINE)
+        if m:
+            name = m.group(1).rstrip(".")
+            return name if "." in name else f"builtins.{name}"  # torch drops "builtins."
+    return None  # another unpickling failure (damage): not a refusal
+
+
+def _weights_only_load(source, path: str, map_location, allow=()):
+    """``torch.load(source, weights_only=True)``; a refused type gives
+    :class:`UnsafeCheckpointError` naming ``path`` and the type, other failures
+    :class:`CheckpointError`."""
+    try:
+        with torch.serialization.safe_globals(list(allow)):
+            return torch.load(source, map_location=map_location, weights_only=True)
+    except FileNotFoundError:
+        raise
+    except Exception as err:  # refused globals; truncated zip, garbage bytes, ...
+        name = _refused(err) if isinstance(err, pickle.UnpicklingError) else None
+        if name is not None:
+            raise UnsafeCheckpointError(
+                f"{path}: refused to load {name}: a checkpoint may hold only tensors and plain "
+                f"data, and nothing in this file was run") from None
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(err).__name__}: "
+                              f"{str(err).strip().splitlines()[0] if str(err).strip() else ''})"
+                              ) from None
+
+
+def load_data(path: str, map_location="cpu"):
+    """A plain ``torch.save`` data file (offline data, a policy snapshot), read weights-only."""
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path}: no such file")
+    return _weights_only_load(path, path, map_location)
+
+
+# ------------------------------------------------------------------ checkpoints
 def save_atomic(state: dict, path: str) -> str:
     """Write ``state`` to ``path`` atomically as a verified checkpoint; returns ``path``."""
     buf = io.BytesIO()
-    torch.save(state, buf)
+    torch.save(encode(state), buf)
     payload = buf.getvalue()
     record = {"format_version": FORMAT_VERSION, "sha256": hashlib.sha256(payload).hexdigest(),
               "payload": payload}
     return atomic_torch_save(record, path)
 
 
-def load_checkpoint(path: str, map_location="cpu") -> dict:
-    """Read and verify a checkpoint; raises :class:`CheckpointError` naming the file."""
-    try:
-        record = torch.load(path, map_location="cpu", weights_only=False)
-    except FileNotFoundError:
-        raise
-    except Exception as err:  # truncated zip, garbage bytes, ...
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})"
-                              ) from None
-    if not isinstance(record, dict) or record.get("format_version") != FORMAT_VERSION:
-        got = record.get("format_version") if isinstance(record, dict) else type(record).__name__
+def _is_record(obj) -> bool:
+    return isinstance(obj, dict) and "format_version" in obj and "payload" in obj
+
+
+def _unwrap(record, path: str, map_location):
+    """The state of a checkpoint record: version checked, checksum verified, decoded."""
+    got = record.get("format_version") if isinstance(record, dict) else type(record).__name__
+    if isinstance(got, int) and not isinstance(got, bool) and got > FORMAT_VERSION:
+        raise NewerFormatError(f"{path}: written by a newer format version {got} (this code "
+                               f"reads up to {FORMAT_VERSION})")
+    if got not in range(1, FORMAT_VERSION + 1) or isinstance(got, bool):
         raise CheckpointError(f"{path}: unknown checkpoint format {got!r} "
-                              f"(expected version {FORMAT_VERSION})")
+                              f"(expected version 1 to {FORMAT_VERSION})")
     payload = record.get("payload")
     if not isinstance(payload, bytes) or hashlib.sha256(payload).hexdigest() != record.get("sha256"):
         raise CheckpointError(f"{path}: checksum mismatch, the file is corrupted")
-    return torch.load(io.BytesIO(payload), map_location=map_location, weights_only=False)
+    state = _weights_only_load(io.BytesIO(payload), path, map_location,
+                               allow=_V1_NUMPY if got == 1 else ())
+    try:
+        return decode(state)
+    except (ValueError, TypeError, KeyError) as err:
+        raise CheckpointError(f"{path}: a malformed NumPy array record ({err})") from None
+
+
+def load_checkpoint(path: str, map_location="cpu") -> dict:
+    """Read and verify a checkpoint; raises :class:`CheckpointError` naming the file."""
+    return _unwrap(_weights_only_load(path, path, "cpu"), path, map_location)
 
 
 def load_any(path: str, map_location="cpu"):
-    """A verified checkpoint (checked and unwrapped) or a plain ``torch.save`` file as is."""
-    try:
-        record = torch.load(path, map_location=map_location, weights_only=False)
-    except FileNotFoundError:
-        raise
-    except Exception as err:
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})"
-                              ) from None
-    if isinstance(record, dict) and "format_version" in record and "payload" in record:
-        return load_checkpoint(path, map_location)
+    """A verified checkpoint (checked and unwrapped) or a plain ``torch.save`` file as is;
+    both read weights-only."""
+    record = _weights_only_load(path, path, map_location)
+    if _is_record(record):
+        return _unwrap(record, path, map_location)
     return record
 
 
@@ -130,7 +252,8 @@ def save_run_checkpoint(state: dict, run_dir: str, iteration: int, keep: int = 3
 def load_latest(run_dir: str, map_location="cpu") -> tuple[dict, str, list[str]]:
     """The newest good checkpoint of a run folder (or a checkpoint file itself).
 
-    Falls back to older ones when the newest is corrupted. Returns
+    Falls back to older ones when the newest is damaged (not when it holds a refused
+    type or comes from a newer format version: those stop). Returns
     ``(state, path, skipped)`` where ``skipped`` lists the unusable files with
     their error. Raises ``FileNotFoundError`` when there is none, and
     :class:`CheckpointError` when none is usable.
@@ -144,6 +267,8 @@ def load_latest(run_dir: str, map_location="cpu") -> tuple[dict, str, list[str]]
     for path in reversed(files):
         try:
             return load_checkpoint(path, map_location), path, skipped
+        except (UnsafeCheckpointError, NewerFormatError):
+            raise  # not damage: an older checkpoint would hide it
         except CheckpointError as err:
             skipped.append(str(err))
     raise CheckpointError(f"{run_dir}: no usable checkpoint; " + "; ".join(skipped))

@@ -18,12 +18,13 @@ from __future__ import annotations
 import argparse
 import glob
 import os
+import sys
 
 import torch
 from tensordict import TensorDict
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from bilevel_torchrl.checkpoint import load_any
+from bilevel_torchrl.checkpoint import CheckpointError, load_any
 from bilevel_torchrl.envs import ReacherConfig, make_reacher_env
 from bilevel_torchrl.inner import SACConfig, atomic_save, discounted_returns
 from bilevel_torchrl.inner.networks import make_actor, make_actor_net
@@ -106,7 +107,11 @@ def main(argv=None) -> None:
     if not 0 <= a.gamma < 1:
         raise ValueError(f"--gamma: must be in [0, 1), got {a.gamma}")
     rc = ReacherConfig(sparse=a.sparse, success_radius=a.success_radius)
-    data = collect(policy_files(a.policies), a.frames_per_policy, a.gamma, rc, a.target, a.seed)
+    try:
+        data = collect(policy_files(a.policies), a.frames_per_policy, a.gamma, rc, a.target, a.seed)
+    except CheckpointError as err:
+        print(f"collect_offline.py: error: {err}", file=sys.stderr)
+        sys.exit(2)
     atomic_save(data, a.out)
     n = data["observation"].shape[0]
     print(f"wrote {n} transitions from {int(data['policy_index'].max()) + 1} policies to {a.out}; "

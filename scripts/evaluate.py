@@ -33,6 +33,8 @@ def evaluate(path: str, grid: int = 5, inner_frames: int = 0, plot: bool = True)
     state, used, skipped = load_latest(path)
     for s in skipped:
         print(f"warning: skipped checkpoint: {s}", file=sys.stderr)
+    if not isinstance(state, dict) or state.get("kind") != "bilevel_torchrl.NestedTrainer":
+        raise CheckpointError(f"{used}: not a train_bilevel.py checkpoint")
     raw = state["config"]
     raw["trainer"] = dict(raw["trainer"], progress=False, tensorboard=False, oracle_grid=grid)
     raw["upper"] = dict(raw["upper"], inner_frames=inner_frames)

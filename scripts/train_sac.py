@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 
 import hydra
@@ -22,6 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from bilevel_torchrl.checkpoint import CheckpointError
 from bilevel_torchrl.envs import ReacherConfig
 from bilevel_torchrl.inner import SACConfig, SACLearner, atomic_save, behavior_clone
 from bilevel_torchrl.inner.hurl import load_offline
@@ -70,6 +72,14 @@ def _save_policy(learner: SACLearner, folder: str) -> None:
 
 @hydra.main(version_base=None, config_path="../configs", config_name="sac")
 def main(cfg: DictConfig) -> dict:
+    try:
+        return train(cfg)
+    except CheckpointError as err:  # train.resume, train.bc_path, sac.hurl.mc_path
+        print(f"train_sac.py: error: {err}", file=sys.stderr)
+        sys.exit(2)
+
+
+def train(cfg: DictConfig) -> dict:
     run_dir = str(cfg.run_dir)
     learner, t = build(cfg)
     os.makedirs(run_dir, exist_ok=True)

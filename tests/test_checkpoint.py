@@ -58,8 +58,8 @@ def test_damaged_file_names_itself_and_resume_falls_back(tmp_path, damage):
 
 def test_wrong_format_and_missing(tmp_path):
     p = tmp_path / "old.pt"
-    torch.save({"format_version": 99, "payload": b"", "sha256": ""}, p)
-    with pytest.raises(CheckpointError, match="unknown checkpoint format 99"):
+    torch.save({"format_version": 0, "payload": b"x", "sha256": ""}, p)
+    with pytest.raises(CheckpointError, match="unknown checkpoint format 0"):
         load_checkpoint(str(p))
     with pytest.raises(FileNotFoundError, match="no checkpoints"):
         load_latest(str(tmp_path / "nothing"))

@@ -17,6 +17,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor, nn
 
+from ..checkpoint import load_data
 from .config import HuRLConfig
 
 Heuristic = Callable[[Tensor], Tensor]
@@ -224,7 +225,9 @@ def load_offline(path: str) -> dict[str, Tensor]:
     Keys: ``observation [M, o]``, ``action [M, a]``, ``reward [M]``, ``done [M]``,
     ``mc_return [M]`` (discounted with the stored ``gamma``), ``gamma``.
     """
-    data = torch.load(path, map_location="cpu", weights_only=True)
+    data = load_data(path)  # weights-only: tensors and plain data, nothing else
+    if not isinstance(data, dict):
+        raise ValueError(f"mc_path: {path!r} holds a {type(data).__name__}, not a dict of tensors")
     for k in ("observation", "action", "mc_return"):
         if k not in data:
             raise ValueError(f"mc_path: {path!r} lacks the key {k!r}")
