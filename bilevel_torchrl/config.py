@@ -11,6 +11,8 @@ by field where it is defined):
 
 :func:`load_config` builds it from a plain mapping (a Hydra config) and reports
 *every* bad or unknown field in one ``ConfigError`` before any work starts.
+:func:`check_resume` compares a checkpoint's config with a requested one, the
+same way, before a resume builds anything.
 """
 
 from __future__ import annotations
@@ -31,9 +33,9 @@ SHARING = ("shared", "per_lane")
 class ConfigError(ValueError):
     """A config with bad fields; ``errors`` lists one message per field."""
 
-    def __init__(self, errors: list[str]):
+    def __init__(self, errors: list[str], title: str = "invalid config"):
         self.errors = errors
-        super().__init__("invalid config:\n  - " + "\n  - ".join(errors))
+        super().__init__(f"{title}:\n  - " + "\n  - ".join(errors))
 
 
 @dataclass
@@ -163,3 +165,78 @@ def load_config(d: Mapping | None = None) -> BilevelConfig:
 
 def _bad(name, value, what):
     raise ValueError(f"{name}: must be {what}, got {value!r}")
+
+
+# ---------------------------------------------------------------- resume compatibility
+# A resumed run continues the same experiment. Each entry is a dotted field or a whole
+# section; the longest entry that matches a field decides, and a field that none matches
+# is treated as fixed (tests/test_resume_compat.py checks that every field is classified).
+# Adding a field is one line in one of the two tuples.
+RESUME_FIXED = (
+    "inner", "inner_sharing", "envs_per_lane",  # the lower level and its lanes' layout
+    "reacher",                 # the env: sparse reward, radii, weights, episode length, bounds
+    "upper",                   # the upper MDP: shifts, horizon K, lambda_cost, reset, bounds,
+                               # objective, discount, inner frames N, observation features
+    "ppo",                     # the configurator's network sizes and its updates
+    "sac",                     # the inner learner's network sizes, buffer, updates, HuRL
+    "trainer.lanes", "trainer.configurator", "trainer.eval_episodes", "trainer.reward_scale",
+    "trainer.oracle_grid", "trainer.oracle_shifts", "trainer.oracle_every", "trainer.seed",
+)
+RESUME_ALLOWED = (
+    "run_dir", "resume", "inner_init", "device",
+    "trainer.outer_iterations", "trainer.keep_checkpoints", "trainer.progress",
+    "trainer.tensorboard", "trainer.figure_every",
+    "reacher.num_envs", "reacher.device", "sac.num_envs", "sac.device", "sac.seed",  # set by
+    "sac.num_threads",                                                   # the factory
+    "sac.hurl.mc_path",  # where the offline data lie (a moved copy of the same file)
+)
+
+
+def resume_rule(name: str) -> str | None:
+    """"fixed" or "allowed" for a dotted field, by its longest matching entry; None when no
+    entry matches (such a field is treated as fixed)."""
+    best, rule = -1, None
+    parts = name.split(".")
+    for entries, kind in ((RESUME_FIXED, "fixed"), (RESUME_ALLOWED, "allowed")):
+        for e in entries:
+            n = e.count(".") + 1
+            if parts[:n] == e.split(".") and n > best:
+                best, rule = n, kind
+    return rule
+
+
+def _leaves(d: Mapping, prefix: str = "") -> dict:
+    out = {}
+    for k, val in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(val, Mapping):
+            out.update(_leaves(val, name + "."))
+        else:
+            out[name] = list(val) if isinstance(val, tuple | list) else val
+    return out
+
+
+def check_resume(saved: Mapping, requested: BilevelConfig | Mapping,
+                 source: str = "the checkpoint") -> list[str]:
+    """Raise :class:`ConfigError` listing, with both values, every field that a resumed run
+    cannot change and that differs between the checkpoint's config (``saved``) and the
+    requested one; returns the changed fields that are allowed. Fields that only one side
+    has (written by another version of the code) are not compared."""
+    if isinstance(requested, BilevelConfig):
+        requested = requested.to_dict()
+    old, new = _leaves(saved), _leaves(requested)
+    errors, allowed = [], []
+    for name in sorted(set(old) & set(new)):
+        if old[name] == new[name]:
+            continue
+        rule = resume_rule(name)
+        if rule == "allowed":
+            allowed.append(name)
+            continue
+        why = "" if rule else " (not classified for resume, so treated as fixed)"
+        errors.append(f"{name}: {old[name]!r} in the checkpoint, {new[name]!r} requested{why}")
+    if errors:
+        raise ConfigError(errors, title=f"resume: {source} was made with other values of "
+                                        f"fields that a resumed run cannot change (start a "
+                                        f"new run to change them)")
+    return allowed

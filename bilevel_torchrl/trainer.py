@@ -436,6 +436,10 @@ class NestedTrainer:
         state, used, skipped = load_latest(path)
         for s in skipped:
             print(f"warning: skipped checkpoint: {s}")
+        if self.resolved_config:  # fields a resumed run cannot change: one ConfigError
+            from .config import check_resume
+
+            check_resume(state.get("config") or {}, self.resolved_config, used)
         self.load_state_dict(state)
         return used
 
