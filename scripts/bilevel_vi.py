@@ -86,7 +86,7 @@ def main(argv=None):
     ap.add_argument("--lam", type=float, default=0.8, help="upper-level discount lambda")
     ap.add_argument("--cost", type=float, default=0.1, help="cost per goal move (lambda_cost)")
     ap.add_argument("--config-noise", type=float, default=0.0,
-                    help="probability that a goal move lands on a random shift (delta_c)")
+                    help="probability that a goal move lands on a random shift (a stochastic Q)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the random instance")
     ap.add_argument("--out", default="runs/bilevel_vi", help="folder of the picture")
     ap.add_argument("--json", action="store_true", help="print JSON instead of tables")

@@ -55,8 +55,11 @@ class ReacherConfig:
     the range of Reacher's target joints."""
 
     config_noise: float = 0.0
-    """Std (m) of the Gaussian added to the clipped target: the physical discrepancy
-    delta_c of seed 000 between the ideal and the realized configuration."""
+    """Std (m) of the Gaussian noise added to the clipped target: noise on the realized
+    target. It is not the delta_c of seed 000's lemmas, which bounds the total
+    variation TV(P_c(.|s,a), P(.|s,a)) between the ideally configured and the real
+    kernel; no such bound follows from this std, and the lemmas' figures are not
+    computed from it."""
 
     reward_dist_weight: float = 1.0
     """Reacher-v5's weight of -||fingertip - target|| in the dense reward."""

@@ -75,7 +75,8 @@ class AnalyticOracle:
         bounds: targets are clipped to [-bounds, bounds]^2.
         j_fn: maps a target ``[2]`` (float64) to J; by default
             ``-||FINGERTIP_START - target||_2`` (the fingertip's start at (0.21, 0)).
-        config_noise: std of Gaussian noise added to the clipped target.
+        config_noise: std of Gaussian noise added to the clipped target (noise on the
+            realized target, not seed 000's TV bound delta_c).
         seed: seed of the noise.
 
     ``train`` does nothing but count frames (in ``frames_trained``).

@@ -3,8 +3,9 @@
 In Reacher-v5 the target is re-sampled at every reset. Here it is the
 configuration of seed 000's upper level: it is set (or shifted) by the
 configurator, clipped to the box [-bounds, bounds]^2, optionally perturbed by
-Gaussian noise (the physical discrepancy delta_c between the ideal and the
-realized configuration), and it persists across resets until it is changed.
+Gaussian noise on the realized target (``config_noise``, a std in metres; not
+seed 000's delta_c, which is a total-variation bound between the ideal and the
+real kernel), and it persists across resets until it is changed.
 The arm's initial state is still Reacher's random one (the seed's mu0).
 
 The sparse variant is the sparse Reacher of seed 001 (HuRL): reward 0 when the
@@ -50,8 +51,8 @@ class ConfigurableReacher(ReacherEnv):
             range of the target's slide joints in ``reacher.xml``).
         sparse: reward 0 within ``success_radius`` of the target, -1 otherwise.
         success_radius: distance (m) that counts as success.
-        config_noise: std (m) of the Gaussian noise added to the clipped target.
-            The noisy target is clipped to the joint range [-0.27, 0.27]^2 so
+        config_noise: std (m) of the Gaussian noise added to the clipped target
+            (noise on the realized target, not seed 000's TV bound delta_c). The noisy target is clipped to the joint range [-0.27, 0.27]^2 so
             that MuJoCo's target body sits exactly at it.
         reward_dist_weight, reward_control_weight: Reacher-v5's reward weights.
         seed: seeds the configuration noise at once (so that ``target`` is

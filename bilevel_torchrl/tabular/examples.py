@@ -60,8 +60,9 @@ def configurable_gridworld(size: int = 5, slip: float = 0.1, gamma: float = 0.9,
     Upper level: a configuration is a free goal cell; the configurator moves the
     goal one cell (or leaves it) at cost ``cost_per_move * ||shift||_2``. With
     ``config_noise`` the realized shift is, with that probability, a uniformly
-    random one of the five (the seed's physical discrepancy delta_c); without it
-    Q is deterministic and stored as indices.
+    random one of the five: a stochastic upper kernel Q, which the upper VI solves
+    exactly (it is not the lemmas' delta_c, a TV bound between lower kernels);
+    without it Q is deterministic and stored as indices.
     """
     check_iters(size, "size", allow_zero=False)
     slip = check_unit_interval(slip, "slip")
