@@ -52,8 +52,9 @@ class ConfigurableReacher(ReacherEnv):
         sparse: reward 0 within ``success_radius`` of the target, -1 otherwise.
         success_radius: distance (m) that counts as success.
         config_noise: std (m) of the Gaussian noise added to the clipped target
-            (noise on the realized target, not seed 000's TV bound delta_c). The noisy target is clipped to the joint range [-0.27, 0.27]^2 so
-            that MuJoCo's target body sits exactly at it.
+            (noise on the realized target, not seed 000's TV bound delta_c). The
+            noisy target is clipped to the joint range [-0.27, 0.27]^2 so that
+            MuJoCo's target body sits exactly at it.
         reward_dist_weight, reward_control_weight: Reacher-v5's reward weights.
         seed: seeds the configuration noise at once (so that ``target`` is
             realized reproducibly); ``reset(seed=...)`` re-seeds it as well.
