@@ -113,3 +113,26 @@ def test_heuristic_offset_error_is_the_best_constant_shift():
     grid = np.linspace(-10, 10, 20001)
     brute = min(np.abs(h.numpy() + b - V.numpy()).max() for b in grid)
     assert abs(eps - brute) < 1e-3
+
+
+def test_previous_configurations_value_is_no_improvable_heuristic():
+    """What the prev_critic heuristic does, exactly: h = V* of the previous configuration's
+    MDP, used in the next one. Prop. 4.5's condition fails, h is not improvable, it
+    overestimates the new MDP's optimal value, and Prop. 4.4's conclusion V~* >= h fails."""
+    from bilevel_torchrl.envs.oracles import reacher_grid_mdp
+
+    gamma, lam = 0.9, 0.5
+    kernels, r, _, points = reacher_grid_mdp(n=5, bounds=0.25, gamma=gamma)
+    near = int(torch.cdist(points, torch.tensor([[0.125, 0.0]], dtype=torch.float64)).argmin())
+    corner = int(torch.cdist(points, torch.tensor([[-0.25, -0.25]], dtype=torch.float64)).argmin())
+    P = kernels[0]  # the same kernel in every configuration; the target changes the reward
+    h, _ = policy_iteration(P, r[near], gamma)          # the previous configuration's value
+    V_new, _ = policy_iteration(P, r[corner], gamma)    # the optimum of the new one
+    assert bool((h > V_new + 1e-6).any())               # an overestimate of every policy's value
+    assert not is_improvable(P, r[corner], h, gamma)
+    r_t, g_t = reshape_mdp(P, r[corner], h, lam, gamma)
+    Vt_star, _ = policy_iteration(P, r_t, g_t)
+    assert bool((Vt_star < h - 1e-6).any())
+    # The same h is improvable in its own MDP (it is that MDP's V*), so the failure is the
+    # change of configuration, not the heuristic's construction.
+    assert is_improvable(P, r[near], h, gamma)

@@ -63,7 +63,9 @@ class HuRLConfig:
     """h(s): ``zero``; ``distance`` (sparse Reacher: ``-1[d > radius] - distance_scale * d``);
     ``mc`` (an MLP fitted to discounted returns of offline trajectories, see ``mc_path``);
     ``prev_critic`` (h(s) = V_prev(s) of the critic of the previous configuration,
-    snapshot taken at each ``configure``; zero before the first one)."""
+    snapshot taken at each ``configure``; zero before the first one; a heuristic without
+    the improvability guarantee: seed 001's Prop. 4.5 does not apply to it, and it can
+    overestimate)."""
     lam0: float = 0.9
     """Initial mixing coefficient lam_1, in [0, 1]."""
     schedule: str = "constant"

@@ -254,6 +254,14 @@ class PrevCriticHeuristic:
     ``mu_prev`` is the previous configuration's deterministic (mean) action:
     it gives a lower-variance heuristic than a sampled soft value. Before the
     first snapshot the heuristic is zero.
+
+    A heuristic without HuRL's improvability guarantee. Seed 001's Prop. 4.5 makes
+    h = Q(s, pi') improvable (so that Prop. 4.4's V~* >= h holds) only when
+    Q(s, a) <= (B h)(s, a) everywhere in the MDP being solved. Here Q_prev is a learned
+    soft critic of the previous configuration's MDP (another target, another reward),
+    read in the current one: nothing makes it satisfy that condition, so h need not
+    be improvable, and it can overestimate (e.g. when the new target is harder to
+    reach than the old one, Q_prev still predicts the old, higher return).
     """
 
     def __init__(self) -> None:
