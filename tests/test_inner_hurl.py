@@ -154,3 +154,50 @@ def test_mc_regression_fits_returns():
     assert losses[-1] < 0.5 * losses[0]
     # Well below both the untrained error and the best constant predictor's (the variance).
     assert after < 0.05 * before and after < 0.25 * target.var().item()
+
+
+def _offline_file(path, gamma, n=64):
+    gen = torch.Generator().manual_seed(0)
+    obs = torch.randn(n, 10, generator=gen)
+    torch.save({"observation": obs, "action": torch.zeros(n, 2), "reward": -torch.ones(n),
+                "done": torch.zeros(n, dtype=torch.bool), "mc_return": obs[:, 0],
+                "gamma": torch.tensor(gamma)}, path)  # float32, as collect_offline.py stores it
+    return str(path)
+
+
+def test_mc_heuristic_checks_the_files_gamma_against_sac_gamma(tmp_path):
+    from bilevel_torchrl.inner.hurl import fit_mc_heuristic
+
+    path = _offline_file(tmp_path / "offline.pt", 0.9)
+    cfg = HuRLConfig(enabled=True, heuristic="mc", mc_path=path, mc_epochs=1, mc_hidden=(8,))
+    with pytest.raises(ValueError) as err:
+        fit_mc_heuristic(cfg, 10, "cpu", gamma=0.99)
+    msg = str(err.value)
+    assert "hurl.mc_path" in msg and "gamma=0.9," in msg and "sac.gamma=0.99" in msg
+    # The same discount (stored in float32) passes and fits.
+    h = fit_mc_heuristic(cfg, 10, "cpu", gamma=0.9)
+    assert h(torch.zeros(3, 10)).shape == (3,)
+    # A file that does not say which discount its returns use is refused too.
+    data = torch.load(path)
+    del data["gamma"]
+    torch.save(data, tmp_path / "nogamma.pt")
+    cfg2 = HuRLConfig(enabled=True, heuristic="mc", mc_path=str(tmp_path / "nogamma.pt"))
+    with pytest.raises(ValueError, match="does not record the gamma"):
+        fit_mc_heuristic(cfg2, 10, "cpu", gamma=0.9)
+
+
+def test_sac_learner_refuses_an_mc_file_of_another_gamma_before_training(tmp_path):
+    from bilevel_torchrl.envs import ReacherConfig
+    from bilevel_torchrl.inner import SACConfig, SACLearner
+
+    path = _offline_file(tmp_path / "offline.pt", 0.9)
+    hurl = HuRLConfig(enabled=True, heuristic="mc", mc_path=path, mc_epochs=1, mc_hidden=(8,))
+    cfg = SACConfig(gamma=0.99, hurl=hurl, actor_hidden=(8,), critic_hidden=(8,))
+    with pytest.raises(ValueError, match=r"gamma=0\.9, but sac\.gamma=0\.99"):
+        SACLearner.for_reacher(cfg, ReacherConfig(), target=[0.1, 0.1])
+    # Disabled HuRL ignores mc_path: the learner builds (and fits nothing).
+    off = SACConfig(gamma=0.99, hurl=HuRLConfig(enabled=False, heuristic="mc", mc_path=path),
+                    actor_hidden=(8,), critic_hidden=(8,))
+    learner = SACLearner.for_reacher(off, ReacherConfig(), target=[0.1, 0.1])
+    assert learner.frames == 0
+    learner.close()

@@ -89,7 +89,8 @@ class HuRLConfig:
     distance_scale: float = 100.0
     """Slope of the distance heuristic (the seed: h = r - 100 ||e(s) - g(s)||)."""
     mc_path: str | None = None
-    """Offline data file (``scripts/collect_offline.py``) for the ``mc`` heuristic."""
+    """Offline data file (``scripts/collect_offline.py``) for the ``mc`` heuristic; the
+    gamma it records must equal ``sac.gamma`` (checked before training starts)."""
     mc_hidden: tuple[int, ...] = (256, 256)
     """Hidden widths of the Monte-Carlo regression MLP (the seed: (256, 256))."""
     mc_epochs: int = 30

@@ -231,9 +231,31 @@ def load_offline(path: str) -> dict[str, Tensor]:
     return data
 
 
-def fit_mc_heuristic(cfg: HuRLConfig, obs_dim: int, device, seed: int = 0) -> MCHeuristic:
-    """Fit the ``mc`` heuristic from ``cfg.mc_path``."""
+def check_offline_gamma(data: dict, gamma: float, path: str) -> float:
+    """The discount of the file's ``mc_return``; ValueError naming both unless it is ``gamma``.
+
+    The heuristic regresses these returns, so it estimates values of the file's discount:
+    with another ``sac.gamma`` its scale (about r / (1 - gamma)) would be wrong. The file
+    stores gamma in float32, hence the tolerance.
+    """
+    if "gamma" not in data:
+        raise ValueError(f"hurl.mc_path: {path!r} does not record the gamma its mc_return was "
+                         f"discounted with (re-collect it with scripts/collect_offline.py)")
+    g_file = float(torch.as_tensor(data["gamma"]).reshape(-1)[0])
+    if not math.isclose(g_file, float(gamma), rel_tol=1e-6, abs_tol=1e-7):
+        raise ValueError(
+            f"hurl.mc_path: {path!r} holds returns discounted with gamma={g_file:.6g}, but "
+            f"sac.gamma={float(gamma):.6g}: re-collect with scripts/collect_offline.py "
+            f"--gamma {float(gamma):.6g}, or set sac.gamma={g_file:.6g}")
+    return g_file
+
+
+def fit_mc_heuristic(cfg: HuRLConfig, obs_dim: int, device, seed: int = 0, *,
+                     gamma: float) -> MCHeuristic:
+    """Fit the ``mc`` heuristic from ``cfg.mc_path``, whose returns must be discounted with
+    ``gamma`` (the learner's ``sac.gamma``; checked before any fitting)."""
     data = load_offline(cfg.mc_path)
+    check_offline_gamma(data, gamma, cfg.mc_path)
     h = MCHeuristic(obs_dim, cfg.mc_hidden).to(device)
     gen = torch.Generator().manual_seed(seed)
     h.fit(

@@ -403,9 +403,10 @@ class SACLearner:
         if h.heuristic == "distance":
             return hurl_mod.make_distance_heuristic(self.success_radius, h.distance_scale)
         if h.heuristic == "mc":
-            if not h.mc_path:
+            if not h.mc_path or not h.enabled:  # disabled HuRL ignores mc_path: nothing to fit
                 return hurl_mod.zero_heuristic
-            return hurl_mod.fit_mc_heuristic(h, self.obs_dim, self.device, self.cfg.seed)
+            return hurl_mod.fit_mc_heuristic(h, self.obs_dim, self.device, self.cfg.seed,
+                                             gamma=self.cfg.gamma)
         return self._prev_critic
 
     def _ensure_collector(self) -> None:
