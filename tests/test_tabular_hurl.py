@@ -12,9 +12,11 @@ from bilevel_torchrl.tabular import (
     is_improvable,
     policy_evaluation,
     policy_iteration,
+    prop_4_1_regret,
     prop_4_2_bounds,
     prop_4_3_bound,
     reshape_mdp,
+    reshaped_optimal_advantage,
 )
 
 SETTINGS = settings(max_examples=40, deadline=None)
@@ -136,3 +138,64 @@ def test_previous_configurations_value_is_no_improvable_heuristic():
     # The same h is improvable in its own MDP (it is that MDP's V*), so the failure is the
     # change of configuration, not the heuristic's construction.
     assert is_improvable(P, r[near], h, gamma)
+
+
+def _by_hand(P, r, h, lam, gamma, pi, discount, d0=None):
+    """Prop. 4.1's right side from scratch: r~ by its formula, V~* by value iteration,
+    A~* with ``discount``, and the expectation over trajectories as a truncated sum of
+    the state distributions d0 (P^pi)^t (no closed-form visitation)."""
+    S = P.shape[0]
+    d = torch.full((S,), 1.0 / S, dtype=P.dtype) if d0 is None else d0
+    r_t = r + (1 - lam) * gamma * (P @ h)
+    V = torch.zeros(S, dtype=P.dtype)
+    for _ in range(5000):
+        V_new = (r_t + lam * gamma * (P @ V)).amax(-1)
+        if float((V_new - V).abs().max()) < 1e-14:
+            V = V_new
+            break
+        V = V_new
+    adv = r_t + discount * (P @ V) - V[:, None]
+    P_pi = torch.einsum("sa,sat->st", pi, P)
+    total, weight = 0.0, 1.0
+    for _ in range(2000):
+        total += weight * float((d[:, None] * pi * adv).sum())
+        d, weight = d @ P_pi, weight * gamma
+        if weight < 1e-16:
+            break
+    return -total, adv
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**31 - 1), lam=st.floats(0.0, 1.0), gamma=st.floats(0.0, 0.95),
+       scale=st.floats(0.0, 20.0))
+def test_prop_4_1_holds_with_lam_gamma_in_the_advantage(seed, lam, gamma, scale):
+    P, r, pi, gen = instance(seed)
+    h = scale * torch.rand(5, generator=gen, dtype=torch.float64)
+    regret = hurl_decomposition(P, r, h, lam, gamma, pi).regret  # eq. (3), from V~*, V~^pi
+    got = prop_4_1_regret(P, r, h, lam, gamma, pi)
+    assert abs(got - regret) <= 1e-8 * (1 + abs(regret))
+    hand, adv_hand = _by_hand(P, r, h, lam, gamma, pi, lam * gamma)
+    assert abs(got - hand) <= 1e-7 * (1 + abs(hand))
+    adv = reshaped_optimal_advantage(P, r, h, lam, gamma)
+    assert torch.allclose(adv, adv_hand, atol=1e-9)
+    # The action gap of M~'s optimal policy: <= 0, and 0 at M~'s greedy actions.
+    assert float(adv.max()) <= 1e-9
+    assert float(adv.amax(-1).abs().max()) <= 1e-9
+
+
+def test_prop_4_1_as_printed_with_gamma_fails():
+    """The seed prints A~* = r~ + gamma E[V~*(s')] - V~*(s); on this instance that form
+    misses Regret(h, lam, pi) by far more than rounding, and its 'action gap' is positive."""
+    P, r, pi, gen = instance(7)
+    h = 5.0 * torch.rand(5, generator=gen, dtype=torch.float64)
+    lam, gamma = 0.5, 0.9
+    regret = hurl_decomposition(P, r, h, lam, gamma, pi).regret
+    printed = prop_4_1_regret(P, r, h, lam, gamma, pi, discount=gamma)
+    hand, adv_hand = _by_hand(P, r, h, lam, gamma, pi, gamma)
+    assert abs(printed - hand) <= 1e-7 * (1 + abs(hand))  # the function computes the printed form
+    assert abs(printed - regret) > 1.0 and regret >= 0
+    assert float(reshaped_optimal_advantage(P, r, h, lam, gamma, discount=gamma).max()) > 0.1
+    # The gap is (1 - lam) gamma E_{rho^pi} sum_t gamma^t V~*(s_{t+1}) (the two discounts'
+    # difference): zero only at lam = 1, where M~ is M.
+    assert abs(prop_4_1_regret(P, r, h, 1.0, gamma, pi, discount=gamma)
+               - hurl_decomposition(P, r, h, 1.0, gamma, pi).regret) < 1e-8

@@ -51,9 +51,11 @@ from .hurl import (  # noqa: E402
     heuristic_offset_error,
     hurl_decomposition,
     is_improvable,
+    prop_4_1_regret,
     prop_4_2_bounds,
     prop_4_3_bound,
     reshape_mdp,
+    reshaped_optimal_advantage,
 )
 
 __all__ += [
@@ -68,10 +70,12 @@ __all__ += [
     "is_improvable",
     "max_tv_distance",
     "perturb_kernel",
+    "prop_4_1_regret",
     "prop_4_2_bounds",
     "prop_4_3_bound",
     "propagated_reward_error_bound",
     "random_bilevel_mdp",
     "reshape_mdp",
+    "reshaped_optimal_advantage",
     "tv_distance",
 ]

@@ -110,6 +110,44 @@ def hurl_decomposition(P, r, h, lam, gamma, policy, d0=None) -> HuRLDecompositio
     )
 
 
+def reshaped_optimal_advantage(P, r, h, lam, gamma, discount=None) -> Tensor:
+    """The action gap of M~'s optimal policy, ``[S, A]``:
+    A~*(s, a) = r~(s, a) + discount E_{s'|s,a}[V~*(s')] - V~*(s).
+
+    ``discount`` defaults to M~'s own discount lam gamma: then A~* <= 0, with equality at
+    M~'s greedy actions, and Prop. 4.1 holds (see :func:`prop_4_1_regret`). Seed 001 prints
+    gamma here (``discount=gamma``), a different quantity for lam < 1: it is not <= 0 in
+    general, and Prop. 4.1 fails with it (docs/theory.md, "An erratum").
+    """
+    P, r, h, gamma, lam = _inputs(P, r, h, gamma, lam)
+    if P.ndim != 3:
+        raise ValueError(f"P: expected a single kernel [S, A, S], got {list(P.shape)}")
+    discount = lam * gamma if discount is None else check_unit_interval(discount, "discount")
+    r_t, gamma_t = reshape_mdp(P, r, h, lam, gamma)
+    Vt_star, _ = policy_iteration(P, r_t, gamma_t)
+    return r_t + discount * torch.einsum("sat,t->sa", P, Vt_star) - Vt_star.unsqueeze(-1)
+
+
+def prop_4_1_regret(P, r, h, lam, gamma, policy, d0=None, discount=None) -> float:
+    """Prop. 4.1's right side: -E_{rho^pi(d0)}[ sum_t gamma^t A~*(s_t, a_t) ], exactly.
+
+    With ``d^pi`` the discounted state visitation of pi in M, the expectation is
+    ``sum_{s,a} d^pi(s) pi(a|s) A~*(s, a) / (1 - gamma)``. ``discount`` is the one inside
+    A~* (:func:`reshaped_optimal_advantage`): the default lam gamma gives Regret(h, lam, pi)
+    of eq. (3) (Lemma B.6 with V = V~*, whose backup uses M~'s discount); the seed's printed
+    gamma does not.
+    """
+    P, r, h, gamma, lam = _inputs(P, r, h, gamma, lam)
+    if P.ndim != 3:
+        raise ValueError(f"P: expected a single kernel [S, A, S], got {list(P.shape)}")
+    S, A = P.shape[0], P.shape[1]
+    d0 = _d0(d0, S, P.dtype, P.device)
+    pi = _policy_matrix(policy, S, A, "policy", P.dtype, P.device)
+    adv = reshaped_optimal_advantage(P, r, h, lam, gamma, discount)
+    d_pi = state_visitation(P, pi, gamma, d0)
+    return float(-(d_pi.unsqueeze(-1) * pi * adv).sum() / (1 - gamma))
+
+
 def prop_4_2_bounds(gamma, lam) -> tuple[float, float]:
     """Prop. 4.2: with r in [0, 1] and h in [0, 1/(1 - gamma)],
     r~ lies in [0, 1 + (1 - lam) gamma / (1 - gamma)] and V~^pi in [0, 1/(1 - gamma)].
