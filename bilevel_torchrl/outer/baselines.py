@@ -9,10 +9,13 @@ do anything.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 
+from .. import _validate as v
 from ..envs.oracles import grid_upper_mdp
 from ..tabular import upper_level_vi
 
@@ -71,7 +74,11 @@ class GridOracleConfigurator(FixedConfigurator):
     lambda_cost ||shift||; it solves the K-step problem exactly with
     ``upper_level_vi`` (one sweep per remaining step, from W = 0) and acts with
     the time-dependent greedy policy. ``W_star[p]`` is the optimal discounted
-    upper return over K steps from grid point p.
+    upper return over K steps from grid point p; ``W_fixed[p]``, computed beside it by
+    the same K-step recursion with the zero shift only, is the return of never moving
+    (the fixed configuration) under the same J, discounted the same way. The two bound
+    the normalized score (:func:`normalized_score`); :meth:`values_at_reset` gives both
+    at the upper MDP's reset configuration.
     """
 
     def __init__(self, points: Tensor, shifts: Tensor, max_shift: float, bounds: float,
@@ -85,8 +92,14 @@ class GridOracleConfigurator(FixedConfigurator):
         # The deterministic upper kernel [m, B] and C(P, b) [m, B] of the discretized MDP.
         self.next_index, self.cost = grid_upper_mdp(self.points, self.shifts, self.lambda_cost,
                                                     self.bounds, self.max_shift)
+        # The zero shift as a one-action MDP: where it leads (each point itself, for points
+        # in the box) and its cost (0), by the same clipping and snapping as every shift.
+        self.fixed_index, self.fixed_cost = grid_upper_mdp(
+            self.points, torch.zeros(1, 2, dtype=torch.float64), self.lambda_cost, self.bounds,
+            self.max_shift)
         self.J = None
         self.W_star = None
+        self.W_fixed = None
         self.policies = None
 
     def snap(self, xy: Tensor) -> Tensor:
@@ -94,19 +107,43 @@ class GridOracleConfigurator(FixedConfigurator):
         return d.argmin(-1).reshape(xy.shape[:-1])
 
     def refresh(self, J: Tensor) -> Tensor:
-        """Re-solve for J on the grid ``[m]``; returns ``W_star`` ``[m]``."""
+        """Re-solve for J on the grid ``[m]``; returns ``W_star`` ``[m]`` (sets ``W_fixed`` too)."""
         J = torch.as_tensor(J, dtype=torch.float64)
         self.J = J
         sign = 1.0 if self.objective == "cooperative" else -1.0
         W = torch.zeros_like(J)
+        W_fixed = torch.zeros_like(J)
         policies = [None] * self.horizon
         for remaining in range(1, self.horizon + 1):
             res = upper_level_vi(self.next_index, sign * J, self.lam, 0, cost=self.cost, W0=W)
             policies[self.horizon - remaining] = res.policy
             W = res.q_values.amax(-1)
+            fixed = upper_level_vi(self.fixed_index, sign * J, self.lam, 0, cost=self.fixed_cost,
+                                   W0=W_fixed)
+            W_fixed = fixed.q_values[:, 0]
         self.policies = torch.stack(policies)  # [K, m]
         self.W_star = W
+        self.W_fixed = W_fixed
         return W
+
+    def values_at_reset(self, reset_mode: str = "fixed",
+                        start_target=None) -> tuple[float, float]:
+        """``(W*, W_fixed)`` at the upper MDP's reset configuration.
+
+        ``reset_mode="fixed"``: at the grid point nearest ``start_target``; ``"uniform"``:
+        the mean over the grid points (uniform resets over the box; draws no random
+        numbers). The trainer's ``outer/oracle_W_star`` is the first of the two.
+        """
+        if self.W_star is None:
+            raise RuntimeError("GridOracleConfigurator.values_at_reset: call refresh(J) first")
+        if reset_mode == "fixed":
+            if start_target is None:
+                raise ValueError("start_target: needed with reset_mode='fixed', got None")
+            p = self.snap(torch.as_tensor(start_target, dtype=torch.float64).reshape(1, 2))
+            return float(self.W_star[p].mean()), float(self.W_fixed[p].mean())
+        if reset_mode == "uniform":
+            return float(self.W_star.mean()), float(self.W_fixed.mean())
+        raise ValueError(f"reset_mode: must be one of ('fixed', 'uniform'), got {reset_mode!r}")
 
     def act(self, td: TensorDictBase, deterministic: bool = False) -> TensorDictBase:
         if self.policies is None:
@@ -120,6 +157,36 @@ class GridOracleConfigurator(FixedConfigurator):
     def state_dict(self) -> dict:
         return {"J": self.J}
 
+    def moves(self) -> bool:
+        """Whether any of the shifts leads any grid point to another one. False when the
+        grid's spacing is too coarse for ``max_shift`` (every shifted target snaps back to
+        its own point): then W* is the fixed configuration's W_fixed."""
+        own = torch.arange(self.points.shape[0]).unsqueeze(-1)
+        return bool((self.next_index != own).any())
+
     def load_state_dict(self, state: dict) -> None:
         if state.get("J") is not None:
             self.refresh(state["J"])
+
+
+def normalized_score(R: float, W_fixed: float, W_star: float) -> float:
+    """S = (R - W_fixed) / (W* - W_fixed): 0 for the fixed configuration, 1 for the grid oracle.
+
+    ``R`` is a configurator's discounted upper return, ``W_fixed`` and ``W_star`` the zero
+    shift's and the oracle's K-step returns under the same J (``GridOracleConfigurator``).
+    Adding a constant to J moves all three by the same amount, so S does not change (a
+    ratio of returns, R / W*, does). When ``W_star - W_fixed`` is at most 1e-9 times the
+    larger magnitude (at least 1e-9), the oracle cannot beat staying put on this grid, there
+    is no gap to normalize by, and S is NaN. Non-finite inputs raise ``ValueError``.
+    """
+    R, W_fixed, W_star = (v.real(f"normalized_score.{name}", _scalar(x)) for name, x in
+                          (("R", R), ("W_fixed", W_fixed), ("W_star", W_star)))
+    gap = W_star - W_fixed
+    if gap <= 1e-9 * max(1.0, abs(W_star), abs(W_fixed)):
+        return math.nan
+    return (R - W_fixed) / gap
+
+
+def _scalar(x):
+    """A one-element tensor as a float; anything else as it is (validated by the caller)."""
+    return float(x) if isinstance(x, Tensor) and x.numel() == 1 else x
