@@ -1,15 +1,22 @@
 """Evaluate a bi-level checkpoint: J on a grid of targets, the configurator's path, the worst case.
 
     python scripts/evaluate.py runs/bilevel                   # newest good checkpoint of a run
-    python scripts/evaluate.py runs/bilevel/checkpoints/ckpt_00000012.pt --grid 7 --json
+    python scripts/evaluate.py runs/bilevel/checkpoints/ckpt_00000012.pt --json
     python scripts/evaluate.py runs/bilevel --inner-frames 250  # let the agent train along the path
 
-Reports J (deterministic inner evaluation) at every point of a grid over the
-target box, the configurator's deterministic path from each lane's reset
-configuration (targets, J, upper rewards), and the worst-case J over the grid
-(the robustness figure: what an adversarial configurator could do). Writes a
-PNG of the path over the J heatmap next to the checkpoint unless --no-plot.
-With --inner-frames 0 (default) the agent does not train during the path.
+Reports J (deterministic inner evaluation) at every point of the trainer's grid
+over the target box, the configurator's deterministic path from each lane's reset
+configuration (targets, J, upper rewards), the worst-case J over the grid (the
+robustness figure: what an adversarial configurator could do), the grid oracle's W*
+and W_fixed and the path's normalized score. Writes a PNG of the path over the J
+heatmap next to the checkpoint unless --no-plot. With --inner-frames 0 (default)
+the agent does not train during the path.
+
+The grid is the trainer's own (``trainer.oracle_grid`` of the run; 0: spacing =
+``upper.max_shift``), so that W* is the figure the run logged. ``--grid N`` asks
+for another; when its spacing is so coarse that every shift of at most
+``upper.max_shift`` snaps back to its own grid point, the grid oracle cannot move
+(W* is then W_fixed), and the report says so.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 
@@ -24,27 +32,47 @@ import torch
 
 from bilevel_torchrl.checkpoint import CheckpointError, load_latest
 from bilevel_torchrl.config import ConfigError, load_config
-from bilevel_torchrl.envs.oracles import grid_points
 from bilevel_torchrl.factory import make_trainer
+from bilevel_torchrl.outer.baselines import normalized_score
 from bilevel_torchrl.plotting import save_figure
 
 
-def evaluate(path: str, grid: int = 5, inner_frames: int = 0, plot: bool = True) -> dict:
+def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bool = True) -> dict:
+    """``grid`` None: the run's own grid (the trainer's ``oracle_grid_size``)."""
     state, used, skipped = load_latest(path)
     for s in skipped:
         print(f"warning: skipped checkpoint: {s}", file=sys.stderr)
     raw = state["config"]
-    raw["trainer"] = dict(raw["trainer"], progress=False, tensorboard=False, oracle_grid=grid)
+    raw["trainer"] = dict(raw["trainer"], progress=False, tensorboard=False)
+    if grid is not None:
+        raw["trainer"]["oracle_grid"] = grid
     raw["upper"] = dict(raw["upper"], inner_frames=inner_frames)
     cfg = load_config(raw)
     trainer = make_trainer(dataclasses.replace(cfg, run_dir=os.path.dirname(os.path.abspath(used))))
     trainer.run_dir = None  # evaluation writes no checkpoints
-    trainer.load_state_dict(dict(state, grid_J=None))  # the grid is re-evaluated below
-    points = grid_points(grid, cfg.upper.bounds).float()
+    # The grid is re-evaluated below, so its J (and the grid oracle configurator's, which
+    # is the same grid) is not loaded: with --grid it may have another size.
+    own = trainer.configurator is trainer.grid
+    trainer.load_state_dict(dict(state, grid_J=None,
+                                 configurator={} if own else state["configurator"]))
+    points = trainer.grid.points.float()  # the trainer's grid: the one its W* is solved on
     J = trainer.oracle.evaluate_at(points)
     trainer.grid.refresh(J)
+    moves = trainer.grid.moves()
+    spacing = 2 * cfg.upper.bounds / (trainer.grid_n - 1)
+    note = None if moves else (
+        f"the grid oracle cannot move on this {trainer.grid_n}x{trainer.grid_n} grid: its spacing "
+        f"{spacing:g} is at least twice upper.max_shift={cfg.upper.max_shift:g}, so every shift "
+        f"snaps back to its own grid point and W* equals W_fixed; use the run's own grid "
+        f"(no --grid) or --grid >= {math.floor(cfg.upper.bounds / cfg.upper.max_shift + 1e-9) + 2}")
+    if note:
+        print(f"warning: {note}", file=sys.stderr)
     batch = trainer.collect(deterministic=True)
     lam = cfg.upper.upper_discount
+    w_star, w_fixed = trainer.grid.values_at_reset(cfg.upper.reset_mode, cfg.upper.start_target)
+    upper_return = float(trainer.discounted_return(batch, lam).mean())
+    # W* and W_fixed at the lanes' realized start configurations (as the path starts there).
+    starts = trainer.grid.snap(batch["target"][:, 0])
     path_targets = torch.cat([batch["target"][:, :1], batch["next", "target"]], 1)
     worst = int(J.argmin())
     best = int(J.argmax())
@@ -58,9 +86,16 @@ def evaluate(path: str, grid: int = 5, inner_frames: int = 0, plot: bool = True)
                   "J": batch["next", "J"][i].squeeze(-1).tolist(),
                   "R": batch["next", "raw_reward"][i].squeeze(-1).tolist()}
                  for i in range(batch.shape[0])],
-        "upper_return": float(trainer.discounted_return(batch, lam).mean()),
-        "grid_oracle_W_star": float(trainer.grid.W_star[trainer.grid.snap(batch["target"][:, 0])].mean()),
+        "upper_return": upper_return,
+        "grid_size": trainer.grid_n,
+        "grid_oracle_moves": moves,
+        "grid_oracle_note": note,
+        "grid_oracle_W_star": float(trainer.grid.W_star[starts].mean()),
+        "grid_oracle_W_fixed": float(trainer.grid.W_fixed[starts].mean()),
+        "grid_oracle_at_reset": {"W_star": w_star, "W_fixed": w_fixed},
     }
+    out["normalized_score"] = normalized_score(upper_return, out["grid_oracle_W_fixed"],
+                                               out["grid_oracle_W_star"])
     if plot:
         png = os.path.join(os.path.dirname(os.path.abspath(used)), f"evaluate_{trainer.iteration:08d}.png")
         out["picture"] = save_figure(trainer.trajectory_figure(batch), png)
@@ -70,14 +105,15 @@ def evaluate(path: str, grid: int = 5, inner_frames: int = 0, plot: bool = True)
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("path", help="a run folder or a checkpoint file")
-    ap.add_argument("--grid", type=int, default=5, help="grid points per axis (>= 2)")
+    ap.add_argument("--grid", type=int, default=None,
+                    help="grid points per axis (>= 2); default: the run's own grid")
     ap.add_argument("--inner-frames", type=int, default=0,
                     help="inner frames per lane per outer step along the path")
     ap.add_argument("--json", action="store_true", help="print JSON")
     ap.add_argument("--no-plot", action="store_true")
     a = ap.parse_args(argv)
     try:
-        if a.grid < 2:
+        if a.grid is not None and a.grid < 2:
             raise ValueError(f"--grid: must be >= 2, got {a.grid}")
         if a.inner_frames < 0:
             raise ValueError(f"--inner-frames: must be >= 0, got {a.inner_frames}")
@@ -89,7 +125,8 @@ def main(argv=None) -> int:
         print(json.dumps(out, indent=2))
         return 0
     print(f"checkpoint {out['checkpoint']} (outer iteration {out['iteration']})")
-    print(f"J on a {a.grid}x{a.grid} grid (rows: y from top, columns: x):")
+    n = out["grid_size"]
+    print(f"J on the {n}x{n} grid (rows: y from top, columns: x):")
     g = {(round(p["x"], 6), round(p["y"], 6)): p["J"] for p in out["grid"]}
     xs = sorted({k[0] for k in g})
     ys = sorted({k[1] for k in g}, reverse=True)
@@ -101,8 +138,11 @@ def main(argv=None) -> int:
     for i, p in enumerate(out["path"]):
         pts = " -> ".join(f"({x:.3f}, {y:.3f})" for x, y in p["targets"])
         print(f"lane {i}: {pts}; J " + ", ".join(f"{j:.3f}" for j in p["J"]))
-    print(f"upper return (discounted) {out['upper_return']:.4f}; "
-          f"grid oracle W* {out['grid_oracle_W_star']:.4f}")
+    print(f"upper return (discounted) {out['upper_return']:.4f}; grid oracle W* "
+          f"{out['grid_oracle_W_star']:.4f}, fixed configuration W_fixed "
+          f"{out['grid_oracle_W_fixed']:.4f}; normalized score {out['normalized_score']:.3f}")
+    if out["grid_oracle_note"]:
+        print(f"note: {out['grid_oracle_note']}")
     if "picture" in out:
         print(f"picture: {out['picture']}")
     return 0

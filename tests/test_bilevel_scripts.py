@@ -84,6 +84,39 @@ def test_evaluate_reports_grid_path_and_worst_case(smoke_run):
     assert os.path.exists(out["picture"])
 
 
+def test_evaluate_uses_the_trainers_grid_where_the_grid_oracle_moves(tmp_path):
+    """evaluate.py solves the grid oracle on the run's own grid (spacing = max_shift = 0.05:
+    11 x 11), not on a coarser one where every shift snaps back; asked for one, it says so."""
+    import math
+
+    run = tmp_path / "run"
+    script("train_bilevel.py", "--config-name", "smoke", f"run_dir={run}", "inner=analytic",
+           "trainer.configurator=grid_oracle", "trainer.oracle_grid=0", "upper.horizon=4",
+           "upper.lambda_cost=0.1", "upper.start_target=[-0.2,-0.2]")
+    out = json.loads(script("evaluate.py", str(run), "--json", "--no-plot").stdout)
+    axis = [-0.25 + 0.05 * i for i in range(11)]
+    assert out["grid_size"] == 11 and len(out["grid"]) == 121
+    for p, (x, y) in zip(out["grid"], [(x, y) for x in axis for y in axis], strict=True):
+        assert (p["x"], p["y"]) == pytest.approx((x, y), abs=1e-6)
+        assert p["J"] == pytest.approx(-math.hypot(0.21 - x, y), abs=1e-6)  # AnalyticOracle's J
+    assert out["grid_oracle_moves"] and out["grid_oracle_note"] is None
+    targets = out["path"][0]["targets"]
+    assert targets[0] == pytest.approx([-0.2, -0.2]) and targets[-1] != pytest.approx(targets[0])
+    # Never moving: 4 outer steps of J(-0.2, -0.2), discounted by 0.9.
+    w_fixed = -math.hypot(0.41, 0.2) * (1 + 0.9 + 0.81 + 0.729)
+    assert out["grid_oracle_W_fixed"] == pytest.approx(w_fixed, abs=1e-5)
+    # The grid oracle drives the path: its realized return is its W* (J is exact), S = 1.
+    assert out["upper_return"] == pytest.approx(out["grid_oracle_W_star"], abs=1e-5)
+    assert out["grid_oracle_W_star"] > w_fixed + 0.1 and out["normalized_score"] == pytest.approx(1.0)
+    # A 5 x 5 grid (spacing 0.125 > 2 * max_shift): no shift leaves its point; the report says why.
+    r = script("evaluate.py", str(run), "--json", "--no-plot", "--grid", "5")
+    coarse = json.loads(r.stdout)
+    assert not coarse["grid_oracle_moves"] and "cannot move" in coarse["grid_oracle_note"]
+    assert "cannot move on this 5x5 grid" in r.stderr
+    assert coarse["grid_oracle_W_star"] == coarse["grid_oracle_W_fixed"]
+    assert all(t == pytest.approx([-0.2, -0.2]) for t in coarse["path"][0]["targets"])
+
+
 def test_bad_config_lists_every_bad_field_before_any_work(tmp_path):
     r = script("train_bilevel.py", "--config-name", "smoke", f"run_dir={tmp_path / 'x'}",
                "ppo.lr=-1", "trainer.lanes=0", "upper.lambda_cost=-2", "+upper.bogus=1",
