@@ -1,5 +1,7 @@
 # The comparison behind docs/comparison.png: the default experiment, shortened, once per
 # configurator and seed (scripts/compare.py sets trainer.configurator and trainer.seed).
+# docs/comparison.png and .csv were measured at the former upper.lambda_cost = 0.5; pass
+# `-- upper.lambda_cost=0.5` to scripts/compare.py to repeat them.
 defaults:
   - default
   - _self_

@@ -1,6 +1,8 @@
 # The main job (`make train`): PPO configurator over a shared SAC inner learner on
-# configurable Reacher. About 7.5 minutes on 2 CPU cores; shows the configurator
-# learning to move the target from an unreachable corner into the arm's reach.
+# configurable Reacher. About 7.5 minutes on 2 CPU cores (measured at the former
+# lambda_cost = 0.5, where the configurator learned to move the target from an unreachable
+# corner into the arm's reach; at lambda_cost = 25 the grid oracle moves it into the reach
+# and stops there, and PPO's runs have not been measured yet).
 # Every field is documented where its dataclass defines it (docs/config.md).
 # Time units: inner frames (env steps of one sub-env), outer steps, outer iterations.
 
@@ -27,9 +29,17 @@ reacher:
   max_episode_steps: 50
 
 upper:
-  max_shift: 0.05           # per component of (dx, dy)
+  # The change cost is sized against J (docs/bilevel.md, "The change cost"). J is a 50-frame
+  # return of -distance: it spanned about 13 over the grid in the measured SAC runs, 10.7 on
+  # the exact stand-in (envs.oracles.reacher_episode_oracle), where entering the arm's reach
+  # from the start gains 3.2 and 2.7 per diagonal shift and moves inside it 0.5 and 0.4.
+  # A diagonal shift of max_shift costs lambda_cost * 0.0707: 1.77 at 25 (0.035 at the old
+  # 0.5, which never changed the oracle's choice). On the stand-in the grid oracle moves as if
+  # shifts were free for lambda_cost below about 5, moves twice into the reach and stops
+  # between about 14 and 37, and never moves above about 154; 25 sits inside the middle band.
+  max_shift: 0.05           # per component of (dx, dy); = the oracle grid's spacing (11 x 11)
   horizon: 4                # K outer steps per outer episode
-  lambda_cost: 0.5          # C = lambda_cost * ||(dx, dy)||
+  lambda_cost: 25.0         # C = lambda_cost * ||(dx, dy)||
   reset_mode: fixed
   start_target: [-0.2, -0.2]
   bounds: 0.25

@@ -21,6 +21,7 @@ from .oracles import (
     TabularOracle,
     grid_points,
     grid_upper_mdp,
+    reacher_episode_oracle,
     reacher_grid_mdp,
 )
 from .reacher import ConfigurableReacher, sparse_reacher_heuristic
@@ -54,6 +55,7 @@ __all__ = [
     "grid_points",
     "grid_upper_mdp",
     "make_reacher_env",
+    "reacher_episode_oracle",
     "reacher_grid_mdp",
     "set_targets",
     "sparse_reacher_heuristic",

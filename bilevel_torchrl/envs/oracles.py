@@ -17,6 +17,7 @@ here need no deep learning:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
@@ -35,6 +36,7 @@ __all__ = [
     "TabularOracle",
     "grid_points",
     "grid_upper_mdp",
+    "reacher_episode_oracle",
     "reacher_grid_mdp",
 ]
 
@@ -142,7 +144,7 @@ def _snap(points: Tensor, xy: Tensor) -> Tensor:
 
 
 def reacher_grid_mdp(n: int = 5, bounds: float = 0.25, reach: tuple[float, float] = (0.0, 0.21),
-                     slip: float = 0.1, gamma: float = 0.9):
+                     slip: float = 0.1, gamma: float = 0.9, start: tuple[float, float] | None = None):
     """A finite stand-in for configurable Reacher: one lower-level MDP per grid target.
 
     The fingertip lives on the cells of the ``n x n`` grid over the box; cells
@@ -151,8 +153,10 @@ def reacher_grid_mdp(n: int = 5, bounds: float = 0.25, reach: tuple[float, float
     Actions: stay, +x, -x, +y, -y; a move into an unreachable cell, or a slip
     (probability ``slip``), leaves the fingertip where it is. Reward: minus the
     fingertip-target distance, as Reacher's dense reward. mu0: uniform over
-    the reachable cells. Configuration m puts the target on grid point m; the
-    kernel is the same for every target, the reward differs.
+    the reachable cells, or with ``start`` a point mass on the reachable cell
+    nearest it (``start=FINGERTIP_START``: where Reacher's fingertip starts).
+    Configuration m puts the target on grid point m; the kernel is the same for
+    every target, the reward differs.
 
     Returns:
         ``(kernels [m, S, A, S], r [m, S, A], mu0 [S], points [m, 2])`` with
@@ -186,7 +190,14 @@ def reacher_grid_mdp(n: int = 5, bounds: float = 0.25, reach: tuple[float, float
     dist = torch.cdist(points, points)  # [target m, fingertip s]
     r = (-dist).unsqueeze(-1).expand(S, S, A).contiguous()
     kernels = P.unsqueeze(0).expand(S, S, A, S)
-    mu0 = reachable.to(torch.float64) / reachable.sum()
+    if start is None:
+        mu0 = reachable.to(torch.float64) / reachable.sum()
+    else:
+        xy = torch.as_tensor(check_xy(start, "start"))
+        cells = torch.nonzero(reachable).flatten()
+        cell = int(cells[_snap(points[cells], xy)])
+        mu0 = torch.zeros(S, dtype=torch.float64)
+        mu0[cell] = 1.0
     return kernels, r, mu0, points
 
 
@@ -227,9 +238,15 @@ class TabularOracle:
     @classmethod
     def reacher_grid(cls, n: int = 5, bounds: float = 0.25, gamma: float = 0.9,
                      slip: float = 0.1, reach: tuple[float, float] = (0.0, 0.21),
-                     iters: int = 1000, tol: float = 1e-10) -> TabularOracle:
-        """The oracle of :func:`reacher_grid_mdp`, solved by ``lower_level_vi``."""
-        kernels, r, mu0, points = reacher_grid_mdp(n, bounds, reach, slip, gamma)
+                     iters: int = 1000, tol: float = 1e-10,
+                     start: tuple[float, float] | None = None) -> TabularOracle:
+        """The oracle of :func:`reacher_grid_mdp`, solved by ``lower_level_vi``.
+
+        ``gamma = 1 - 1 / reacher.max_episode_steps`` (0.98 for Reacher's 50 frames) with
+        ``start=FINGERTIP_START`` gives J on the scale of a Reacher episode's return: an
+        effective horizon of 50 steps of -distance from where the fingertip starts
+        (:func:`reacher_episode_oracle`)."""
+        kernels, r, mu0, points = reacher_grid_mdp(n, bounds, reach, slip, gamma, start)
         lower = lower_level_vi(kernels, r, gamma, iters, mu0=mu0, tol=tol)
         oracle = cls(points, lower.returns, bounds=bounds)
         oracle.lower = lower
@@ -257,6 +274,38 @@ class TabularOracle:
         """J of the configuration nearest each target ``[n, 2]``, ``[n]``."""
         xy = _clip_box(torch.as_tensor(targets, dtype=torch.float64).reshape(-1, 2), self.bounds)
         return self.returns[_snap(self.points, xy)]
+
+
+def reacher_episode_oracle(n: int, bounds: float = 0.25, max_episode_steps: int = 50,
+                           tol: float = 1e-12) -> TabularOracle:
+    """The exact J landscape of :func:`reacher_grid_mdp` on the scale of a Reacher episode.
+
+    The fingertip starts at :data:`FINGERTIP_START` and J is the optimal discounted sum of
+    -distance with ``gamma = 1 - 1 / max_episode_steps``: the weights sum to
+    ``max_episode_steps``, as those of one Reacher episode's undiscounted return do. This
+    is the stand-in used to size ``upper.lambda_cost`` against J (docs/bilevel.md, "The
+    change cost"). Same values as ``TabularOracle.reacher_grid(n, bounds, gamma,
+    start=FINGERTIP_START)``, solved faster: the kernel is the same for every target, so
+    one value-iteration sweep of all targets is one matrix product.
+    """
+    o = "reacher_episode_oracle"
+    steps = _int(o, "max_episode_steps", max_episode_steps, 2)
+    tol = _real(o, "tol", tol, low=0.0, low_open=True)
+    gamma = 1.0 - 1.0 / steps
+    kernels, r, mu0, points = reacher_grid_mdp(n, bounds, gamma=gamma, start=FINGERTIP_START)
+    m, S, A = r.shape
+    PT = kernels[0].reshape(S * A, S).T  # [S, S*A], shared by every configuration
+    rc = r.reshape(m, S * A)
+    V = torch.zeros(m, S, dtype=torch.float64)
+    # Value iteration contracts by gamma: this many sweeps bring the error below tol.
+    sweeps = int(math.log(tol * (1 - gamma) / (float(r.abs().max()) + 1e-300)) / math.log(gamma)) + 2
+    for _ in range(sweeps):
+        V_new = torch.addmm(rc, V, PT, alpha=gamma).view(m, S, A).amax(-1)
+        done = float((V_new - V).abs().max()) <= tol * (1 - gamma)
+        V = V_new
+        if done:
+            break
+    return TabularOracle(points, V @ mu0, bounds=bounds)
 
 
 def grid_upper_mdp(points: Tensor, shifts: Tensor, lambda_cost: float, bounds: float,

@@ -1,0 +1,139 @@
+"""The default experiment's change cost matters: on an exact J landscape of Reacher's scale,
+the grid oracle's choice at upper.lambda_cost differs from its choice at lambda_cost = 0."""
+
+import itertools
+import os
+
+import pytest
+import torch
+import yaml
+
+from bilevel_torchrl.config import load_config
+from bilevel_torchrl.envs.oracles import (
+    FINGERTIP_START,
+    TabularOracle,
+    grid_points,
+    reacher_episode_oracle,
+    reacher_grid_mdp,
+)
+from bilevel_torchrl.outer.baselines import GridOracleConfigurator, shift_grid
+from bilevel_torchrl.trainer import oracle_grid_size
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def default_config():
+    with open(os.path.join(ROOT, "configs", "default.yaml")) as f:
+        raw = yaml.safe_load(f)
+    raw.pop("defaults"), raw.pop("hydra")
+    return load_config(raw)
+
+
+@pytest.fixture(scope="module")
+def setting():
+    cfg = default_config()
+    up, tr = cfg.upper, cfg.trainer
+    n = oracle_grid_size(tr, up)
+    points = grid_points(n, up.bounds)
+    J = reacher_episode_oracle(n, up.bounds, cfg.reacher.max_episode_steps).evaluate_at(points)
+    return cfg, points, J
+
+
+def oracle_path(cfg, points, J, lambda_cost):
+    """The grid oracle's path from the reset target and its W*, W_fixed there."""
+    up, tr = cfg.upper, cfg.trainer
+    g = GridOracleConfigurator(points, shift_grid(up.max_shift, tr.oracle_shifts), up.max_shift,
+                               up.bounds, lambda_cost, up.upper_discount, up.horizon, up.objective)
+    g.refresh(J)
+    p = int(g.snap(torch.tensor([up.start_target]))[0])
+    path = [p]
+    for k in range(up.horizon):
+        p = int(g.next_index[p, g.policies[k, p]])
+        path.append(p)
+    return path, *g.values_at_reset(up.reset_mode, up.start_target)
+
+
+def brute_force(cfg, points, J, lambda_cost):
+    """Every sequence of the 3 x 3 shifts over K steps from the start, stepped by hand
+    (add, clip to the box, snap to the nearest point): the returns and the final points."""
+    up = cfg.upper
+    axis = (-up.max_shift, 0.0, up.max_shift)
+    moves = torch.tensor([(dx, dy) for dx in axis for dy in axis], dtype=torch.float64)
+    seqs = torch.tensor(list(itertools.product(range(9), repeat=up.horizon)))
+    xy = torch.tensor(up.start_target, dtype=torch.float64).expand(len(seqs), 2)
+    xy = points[torch.cdist(xy, points).argmin(-1)]
+    total = torch.zeros(len(seqs), dtype=torch.float64)
+    for k in range(up.horizon):
+        shift = moves[seqs[:, k]]
+        p = torch.cdist((xy + shift).clamp(-up.bounds, up.bounds), points).argmin(-1)
+        xy = points[p]
+        total += up.upper_discount ** k * (J[p] - lambda_cost * shift.norm(dim=-1))
+    return total, xy
+
+
+def test_the_exact_landscape_has_reachers_scale(setting):
+    cfg, points, J = setting
+    # The fast solver agrees with Algorithm Part I on the same MDP (a smaller grid).
+    ref = TabularOracle.reacher_grid(n=5, gamma=0.98, start=FINGERTIP_START, iters=20000,
+                                     tol=1e-13)
+    assert torch.allclose(reacher_episode_oracle(5).returns, ref.returns, atol=1e-9)
+    # mu0 is a point mass on the reachable cell nearest the fingertip's start.
+    _, _, mu0, pts = reacher_grid_mdp(5, start=FINGERTIP_START)
+    assert float(mu0.sum()) == 1.0 and pts[int(mu0.argmax())].tolist() == [0.125, 0.0]
+    with pytest.raises(ValueError, match="start: must be finite"):
+        reacher_grid_mdp(5, start=(float("nan"), 0.0))
+    # J spans about 10 over the trainer's grid (the SAC's measured J spans about 13).
+    assert 8.0 < float(J.max() - J.min()) < 14.0
+    assert cfg.upper.start_target == (-0.2, -0.2) and cfg.upper.objective == "cooperative"
+
+
+def test_default_lambda_cost_changes_the_oracles_choice(setting):
+    cfg, points, J = setting
+    lam_c = cfg.upper.lambda_cost
+    path, w_star, w_fixed = oracle_path(cfg, points, J, lam_c)
+    free, w_free, _ = oracle_path(cfg, points, J, 0.0)
+    assert path != free
+    # Independently: brute force over all 9^K shift sequences.
+    R, final = brute_force(cfg, points, J, lam_c)
+    R0, final0 = brute_force(cfg, points, J, 0.0)
+    assert float(R.max()) == pytest.approx(w_star, abs=1e-9)
+    assert float(R0.max()) == pytest.approx(w_free, abs=1e-9)
+    # Every sequence that is optimal without the cost is clearly suboptimal with it.
+    assert float(R[R0 >= R0.max() - 1e-9].max()) < w_star - 0.5
+    # The configurator still wants to move: into the arm's reach (radius 0.21), well above
+    # staying put ...
+    assert w_star > w_fixed + 10.0 and path[1] != path[0]
+    assert float(points[path[-1]].norm()) < 0.21 < float(points[path[0]].norm())
+    # ... and then stops: the last outer steps keep the target where it is, whereas without
+    # the cost the oracle keeps moving towards the fingertip's start to the last step.
+    assert path[-1] == path[-2] and all(a != b for a, b in zip(free, free[1:], strict=False))
+    assert torch.allclose(final[R >= R.max() - 1e-9], points[path[-1]].expand(1, 2))
+
+
+def test_small_costs_do_not_change_the_choice_and_large_ones_stop_it(setting):
+    cfg, points, J = setting
+    free = oracle_path(cfg, points, J, 0.0)[0]
+    # The old default (0.5) and a tenth of the new one choose as if moving were free ...
+    assert oracle_path(cfg, points, J, 0.5)[0] == free
+    assert oracle_path(cfg, points, J, cfg.upper.lambda_cost / 10)[0] == free
+    # ... ten times the new one never moves.
+    stay, w_star, w_fixed = oracle_path(cfg, points, J, cfg.upper.lambda_cost * 10)
+    assert len(set(stay)) == 1 and w_star == pytest.approx(w_fixed)
+
+
+def test_the_bands_quoted_in_the_config_comment(setting):
+    """configs/default.yaml and docs/bilevel.md quote where the oracle's choice changes."""
+    cfg, points, J = setting
+    free = oracle_path(cfg, points, J, 0.0)[0]
+    default = oracle_path(cfg, points, J, cfg.upper.lambda_cost)[0]
+    assert len(set(default)) == 3  # the start and two diagonal shifts, then it stays
+    for lam_c, same_as in ((4.5, free), (13.5, None), (15.0, default), (36.0, default),
+                           (38.0, None), (150.0, None)):
+        path = oracle_path(cfg, points, J, lam_c)[0]
+        if same_as is None:
+            assert path not in (free, default), lam_c
+            assert len(set(path)) > 1, lam_c  # still moves
+        else:
+            assert path == same_as, lam_c
+    assert oracle_path(cfg, points, J, 5.5)[0] != free
+    assert len(set(oracle_path(cfg, points, J, 157.0)[0])) == 1
