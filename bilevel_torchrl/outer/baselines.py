@@ -157,16 +157,16 @@ class GridOracleConfigurator(FixedConfigurator):
     def state_dict(self) -> dict:
         return {"J": self.J}
 
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("J") is not None:
+            self.refresh(state["J"])
+
     def moves(self) -> bool:
         """Whether any of the shifts leads any grid point to another one. False when the
         grid's spacing is too coarse for ``max_shift`` (every shifted target snaps back to
         its own point): then W* is the fixed configuration's W_fixed."""
         own = torch.arange(self.points.shape[0]).unsqueeze(-1)
         return bool((self.next_index != own).any())
-
-    def load_state_dict(self, state: dict) -> None:
-        if state.get("J") is not None:
-            self.refresh(state["J"])
 
 
 def normalized_score(R: float, W_fixed: float, W_star: float) -> float:
