@@ -226,8 +226,11 @@ def _migrate(d: dict) -> dict:
     elif not isinstance(inner, Mapping):
         return d  # reported by _build
     inner = dict(inner)
+    for old in ("envs_per_lane", "inner_sharing"):  # null: not given (configs/default.yaml)
+        if old in d and d[old] is None:
+            del d[old]
     if "envs_per_lane" in d:
-        inner.setdefault("envs_per_lane", d.pop("envs_per_lane"))
+        inner["envs_per_lane"] = d.pop("envs_per_lane")
     if "inner_sharing" in d:
         sharing = d.pop("inner_sharing")
         lanes = (d.get("trainer") or {}).get("lanes", TrainerConfig.lanes) \
@@ -236,7 +239,7 @@ def _migrate(d: dict) -> dict:
         if groups is None:
             inner["lane_groups"] = f"inner_sharing={sharing!r} (must be one of {SHARING})"
         else:
-            inner.setdefault("lane_groups", groups)
+            inner["lane_groups"] = groups
     d["inner"] = inner
     return d
 

@@ -18,9 +18,10 @@ from torch.utils.tensorboard import SummaryWriter
 LAYOUT = {
     "bilevel": {
         "upper return and J": ["Multiline", ["outer/episode_return", "outer/J_mean",
-                                              "outer/oracle_W_star"]],
+                                              "outer/oracle_W_star", "outer/oracle_W_fixed"]],
         "cost and shifts": ["Multiline", ["outer/cost_mean", "outer/shift_norm_mean"]],
         "gap to the grid oracle": ["Multiline", ["outer/oracle_gap"]],
+        "normalized score": ["Multiline", ["outer/normalized_score"]],
         "PPO": ["Multiline", ["outer/ppo/loss_objective", "outer/ppo/loss_critic",
                               "outer/ppo/entropy"]],
         "inner learning": ["Multiline", ["inner/eval_return", "inner/episode_return"]],

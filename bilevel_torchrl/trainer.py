@@ -28,7 +28,7 @@ from .checkpoint import CheckpointError, load_latest
 from .envs.config import ConfiguratorConfig
 from .envs.oracles import grid_points
 from .executors import GroupFailure, LaneGroup, SerialExecutor
-from .outer.baselines import GridOracleConfigurator, shift_grid
+from .outer.baselines import GridOracleConfigurator, normalized_score, shift_grid
 from .plotting import pyplot
 from .seeding import rng_state, set_rng_state
 from .upper import UpperMDP, UpperState
@@ -245,14 +245,11 @@ class NestedTrainer:
         """J on the grid from the current inner learner(s), and the grid oracle's W*."""
         t0 = time.perf_counter()
         J_grid = self.executor.evaluate_at(self.grid.points.float(), self.cfg.eval_episodes)
-        W = self.grid.refresh(J_grid)
-        if self.upper.reset_mode == "fixed":
-            w_star = float(W[self.grid.snap(torch.tensor([self.upper.start_target]))].mean())
-        else:  # uniform resets: the mean over the grid (draws no random numbers)
-            w_star = float(W.mean())
+        self.grid.refresh(J_grid)
+        w_star, w_fixed = self.grid.values_at_reset(self.upper.reset_mode, self.upper.start_target)
         self.timings["reference"] += time.perf_counter() - t0
-        return {"oracle_W_star": w_star, "J_grid_max": float(J_grid.max()),
-                "J_grid_min": float(J_grid.min())}
+        return {"oracle_W_star": w_star, "oracle_W_fixed": w_fixed,
+                "J_grid_max": float(J_grid.max()), "J_grid_min": float(J_grid.min())}
 
     @staticmethod
     def discounted_return(batch: TensorDict, lam: float) -> torch.Tensor:
@@ -332,6 +329,9 @@ class NestedTrainer:
         }
         if "oracle_W_star" in ref:
             stats["oracle_gap"] = ref["oracle_W_star"] - stats["episode_return"]
+            # S = (R - W_fixed) / (W* - W_fixed): 0 is staying put, 1 the grid oracle
+            stats["normalized_score"] = normalized_score(
+                stats["episode_return"], ref["oracle_W_fixed"], ref["oracle_W_star"])
         self.iteration += 1
         self.last_batch, self.last_update = batch, ppo
         stats.update({f"ppo/{k}": val for k, val in ppo.items()})

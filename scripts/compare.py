@@ -93,7 +93,11 @@ def main(argv=None) -> int:
                 rows.append({"method": m, "seed": s, "iteration": h["iteration"],
                              "outer_steps": h["outer_steps"], "inner_frames": h["inner_frames"],
                              "episode_return": h["episode_return"], "J_mean": h["J_mean"],
-                             "cost_mean": h["cost_mean"]})
+                             "cost_mean": h["cost_mean"],
+                             # empty on iterations without a reference (trainer.oracle_every)
+                             "oracle_W_star": h.get("oracle_W_star"),
+                             "oracle_W_fixed": h.get("oracle_W_fixed"),
+                             "normalized_score": h.get("normalized_score")})
             print(f"{m:>12} seed {s}: final upper return {hist[-1]['episode_return']:.3f} "
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
     csv_path = os.path.join(a.out, "comparison.csv")

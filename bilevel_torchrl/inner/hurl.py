@@ -234,9 +234,31 @@ def load_offline(path: str) -> dict[str, Tensor]:
     return data
 
 
-def fit_mc_heuristic(cfg: HuRLConfig, obs_dim: int, device, seed: int = 0) -> MCHeuristic:
-    """Fit the ``mc`` heuristic from ``cfg.mc_path``."""
+def check_offline_gamma(data: dict, gamma: float, path: str) -> float:
+    """The discount of the file's ``mc_return``; ValueError naming both unless it is ``gamma``.
+
+    The heuristic regresses these returns, so it estimates values of the file's discount:
+    with another ``sac.gamma`` its scale (about r / (1 - gamma)) would be wrong. The file
+    stores gamma in float32, hence the tolerance.
+    """
+    if "gamma" not in data:
+        raise ValueError(f"hurl.mc_path: {path!r} does not record the gamma its mc_return was "
+                         f"discounted with (re-collect it with scripts/collect_offline.py)")
+    g_file = float(torch.as_tensor(data["gamma"]).reshape(-1)[0])
+    if not math.isclose(g_file, float(gamma), rel_tol=1e-6, abs_tol=1e-7):
+        raise ValueError(
+            f"hurl.mc_path: {path!r} holds returns discounted with gamma={g_file:.6g}, but "
+            f"sac.gamma={float(gamma):.6g}: re-collect with scripts/collect_offline.py "
+            f"--gamma {float(gamma):.6g}, or set sac.gamma={g_file:.6g}")
+    return g_file
+
+
+def fit_mc_heuristic(cfg: HuRLConfig, obs_dim: int, device, seed: int = 0, *,
+                     gamma: float) -> MCHeuristic:
+    """Fit the ``mc`` heuristic from ``cfg.mc_path``, whose returns must be discounted with
+    ``gamma`` (the learner's ``sac.gamma``; checked before any fitting)."""
     data = load_offline(cfg.mc_path)
+    check_offline_gamma(data, gamma, cfg.mc_path)
     h = MCHeuristic(obs_dim, cfg.mc_hidden).to(device)
     gen = torch.Generator().manual_seed(seed)
     h.fit(
@@ -257,6 +279,14 @@ class PrevCriticHeuristic:
     ``mu_prev`` is the previous configuration's deterministic (mean) action:
     it gives a lower-variance heuristic than a sampled soft value. Before the
     first snapshot the heuristic is zero.
+
+    A heuristic without HuRL's improvability guarantee. Seed 001's Prop. 4.5 makes
+    h = Q(s, pi') improvable (so that Prop. 4.4's V~* >= h holds) only when
+    Q(s, a) <= (B h)(s, a) everywhere in the MDP being solved. Here Q_prev is a learned
+    soft critic of the previous configuration's MDP (another target, another reward),
+    read in the current one: nothing makes it satisfy that condition, so h need not
+    be improvable, and it can overestimate (e.g. when the new target is harder to
+    reach than the old one, Q_prev still predicts the old, higher return).
     """
 
     def __init__(self) -> None:
