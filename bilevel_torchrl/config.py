@@ -19,6 +19,7 @@ same way, before a resume builds anything.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
 
@@ -212,6 +213,24 @@ def load_config(d: Mapping | None = None) -> BilevelConfig:
     if errors:
         raise ConfigError(errors)
     return BilevelConfig(**top, **parts)
+
+
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
+
+
+def compose(config_name: str, overrides: list[str] | None = None,
+            config_dir: str = CONFIG_DIR) -> dict:
+    """A Hydra config of ``configs/`` with command-line ``overrides``, as a plain dict (what
+    the scripts pass to :func:`load_config`), for runs started from Python."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=os.path.abspath(config_dir), version_base=None):
+        cfg = hydra_compose(config_name=config_name, overrides=list(overrides or []))
+    raw = OmegaConf.to_container(cfg, resolve=True)
+    raw.pop("hydra", None)
+    return raw
 
 
 def _migrate(d: dict) -> dict:

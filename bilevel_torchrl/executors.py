@@ -25,6 +25,7 @@ import inspect
 import math
 import os
 import threading
+import time
 from dataclasses import dataclass, field
 
 import torch
@@ -56,6 +57,10 @@ class InnerResult:
     metrics: dict[str, float] = field(default_factory=dict)
     """Inner scalars to log (losses, fps, ...): the mean over the groups."""
 
+    timings: dict[str, float] = field(default_factory=dict)
+    """Seconds a group spent configuring and training (``phase_s``) and evaluating J
+    (``evaluate_s``): the slowest group's (the cost model of docs/scaling.md reads these)."""
+
     @staticmethod
     def merge(parts: list[InnerResult]) -> InnerResult:
         """One result from the groups' results, lanes laid out in group order."""
@@ -68,7 +73,9 @@ class InnerResult:
             targets=torch.cat([p.targets for p in parts]),
             J=None if stopped or any(p.J is None for p in parts) else torch.cat([p.J for p in parts]),
             frames=min(p.frames for p in parts), stopped=stopped,
-            mujoco_warnings=sum(p.mujoco_warnings for p in parts), metrics=metrics)
+            mujoco_warnings=sum(p.mujoco_warnings for p in parts), metrics=metrics,
+            timings={k: max(p.timings.get(k, 0.0) for p in parts)
+                     for k in set().union(*(p.timings for p in parts))})
 
 
 class GroupFailure(RuntimeError):
@@ -135,6 +142,7 @@ class LaneGroup:
     def step(self, targets: Tensor | None, frames: int) -> InnerResult:
         """Configure ``targets`` (None: go on with the current ones, finishing a phase a
         stop request cut short), train ``frames`` inner frames per lane, evaluate J."""
+        t0 = time.perf_counter()
         with self._own_rng():
             if targets is not None:
                 self.targets = _as_targets(self.lanes.configure(targets), self.num_lanes)
@@ -142,6 +150,7 @@ class LaneGroup:
                 info = self.lanes.train(frames, should_stop=self._stop.is_set)
             else:
                 info = self.lanes.train(frames)
+            t1 = time.perf_counter()
             info = dict(info or {})
             ran = int(info.pop("lane_frames", frames))
             warnings = int(info.pop("mujoco_warnings", 0))
@@ -149,7 +158,8 @@ class LaneGroup:
                        if isinstance(val, int | float) and not isinstance(val, bool)}
             stopped = ran < frames
             J = None if stopped else _as_J(self.lanes.evaluate(), self.num_lanes)
-        return InnerResult(self.targets.clone(), J, ran, stopped, warnings, metrics)
+        timings = {"phase_s": t1 - t0, "evaluate_s": time.perf_counter() - t1}
+        return InnerResult(self.targets.clone(), J, ran, stopped, warnings, metrics, timings)
 
     def evaluate_at(self, points: Tensor, episodes: int | None = None) -> Tensor:
         """J of this group's learner at ``points`` ``[n, 2]`` (no training)."""

@@ -22,22 +22,11 @@ import time
 
 import numpy as np
 
+from bilevel_torchrl.config import compose
+
 METHODS = ("ppo", "fixed", "random", "grid_oracle")
 LABELS = {"ppo": "PPO configurator", "fixed": "fixed configuration", "random": "random shifts",
           "grid_oracle": "grid oracle (bi-level VI)"}
-
-
-def compose(config_name: str, overrides: list[str]) -> dict:
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-    from omegaconf import OmegaConf
-
-    root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "configs")
-    with initialize_config_dir(config_dir=os.path.abspath(root), version_base=None):
-        cfg = hydra_compose(config_name=config_name, overrides=overrides)
-    raw = OmegaConf.to_container(cfg, resolve=True)
-    raw.pop("hydra", None)
-    return raw
 
 
 def run_one(raw: dict) -> list[dict]:
