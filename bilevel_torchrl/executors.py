@@ -316,8 +316,11 @@ class _GroupActor:
             torch.set_num_threads(threads)
         self.group = LaneGroup.build(cfg, index)
 
-    def ready(self) -> int:
-        return os.getpid()
+    def where(self) -> dict:
+        """This actor's process id and Ray node id (where the group runs)."""
+        import ray
+
+        return {"pid": os.getpid(), "node": ray.get_runtime_context().get_node_id()}
 
     def reset(self, targets, with_J):
         return self.group.reset(targets, with_J)
@@ -412,10 +415,15 @@ class RayExecutor:
             num_cpus=cfg.ray.cpus_per_actor, max_concurrency=2)
         self._stop = False
         self.actors = [self._spawn(g) for g in range(G)]
-        self.pids = self._get([a.ready.remote() for a in self.actors])
+        self.placement = self._get([a.where.remote() for a in self.actors])
 
     def _spawn(self, index: int):
         return self._remote.remote(self.config, index, self.cfg.ray.threads_per_actor)
+
+    @property
+    def pids(self) -> list[int]:
+        """The groups' process ids, in group order."""
+        return [p["pid"] for p in self.placement]
 
     def _get(self, refs: list) -> list:
         """``ray.get`` that forwards a stop request to the actors while it waits, and turns
@@ -483,7 +491,7 @@ class RayExecutor:
             with contextlib.suppress(Exception):
                 self.ray.kill(a)
         self.actors = [self._spawn(g) for g in range(len(self.sizes))]
-        self.pids = self._get([a.ready.remote() for a in self.actors])
+        self.placement = self._get([a.where.remote() for a in self.actors])
         if entries:
             self.load(run_dir, entries)
 

@@ -7,9 +7,19 @@ and 75th percentiles over seeds of the upper return per outer episode.
     python scripts/compare.py --seeds 0 1 2                       # configs/compare.yaml
     python scripts/compare.py --config-name smoke --seeds 0 1 --out /tmp/cmp
     python scripts/compare.py --methods ppo fixed -- upper.lambda_cost=0.2
+    python scripts/compare.py --executor ray --seeds 0 1 2        # the grid as Ray tasks
 
 Writes <out>/comparison.csv (one row per method, seed and outer iteration) and
 <out>/comparison.png ("Performance comparison of configurable Reacher").
+
+Each run keeps its own folder <runs>/<method>_seed<seed> (checkpoints, history.json). A rerun
+skips the runs whose history.json is complete and resumes the ones that stopped part-way,
+so a long grid can be stopped and continued.
+
+``--executor ray`` runs the (method, seed) grid as concurrent Ray tasks (``--cpus-per-run``
+CPUs each, on a local Ray or the cluster of ``--ray-address``); inside a task, the run's lane
+groups run in the task's process (``executor=serial``), since the grid itself is what fills
+the CPUs.
 """
 
 from __future__ import annotations
@@ -30,10 +40,33 @@ LABELS = {"ppo": "PPO configurator", "fixed": "fixed configuration", "random": "
 
 
 def run_one(raw: dict) -> list[dict]:
+    """One run of the grid, resumed from its folder's checkpoints when it has some; its
+    history is written to <run_dir>/history.json when it finishes."""
+    import json
+
+    from bilevel_torchrl.checkpoint import list_checkpoints
     from bilevel_torchrl.config import load_config
     from bilevel_torchrl.factory import make_trainer
 
-    return make_trainer(load_config(raw)).run()
+    cfg = load_config(raw)
+    done = os.path.join(cfg.run_dir, "history.json")
+    if os.path.exists(done):
+        with open(done) as f:
+            hist = json.load(f)
+        if len(hist) == cfg.trainer.outer_iterations:
+            return hist
+    trainer = make_trainer(cfg)
+    try:
+        if list_checkpoints(cfg.run_dir):
+            trainer.resume(cfg.run_dir)
+        hist = trainer.run()
+    finally:
+        trainer.close()
+    if len(hist) == cfg.trainer.outer_iterations:
+        with open(done + ".tmp", "w") as f:
+            json.dump(hist, f)
+        os.replace(done + ".tmp", done)
+    return hist
 
 
 def plot(rows: list[dict], path: str, title: str) -> None:
@@ -68,27 +101,53 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     ap.add_argument("--out", default="docs", help="folder of comparison.csv and comparison.png")
     ap.add_argument("--runs", default="runs/compare", help="folder of the runs' events/checkpoints")
+    ap.add_argument("--executor", default="serial", choices=("serial", "ray"),
+                    help="serial: one run after another; ray: the runs as concurrent Ray tasks")
+    ap.add_argument("--cpus-per-run", type=float, default=1.0, help="CPUs of each Ray task")
+    ap.add_argument("--ray-address", default=None, help="null: a local Ray; auto or HOST:PORT")
     a = ap.parse_args(argv)
     os.makedirs(a.out, exist_ok=True)
-    rows = []
+    jobs = {}
     for m in a.methods:
         for s in a.seeds:
-            t0 = time.perf_counter()
-            raw = compose(a.config_name, overrides + [
+            extra = ["executor=serial"] if a.executor == "ray" else []
+            jobs[(m, s)] = compose(a.config_name, overrides + extra + [
                 f"trainer.configurator={m}", f"trainer.seed={s}", "trainer.progress=false",
-                f"run_dir={os.path.join(a.runs, f'{m}_seed{s}')}"])
-            hist = run_one(raw)
-            for h in hist:
-                rows.append({"method": m, "seed": s, "iteration": h["iteration"],
-                             "outer_steps": h["outer_steps"], "inner_frames": h["inner_frames"],
-                             "episode_return": h["episode_return"], "J_mean": h["J_mean"],
-                             "cost_mean": h["cost_mean"],
-                             # empty on iterations without a reference (trainer.oracle_every)
-                             "oracle_W_star": h.get("oracle_W_star"),
-                             "oracle_W_fixed": h.get("oracle_W_fixed"),
-                             "normalized_score": h.get("normalized_score")})
-            print(f"{m:>12} seed {s}: final upper return {hist[-1]['episode_return']:.3f} "
-                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
+                f"run_dir={os.path.abspath(os.path.join(a.runs, f'{m}_seed{s}'))}"])
+    t0 = time.perf_counter()
+    hists = {}
+
+    def report(key, hist):
+        hists[key] = hist
+        print(f"{key[0]:>12} seed {key[1]}: final upper return {hist[-1]['episode_return']:.3f} "
+              f"({time.perf_counter() - t0:.0f} s since the start)", flush=True)
+
+    if a.executor == "ray":
+        from bilevel_torchrl.config import RayConfig
+        from bilevel_torchrl.executors import connect_ray
+
+        ray = connect_ray(RayConfig(address=a.ray_address))
+        task = ray.remote(num_cpus=a.cpus_per_run)(run_one)
+        pending = {task.remote(raw): key for key, raw in jobs.items()}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                report(pending.pop(ref), ray.get(ref))
+    else:
+        for key, raw in jobs.items():
+            report(key, run_one(raw))
+    rows = []
+    for (m, s), hist in sorted(hists.items(), key=lambda kv: (METHODS.index(kv[0][0]), kv[0][1])):
+        for h in hist:
+            rows.append({"method": m, "seed": s, "iteration": h["iteration"],
+                         "outer_steps": h["outer_steps"], "inner_frames": h["inner_frames"],
+                         "episode_return": h["episode_return"], "J_mean": h["J_mean"],
+                         "cost_mean": h["cost_mean"],
+                         # empty on iterations without a reference (trainer.oracle_every)
+                         "oracle_W_star": h.get("oracle_W_star"),
+                         "oracle_W_fixed": h.get("oracle_W_fixed"),
+                         "normalized_score": h.get("normalized_score")})
+    print(f"grid of {len(jobs)} runs: {time.perf_counter() - t0:.0f} s ({a.executor})")
     csv_path = os.path.join(a.out, "comparison.csv")
     with open(csv_path + ".tmp", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))

@@ -1,0 +1,179 @@
+"""The Ray executor on a local Ray (2 CPUs): the same numbers as serial, stops that reach the
+actors, a killed actor replaced with no lost counters, checkpoints that cross executors,
+the grid of compare.py as Ray tasks, and clear errors."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import ray
+import torch
+
+from bilevel_torchrl.callbacks import Callback
+from bilevel_torchrl.checkpoint import load_latest
+from bilevel_torchrl.config import compose, load_config
+from bilevel_torchrl.executors import RayExecutor, read_group_states
+from bilevel_torchrl.factory import make_trainer
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TRAIN = os.path.join(ROOT, "scripts", "train_bilevel.py")
+QUIET = ["trainer.progress=false", "trainer.figure_every=0"]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_ray():
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    yield
+    ray.shutdown()
+
+
+def smoke(run_dir, *over):
+    """The smoke config (tiny SAC, 2 lanes, K = 2) with overrides, validated."""
+    return load_config(compose("smoke", [*QUIET, f"run_dir={run_dir}", *over]))
+
+
+def run(cfg, callbacks=()):
+    tr = make_trainer(cfg)
+    tr.callbacks.extend(callbacks)
+    try:
+        hist = tr.run()
+        return tr, hist
+    finally:
+        tr.close()
+
+
+def same_history(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        for key in ("episode_return", "J_mean", "J_final", "cost_mean", "outer_steps",
+                    "inner_frames", "oracle_W_star"):
+            assert x.get(key) == y.get(key), (key, x.get(key), y.get(key))
+
+
+def learner_weights(run_dir):
+    state = load_latest(str(run_dir))[0]
+    return [g["lanes"]["learner"]["actor"] for g in read_group_states(str(run_dir), state)]
+
+
+@pytest.mark.parametrize("groups", [1, 2])
+def test_serial_and_ray_give_the_same_numbers(tmp_path, groups):
+    over = [f"inner.lane_groups={groups}", "trainer.outer_iterations=2"]
+    tr_s, h_s = run(smoke(tmp_path / "serial", *over))
+    tr_r, h_r = run(smoke(tmp_path / "ray", *over, "executor=ray"))
+    assert isinstance(tr_r.executor, RayExecutor) and len(set(tr_r.executor.pids)) == groups
+    assert os.getpid() not in tr_r.executor.pids  # the learners ran in the actors
+    same_history(h_s, h_r)
+    for p, q in zip(tr_s.configurator.policy.parameters(), tr_r.configurator.policy.parameters(),
+                    strict=True):
+        assert torch.equal(p, q)
+    for ws, wr in zip(learner_weights(tmp_path / "serial"), learner_weights(tmp_path / "ray"),
+                      strict=True):
+        assert all(torch.equal(ws[k], wr[k]) for k in ws)
+
+
+class KillGroup(Callback):
+    """SIGKILLs a lane group's actor process once, at (iteration, outer step)."""
+
+    def __init__(self, at, group=1):
+        self.at, self.group, self.killed = at, group, None
+
+    def on_outer_step(self, trainer, k, result, step):
+        if self.killed is None and (trainer.iteration, k) == self.at:
+            self.killed = trainer.executor.pids[self.group]
+            os.kill(self.killed, signal.SIGKILL)
+
+
+def test_a_killed_actor_is_replaced_and_the_run_ends_as_an_uninterrupted_one(tmp_path):
+    over = ["inner.lane_groups=2", "trainer.outer_iterations=3"]
+    _, h_ref = run(smoke(tmp_path / "ref", *over))
+    kill = KillGroup(at=(1, 0))  # the second iteration's first outer step
+    tr, h = run(smoke(tmp_path / "ray", *over, "executor=ray"), [kill])
+    assert kill.killed is not None and kill.killed not in tr.executor.pids  # replaced
+    assert tr.group_restarts == 1
+    same_history(h_ref, h)  # only that iteration was lost, and it was re-run
+    state = load_latest(str(tmp_path / "ray"))[0]
+    assert state["iteration"] == 3 and state["outer_steps"] == 3 * 2
+    assert state["inner_frames"] == 3 * 2 * 50 * 2
+    frames = [g["lanes"]["learner"]["counters"]["frames"]
+              for g in read_group_states(str(tmp_path / "ray"), state)]
+    assert frames == [3 * 2 * 50, 3 * 2 * 50]
+
+
+def test_a_group_that_keeps_dying_stops_the_run(tmp_path):
+    cfg = smoke(tmp_path / "ray", "inner.lane_groups=2", "trainer.outer_iterations=2",
+                "trainer.max_group_restarts=0", "executor=ray")
+    from bilevel_torchrl.executors import GroupFailure
+
+    with pytest.raises(GroupFailure, match=r"lane group\(s\) \[1\] failed"):
+        run(cfg, [KillGroup(at=(0, 0))])
+
+
+def test_checkpoints_cross_executors_both_ways(tmp_path):
+    over = ["inner.lane_groups=2"]
+    _, h_ref = run(smoke(tmp_path / "ref", *over, "trainer.outer_iterations=3"))
+    # serial for one iteration, then ray, then serial again: the same numbers
+    run(smoke(tmp_path / "x", *over, "trainer.outer_iterations=1"))
+    for executor, its in (("ray", 2), ("serial", 3)):
+        cfg = smoke(tmp_path / "x", *over, f"trainer.outer_iterations={its}",
+                    f"executor={executor}")
+        tr = make_trainer(cfg)
+        try:
+            tr.resume(str(tmp_path / "x"))
+            h = tr.run()
+        finally:
+            tr.close()
+    same_history(h_ref, h)
+
+
+def test_sigint_reaches_the_actors_and_the_iteration_in_progress_is_checkpointed(tmp_path):
+    run_dir = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, TRAIN, "--config-name", "smoke", f"run_dir={run_dir}",
+                          "executor=ray", "ray.num_cpus=2", "upper.inner_frames=100000",
+                          "trainer.oracle_every=0"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    t0 = time.time()
+    while not (run_dir / "tb" / "inner").exists():  # the actors are built; training starts
+        assert time.time() - t0 < 120, "training did not start"
+        time.sleep(0.1)
+    time.sleep(4)
+    p.send_signal(signal.SIGINT)  # to the driver only: it forwards the stop to the actors
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 0, err
+    assert "stopped during outer iteration 1: outer step 1 of 2" in out
+    state, path, _ = load_latest(str(run_dir))
+    assert path.endswith("ckpt_00000000p.pt")
+    done = state["partial"]["frames_done"]
+    assert 0 < done < 100000
+    (group,) = read_group_states(str(run_dir), state)
+    assert group["lanes"]["learner"]["counters"]["frames"] == 2 * done
+
+
+def test_an_unreachable_ray_address_fails_before_any_work(tmp_path):
+    run_dir = tmp_path / "run"
+    t0 = time.time()
+    out = subprocess.run([sys.executable, TRAIN, "--config-name", "smoke", f"run_dir={run_dir}",
+                          "executor=ray", "ray.address=127.0.0.1:9"], capture_output=True,
+                         text=True, cwd=ROOT, timeout=120)
+    assert out.returncode == 2, out.stderr
+    assert "ray.address: no Ray cluster answers at '127.0.0.1:9'" in out.stderr
+    assert not run_dir.exists() and time.time() - t0 < 60
+
+
+def test_compare_runs_its_grid_as_ray_tasks(tmp_path):
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "compare.py"),
+                          "--config-name", "smoke", "--seeds", "0", "1", "--methods", "fixed",
+                          "random", "--executor", "ray", "--out", str(tmp_path / "out"),
+                          "--runs", str(tmp_path / "runs"), "--", "inner=analytic"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "grid of 4 runs" in out.stdout and "(ray)" in out.stdout
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / "out" / "comparison.csv")))
+    assert {(r["method"], r["seed"]) for r in rows} == {(m, s) for m in ("fixed", "random")
+                                                        for s in ("0", "1")}
+    assert all((tmp_path / "runs" / f"{m}_seed{s}" / "history.json").exists()
+               for m in ("fixed", "random") for s in (0, 1))

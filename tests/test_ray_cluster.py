@@ -1,0 +1,35 @@
+"""A multi-node run on Ray's simulated cluster (``ray.cluster_utils.Cluster``): a head with no
+CPUs and two one-CPU nodes, joined through ``ray.address``. Each lane group's actor lands on
+its own node, and the run gives the serial executor's numbers."""
+
+import ray
+from ray.cluster_utils import Cluster
+
+from bilevel_torchrl.config import compose, load_config
+from bilevel_torchrl.factory import make_trainer
+
+OVER = ["trainer.progress=false", "trainer.figure_every=0", "inner.lane_groups=2",
+        "trainer.outer_iterations=2"]
+
+
+def run(over):
+    tr = make_trainer(load_config(compose("smoke", OVER + over)))
+    try:
+        return tr, tr.run(), getattr(tr.executor, "placement", None)
+    finally:
+        tr.close()
+
+
+def test_groups_spread_over_the_nodes_of_a_cluster_and_match_serial(tmp_path):
+    _, h_serial, _ = run([f"run_dir={tmp_path / 'serial'}"])
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
+    nodes = [cluster.add_node(num_cpus=1, object_store_memory=200 * 2**20) for _ in range(2)]
+    try:
+        tr, h_ray, placement = run([f"run_dir={tmp_path / 'ray'}", "executor=ray",
+                                    f"ray.address={cluster.address}"])
+    finally:
+        ray.shutdown()
+        cluster.shutdown()
+    assert sorted(p["node"] for p in placement) == sorted(n.node_id for n in nodes)
+    assert [h["episode_return"] for h in h_ray] == [h["episode_return"] for h in h_serial]
+    assert [h["J_mean"] for h in h_ray] == [h["J_mean"] for h in h_serial]
