@@ -72,6 +72,16 @@ def test_serial_and_ray_give_the_same_numbers(tmp_path, groups):
     for ws, wr in zip(learner_weights(tmp_path / "serial"), learner_weights(tmp_path / "ray"),
                       strict=True):
         assert all(torch.equal(ws[k], wr[k]) for k in ws)
+    # both levels' TensorBoard tags, the inner ones reported from the actors
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tags = {}
+    for level in ("outer", "inner"):
+        acc = EventAccumulator(str(tmp_path / "ray" / "tb" / level))
+        acc.Reload()
+        tags[level] = acc.Tags()["scalars"]
+    assert {"outer/episode_return", "outer/ppo/loss_objective"} <= set(tags["outer"])
+    assert {"inner/eval_return", "inner/loss_qvalue", "inner/fps"} <= set(tags["inner"])
 
 
 class KillGroup(Callback):
