@@ -58,7 +58,7 @@ def section(title: str, cls, prefix: str) -> str:
 def config_reference() -> str:
     from .config import BilevelConfig
     from .envs.config import ConfiguratorConfig, ReacherConfig
-    from .inner.config import HuRLConfig, SACConfig
+    from .inner.config import HuRLConfig, InnerEnvConfig, SACConfig
     from .outer.config import PPOConfig
     from .trainer import TrainerConfig
 
@@ -84,6 +84,7 @@ def config_reference() -> str:
         section("ppo", PPOConfig, "ppo."),
         section("sac", SACConfig, "sac."),
         section("hurl", HuRLConfig, "sac.hurl."),
+        section("env", InnerEnvConfig, "env."),
         section("trainer", TrainerConfig, "trainer."),
     ]
     return head + "\n".join(parts)

@@ -6,10 +6,11 @@
 run_dir: runs/sac              # TensorBoard events, checkpoints and the final evaluation
 
 env:
-  sparse: false                # seed 001's sparse reward (0 within success_radius, else -1)
-  success_radius: 0.01         # m, success criterion (and the sparse reward's radius)
-  target: null                 # null: Reacher-v5's random target at every reset; [x, y]: fixed
-  max_episode_steps: 50
+  id: null                     # null: ConfigurableReacher; else a gymnasium id, e.g. Hopper-v5
+  sparse: false                # Reacher: seed 001's sparse reward (0 within success_radius, else -1)
+  success_radius: 0.01         # Reacher: m, success criterion (and the sparse reward's radius)
+  target: null                 # Reacher: null = Reacher-v5's random target at every reset; [x, y]: fixed
+  max_episode_steps: null      # null: the env's own time limit (Reacher 50, Hopper-v5 1000)
 
 train:
   total_frames: 30000          # inner frames of the run
@@ -45,6 +46,7 @@ sac:
   init_random_frames: 100
   frames_per_batch: 50
   utd_ratio: 1.0
+  updates_per_batch: null      # null: utd_ratio per frame; N: N updates after each collector batch
   backend: fused               # fused (fast) or torchrl (SACLoss reference)
   eval_episodes: 10
   num_threads: 1               # 1 is fastest on a shared 2-core CPU; 0 keeps torch's default
@@ -61,6 +63,7 @@ sac:
     distance_scale: 100.0
     mc_path: null
     mc_hidden: [256, 256]
+    mc_activation: relu
     mc_epochs: 30
     mc_lr: 1.0e-3
     mc_batch_size: 128

@@ -1,14 +1,18 @@
-"""Train the inner SAC learner (optionally with HuRL) on ConfigurableReacher.
+"""Train the inner SAC learner (optionally with HuRL) on ConfigurableReacher or any
+gymnasium MuJoCo env (``env.id``).
 
     python scripts/train_sac.py                                   # configs/sac.yaml
     python scripts/train_sac.py --config-name sac_smoke run_dir=/tmp/smoke
     python scripts/train_sac.py env.sparse=true sac.hurl.enabled=true \\
         sac.hurl.heuristic=distance sac.gamma=0.9 sac.hurl.lam0=0.5
     python scripts/train_sac.py train.resume=auto run_dir=runs/sac  # resume
+    python scripts/train_sac.py env.id=Hopper-v5 run_dir=runs/hopper # any gymnasium MuJoCo env
+    python scripts/train_sac.py --config-name hurl_sparse_reacher    # seed 001's Table 2
 
 Writes under ``run_dir``: TensorBoard events (``train/``, ``eval/``, ``time/``
 tags against inner frames), ``ckpt.pt`` (atomic), optional ``policies/``
-snapshots for ``scripts/collect_offline.py``, and ``final_eval.json``.
+snapshots for ``scripts/collect_offline.py``, ``evals.jsonl`` (one line per evaluation:
+frames, updates, return, success rate, ...) and ``final_eval.json``.
 """
 
 from __future__ import annotations
@@ -24,8 +28,8 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from bilevel_torchrl.checkpoint import CheckpointError
-from bilevel_torchrl.envs import ReacherConfig
 from bilevel_torchrl.inner import SACConfig, SACLearner, atomic_save, behavior_clone
+from bilevel_torchrl.inner.config import InnerEnvConfig
 from bilevel_torchrl.inner.hurl import load_offline
 
 TRAIN_KEYS = ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy", "lam",
@@ -42,10 +46,7 @@ def _int_field(tcfg, name: str, low: int = 0) -> int:
 def build(cfg: DictConfig) -> tuple[SACLearner, dict]:
     """The learner and the validated ``train`` settings of a Hydra config."""
     sac_cfg = SACConfig.from_dict(OmegaConf.to_container(cfg.sac, resolve=True))
-    e = cfg.env
-    target = None if e.target is None else [float(x) for x in e.target]
-    rc = ReacherConfig(sparse=bool(e.sparse), success_radius=float(e.success_radius),
-                       max_episode_steps=int(e.max_episode_steps), num_envs=sac_cfg.num_envs)
+    env_cfg = InnerEnvConfig.from_dict(OmegaConf.to_container(cfg.env, resolve=True))
     t = cfg.train
     tcfg = {
         "total_frames": _int_field(t, "total_frames", 1),
@@ -60,13 +61,14 @@ def build(cfg: DictConfig) -> tuple[SACLearner, dict]:
         "bc_path": t.bc_path,
         "progress": bool(t.progress),
     }
-    learner = SACLearner.for_reacher(sac_cfg, rc, target=target)
+    learner = SACLearner.from_env_config(sac_cfg, env_cfg)
+    tcfg["env_id"] = env_cfg.id
     return learner, tcfg
 
 
-def _save_policy(learner: SACLearner, folder: str) -> None:
+def _save_policy(learner: SACLearner, folder: str, env_id: str | None) -> None:
     atomic_save({"config": learner.cfg.to_dict(), "actor": learner.actor_net.state_dict(),
-                 "frames": learner.frames},
+                 "frames": learner.frames, "env_id": env_id},
                 os.path.join(folder, f"actor_{learner.frames:09d}.pt"))
 
 
@@ -101,6 +103,8 @@ def train(cfg: DictConfig) -> dict:
         print(f"BC warm start: loss {losses[0]:.4f} -> {losses[-1]:.4f}")
     writer = SummaryWriter(log_dir=os.path.join(run_dir, "tb"))
     policy_dir = os.path.join(run_dir, "policies")
+    evals_path = os.path.join(run_dir, "evals.jsonl")
+    _drop_evals_after(evals_path, learner.frames)  # a resumed run redoes what followed
     if t["policy_every"]:
         os.makedirs(policy_dir, exist_ok=True)
     total = t["total_frames"]
@@ -120,6 +124,7 @@ def train(cfg: DictConfig) -> dict:
         for k in TRAIN_KEYS:
             if k in m:
                 writer.add_scalar(f"train/{k}", m[k], step)
+        writer.add_scalar("train/updates", learner.updates, step)
         writer.add_scalar("time/frames_per_s", m["fps"], step)
         writer.add_scalar("time/updates_per_s", m["ups"], step)
         writer.add_scalar("time/collect_s", m["collect_s"], step)
@@ -132,9 +137,7 @@ def train(cfg: DictConfig) -> dict:
             te = time.perf_counter()
             last = learner.evaluate(t["eval_episodes"])
             eval_s += time.perf_counter() - te
-            writer.add_scalar("eval/return", last["return"], step)
-            writer.add_scalar("eval/success_rate", last["success_rate"], step)
-            writer.add_scalar("eval/reach_rate", last["reach_rate"], step)
+            _log_eval(writer, evals_path, learner, last, time.perf_counter() - t0)
             writer.add_scalar("time/train_s_excl_eval", time.perf_counter() - t0 - eval_s, step)
             postfix["eval"] = f"{last['return']:.2f}"
             next_eval = _next(step, t["eval_every"])
@@ -142,29 +145,59 @@ def train(cfg: DictConfig) -> dict:
             learner.save(ckpt, include_buffer=t["save_buffer"])
             next_ckpt = _next(step, t["checkpoint_every"])
         if next_pol is not None and step >= next_pol:
-            _save_policy(learner, policy_dir)
+            _save_policy(learner, policy_dir, t["env_id"])
             next_pol = _next(step, t["policy_every"])
         bar.set_postfix(postfix)
     bar.close()
-    final = learner.evaluate(t["eval_episodes"])
-    writer.add_scalar("eval/return", final["return"], learner.frames)
-    writer.add_scalar("eval/success_rate", final["success_rate"], learner.frames)
+    if last.get("frames") == learner.frames:  # evaluated at these frames already
+        final = dict(last)
+    else:
+        final = learner.evaluate(t["eval_episodes"])
+        _log_eval(writer, evals_path, learner, final, time.perf_counter() - t0)
     writer.flush()
     writer.close()
     learner.save(ckpt, include_buffer=t["save_buffer"])
     if t["policy_every"]:
-        _save_policy(learner, policy_dir)
+        _save_policy(learner, policy_dir, t["env_id"])
     final = {**final, "frames": learner.frames, "updates": learner.updates,
              "wall_s": time.perf_counter() - t0}
+    success = (f", success rate {final['success_rate']:.2f}" if "success_rate" in final
+               else "")
     with open(os.path.join(run_dir, "final_eval.json"), "w") as f:
         json.dump(final, f, indent=2)
     print(
         f"final evaluation after {learner.frames} frames: return {final['return']:.2f} "
-        f"+- {final['return_std']:.2f}, success rate {final['success_rate']:.2f} "
+        f"+- {final['return_std']:.2f}{success} "
         f"({final['episodes']} episodes, {final['wall_s']:.1f} s)"
     )
     learner.close()
     return final
+
+
+EVAL_KEYS = ("return", "success_rate", "reach_rate", "length")
+
+
+def _log_eval(writer, path: str, learner: SACLearner, ev: dict, elapsed: float) -> None:
+    """``eval/`` scalars at the learner's frames and one line of ``evals.jsonl``."""
+    step = learner.frames
+    for k in EVAL_KEYS:
+        if k in ev:
+            writer.add_scalar(f"eval/{k}", ev[k], step)
+    ev["frames"] = step
+    line = {"frames": step, "updates": learner.updates, "lam": learner.lam,
+            **{k: ev[k] for k in (*EVAL_KEYS, "return_std", "episodes") if k in ev},
+            "elapsed_s": elapsed}
+    with open(path, "a") as f:
+        f.write(json.dumps(line) + "\n")
+
+
+def _drop_evals_after(path: str, frames: int) -> None:
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        lines = [ln for ln in f if ln.strip() and json.loads(ln)["frames"] <= frames]
+    with open(path, "w") as f:
+        f.writelines(lines)
 
 
 def _next(frames: int, every: int) -> int | None:

@@ -4,6 +4,8 @@
   persistent configuration (dense, or seed 001's sparse reward).
 - :func:`make_reacher_env`, :func:`set_targets`, :func:`get_targets`: the
   batched TorchRL env over it, reconfigurable in place.
+- :func:`make_gym_env`, :func:`check_env_id`: any gymnasium env with flat Box spaces
+  (Hopper-v5, ...) as a batched TorchRL env with the same keys, for the inner learner.
 - :class:`ConfiguratorEnv`: seed 000's upper-level MDP as a TorchRL env, with
   a pluggable :class:`InnerOracle` (:class:`AnalyticOracle`, :class:`TabularOracle`).
 
@@ -15,6 +17,7 @@ import gymnasium as _gym
 
 from .config import ConfiguratorConfig, ReacherConfig
 from .configurator import ConfiguratorEnv
+from .gym_envs import GymBatchEnv, check_env_id, make_gym_env
 from .oracles import (
     AnalyticOracle,
     InnerOracle,
@@ -47,13 +50,16 @@ __all__ = [
     "ConfigurableReacher",
     "ConfiguratorConfig",
     "ConfiguratorEnv",
+    "GymBatchEnv",
     "InnerOracle",
     "ReacherBatchEnv",
     "ReacherConfig",
     "TabularOracle",
+    "check_env_id",
     "get_targets",
     "grid_points",
     "grid_upper_mdp",
+    "make_gym_env",
     "make_reacher_env",
     "reacher_episode_oracle",
     "reacher_grid_mdp",

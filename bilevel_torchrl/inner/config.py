@@ -93,6 +93,9 @@ class HuRLConfig:
     gamma it records must equal ``sac.gamma`` (checked before training starts)."""
     mc_hidden: tuple[int, ...] = (256, 256)
     """Hidden widths of the Monte-Carlo regression MLP (the seed: (256, 256))."""
+    mc_activation: str = "relu"
+    """Hidden activation of the Monte-Carlo regression MLP: relu, tanh or elu (seed 001's
+    Table 3: every net tanh)."""
     mc_epochs: int = 30
     """Epochs of the Monte-Carlo regression (the seed: 30, Adam 1e-3, minibatch 128)."""
     mc_lr: float = 1e-3
@@ -120,6 +123,7 @@ class HuRLConfig:
         if self.enabled and self.heuristic == "mc" and not self.mc_path:
             raise _err("hurl.mc_path", self.mc_path, "must name an offline data file for mc")
         self.mc_hidden = _hidden("hurl.mc_hidden", self.mc_hidden)
+        _choice("hurl.mc_activation", self.mc_activation, ACTIVATIONS)
         self.mc_epochs = _int("hurl.mc_epochs", self.mc_epochs, 1)
         _positive("hurl.mc_lr", self.mc_lr)
         self.mc_batch_size = _int("hurl.mc_batch_size", self.mc_batch_size, 1)
@@ -174,7 +178,12 @@ class SACConfig:
     frames_per_batch: int = 50
     """Frames per collector iteration; ``utd_ratio * frames_per_batch`` updates follow it."""
     utd_ratio: float = 1.0
-    """Updates per frame (update-to-data ratio); fractional values accumulate exactly."""
+    """Updates per frame (update-to-data ratio); fractional values accumulate exactly.
+    Ignored when ``updates_per_batch`` is set."""
+    updates_per_batch: int | None = None
+    """Updates after each collector batch, whatever its size (replaces ``utd_ratio``);
+    None: ``utd_ratio`` per frame. Seed 001's iteration (Garage's SAC) is one batch of
+    ``frames_per_batch = 10000`` frames, then 1024 updates: ``updates_per_batch: 1024``."""
     backend: str = "fused"
     """Update path: ``torchrl`` (SACLoss + SoftUpdate, the reference) or ``fused`` (both
     critics in batched weights via baddbmm, fused Adam, foreach Polyak; same math)."""
@@ -231,6 +240,8 @@ class SACConfig:
         u = _real("utd_ratio", self.utd_ratio)
         if not u >= 0 or math.isinf(u):
             raise _err("utd_ratio", self.utd_ratio, "must be finite and >= 0")
+        if self.updates_per_batch is not None:
+            self.updates_per_batch = _int("updates_per_batch", self.updates_per_batch, 0)
         _choice("backend", self.backend, BACKENDS)
         self.eval_episodes = _int("eval_episodes", self.eval_episodes, 1)
         _choice("nonfinite", self.nonfinite, ("raise", "skip"))
@@ -263,3 +274,72 @@ class SACConfig:
             if k in d and d[k] is not None and not isinstance(d[k], str):
                 d[k] = tuple(d[k])
         return cls(**d, hurl=hurl)
+
+
+@dataclass
+class InnerEnvConfig:
+    """The env of a stand-alone inner run (the ``env`` section of ``scripts/train_sac.py``).
+
+    ``id: null`` is the ConfigurableReacher, whose target is a configuration (``configure``);
+    any other id is a gymnasium env with flat Box spaces, built by
+    ``bilevel_torchrl.envs.make_gym_env`` (e.g. ``Hopper-v5``). Both train with the same
+    learner, checkpoints, TensorBoard tags and HuRL options.
+    """
+
+    id: str | None = None
+    """None: the ConfigurableReacher; else a gymnasium id (``Hopper-v5``, ``HalfCheetah-v5``,
+    ...), looked up in gymnasium's registry before any work (an unknown id stops the run with
+    an error naming it)."""
+    sparse: bool = False
+    """ConfigurableReacher only: seed 001's sparse reward (0 within ``success_radius`` of the
+    target, -1 elsewhere)."""
+    success_radius: float = 0.01
+    """ConfigurableReacher only: fingertip-target distance (m) counted as success in
+    evaluations (and the sparse reward's radius)."""
+    target: tuple[float, float] | None = None
+    """ConfigurableReacher only: a fixed target ``[x, y]``; None: Reacher-v5's random target
+    at every reset."""
+    max_episode_steps: int | None = None
+    """Time limit in inner frames (also the length of an evaluation rollout); None: the env's
+    own (ConfigurableReacher 50, Hopper-v5 1000). Seed 001's sparse Reacher uses 500."""
+
+    def __post_init__(self) -> None:
+        if self.id is not None:
+            from ..envs.gym_envs import check_env_id
+
+            check_env_id(self.id, "env.id")
+        if not isinstance(self.sparse, bool):
+            raise _err("env.sparse", self.sparse, "must be a bool")
+        r = _positive("env.success_radius", self.success_radius)
+        if math.isinf(r):
+            raise _err("env.success_radius", self.success_radius, "must be finite")
+        if self.target is not None:
+            try:
+                x, y = (float(v) for v in self.target)
+            except (TypeError, ValueError):
+                raise _err("env.target", self.target, "must be null or a pair [x, y]") from None
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise _err("env.target", self.target, "must be finite")
+            self.target = (x, y)
+        if self.max_episode_steps is not None:
+            self.max_episode_steps = _int("env.max_episode_steps", self.max_episode_steps, 1)
+        if self.id is not None:
+            for name, default in (("sparse", False), ("target", None)):
+                if getattr(self, name) != default:
+                    raise _err(f"env.{name}", getattr(self, name),
+                               f"applies to the ConfigurableReacher only (env.id=null), not "
+                               f"to env.id={self.id!r}")
+
+    @property
+    def is_reacher(self) -> bool:
+        """Whether this is the ConfigurableReacher (configurable target)."""
+        return self.id is None
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> InnerEnvConfig:
+        """Build from a (possibly Hydra) mapping; unknown keys raise ValueError."""
+        d = dict(d)
+        unknown = sorted(set(d) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"env: unknown field(s) {unknown}")
+        return cls(**d)

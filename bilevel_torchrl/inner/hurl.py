@@ -259,7 +259,8 @@ def fit_mc_heuristic(cfg: HuRLConfig, obs_dim: int, device, seed: int = 0, *,
     ``gamma`` (the learner's ``sac.gamma``; checked before any fitting)."""
     data = load_offline(cfg.mc_path)
     check_offline_gamma(data, gamma, cfg.mc_path)
-    h = MCHeuristic(obs_dim, cfg.mc_hidden).to(device)
+    act = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}[cfg.mc_activation]
+    h = MCHeuristic(obs_dim, cfg.mc_hidden, activation=act).to(device)
     gen = torch.Generator().manual_seed(seed)
     h.fit(
         data["observation"].float(),

@@ -303,6 +303,10 @@ class SACLearner:
             ``cfg.hurl.heuristic`` when given.
         targets: the targets ``make_env`` builds the envs with (``[2]`` or
             ``[num_envs, 2]``), recorded so checkpoints restore them; None = random.
+        distance_fn: ``d(obs) -> [...]``, the distance to the goal that ``evaluate``
+            compares with ``success_radius`` and the ``distance`` heuristic reads; the
+            Reacher's fingertip-target distance by default; None for an env without a
+            goal (``evaluate`` then reports no success rate, and ``distance`` is refused).
 
     Counters: ``frames`` (inner frames collected), ``updates`` (gradient steps),
     ``phase_frames`` (frames since the last ``configure``; drives lam),
@@ -319,6 +323,7 @@ class SACLearner:
         success_radius: float = 0.01,
         heuristic: hurl_mod.Heuristic | None = None,
         targets=None,
+        distance_fn: Callable[[Tensor], Tensor] | None = hurl_mod.reacher_distance,
     ) -> None:
         if not isinstance(cfg, SACConfig):
             raise ValueError(f"cfg: must be a SACConfig, got {type(cfg).__name__}")
@@ -329,7 +334,12 @@ class SACLearner:
             raise ValueError(f"max_episode_steps: must be an int >= 1, got {max_episode_steps!r}")
         if not (isinstance(success_radius, (int, float)) and success_radius > 0):
             raise ValueError(f"success_radius: must be > 0, got {success_radius!r}")
+        if distance_fn is None and heuristic is None and cfg.hurl.enabled \
+                and cfg.hurl.heuristic == "distance":
+            raise ValueError("hurl.heuristic: 'distance' reads the Reacher's fingertip-target "
+                             "distance, and this env has none (use zero, mc or prev_critic)")
         self.cfg = cfg
+        self.distance_fn = distance_fn
         self.device = resolve_device(cfg.device)
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
@@ -369,6 +379,7 @@ class SACLearner:
         self.frames = 0
         self.updates = 0
         self.phase_frames = 0
+        self._lam_frames = 0  # phase frames before the last collected batch (drives lam)
         self.num_configures = 0
         self._utd_acc = 0.0
         self._collector: Collector | None = None
@@ -378,6 +389,51 @@ class SACLearner:
             t = torch.as_tensor(targets, dtype=torch.float32).reshape(-1, 2)
             self.targets = t.expand(cfg.num_envs, 2).clone()
         self.timings = {"collect": 0.0, "update": 0.0}
+
+    @classmethod
+    def for_gym(cls, cfg: SACConfig, env_id: str, *, max_episode_steps: int | None = None,
+                heuristic: hurl_mod.Heuristic | None = None) -> SACLearner:
+        """A learner on any gymnasium env with flat Box spaces (``Hopper-v5``, ...).
+
+        The env id is checked before anything is built. There is no target to configure
+        (``configure`` raises) and no goal, so ``evaluate`` reports the return only.
+        """
+        from bilevel_torchrl.envs import check_env_id, make_gym_env
+
+        spec = check_env_id(env_id)
+        steps = max_episode_steps or spec.max_episode_steps
+        if not steps:
+            raise ValueError(f"env.max_episode_steps: {env_id!r} registers no time limit; "
+                             f"set one")
+        dev = str(resolve_device(cfg.device))
+
+        def make_env(num_envs: int, seed: int) -> EnvBase:
+            return make_gym_env(env_id, num_envs=num_envs, seed=seed, max_episode_steps=steps,
+                                device=dev)
+
+        def no_targets(env, targets):
+            raise ValueError(f"configure: {env_id} has no target to configure (only the "
+                             f"ConfigurableReacher has)")
+
+        return cls(cfg, make_env, set_targets=no_targets, max_episode_steps=int(steps),
+                   heuristic=heuristic, distance_fn=None)
+
+    @classmethod
+    def from_env_config(cls, cfg: SACConfig, env_cfg, *,
+                        heuristic: hurl_mod.Heuristic | None = None) -> SACLearner:
+        """The learner of a stand-alone run: ``env_cfg`` is an ``InnerEnvConfig``
+        (``id: null``, the ConfigurableReacher, or a gymnasium id)."""
+        from bilevel_torchrl.envs import ReacherConfig
+
+        if env_cfg.is_reacher:
+            kw = {} if env_cfg.max_episode_steps is None else \
+                {"max_episode_steps": env_cfg.max_episode_steps}
+            rc = ReacherConfig(sparse=env_cfg.sparse, success_radius=env_cfg.success_radius,
+                               num_envs=cfg.num_envs, **kw)
+            target = None if env_cfg.target is None else list(env_cfg.target)
+            return cls.for_reacher(cfg, rc, target=target, heuristic=heuristic)
+        return cls.for_gym(cfg, env_cfg.id, max_episode_steps=env_cfg.max_episode_steps,
+                           heuristic=heuristic)
 
     @classmethod
     def for_reacher(cls, cfg: SACConfig, reacher_cfg=None, *, target=None,
@@ -431,8 +487,13 @@ class SACLearner:
 
     @property
     def lam(self) -> float:
-        """The current HuRL mixing coefficient (1 = plain SAC)."""
-        return hurl_mod.lam_at_frames(self.cfg.hurl, self.phase_frames)
+        """The current HuRL mixing coefficient (1 = plain SAC).
+
+        It is lam_n of the schedule iteration ``n`` that the last collected batch began in
+        (``n = 1 + frames_before_it // hurl.iter_frames``), so the updates after the batch
+        of iteration n use lam_n, as in seed 001's code (lam moves after each iteration).
+        """
+        return hurl_mod.lam_at_frames(self.cfg.hurl, self._lam_frames)
 
     def sample_batches(self, k: int = 1) -> list[TensorDictBase]:
         """``k`` replay batches, reshaped by HuRL when lam < 1 (the buffer keeps raw rewards).
@@ -470,11 +531,12 @@ class SACLearner:
               ) -> dict[str, float]:
         """Collect about ``frames`` inner frames (whole collector batches) and update.
 
-        ``utd_ratio`` updates follow each collected frame once the buffer holds
-        ``init_random_frames`` frames. Returns mean losses, alpha, entropy, lam,
-        the mean return of the training episodes that ended, frames and updates
-        done, and frames/updates per second. When ``should_stop()`` turns true the
-        loop ends after the current collector batch and its updates (a clean stop).
+        ``utd_ratio`` updates follow each collected frame (or ``updates_per_batch``
+        each collector batch) once ``init_random_frames`` frames are collected.
+        Returns mean losses, alpha, entropy, lam, the mean return of the training
+        episodes that ended, frames and updates done, and frames/updates per second.
+        When ``should_stop()`` turns true the loop ends after the current collector
+        batch and its updates (a clean stop).
         """
         if isinstance(frames, bool) or not isinstance(frames, int) or frames < 0:
             raise ValueError(f"frames: must be an int >= 0, got {frames!r}")
@@ -494,14 +556,18 @@ class SACLearner:
                 ep_returns.append(flat.get(("next", "episode_reward")).reshape(-1)[done])
             self.buffer.extend(flat.select(*BUFFER_KEYS))
             n = flat.numel()
+            self._lam_frames = self.phase_frames
             self.frames += n
             self.phase_frames += n
             tu = time.perf_counter()
             t_collect += tu - tc
             if self.frames >= self.cfg.init_random_frames and len(self.buffer) > 0:
-                self._utd_acc += self.cfg.utd_ratio * n
-                k = int(self._utd_acc)
-                self._utd_acc -= k
+                if self.cfg.updates_per_batch is not None:
+                    k = self.cfg.updates_per_batch
+                else:
+                    self._utd_acc += self.cfg.utd_ratio * n
+                    k = int(self._utd_acc)
+                    self._utd_acc -= k
                 # The buffer does not change during these k updates: draw their batches at once.
                 for i in range(0, k, _PREFETCH):
                     for batch in self.sample_batches(min(_PREFETCH, k - i)):
@@ -547,13 +613,15 @@ class SACLearner:
 
         Also ``success_rate`` (fingertip within ``success_radius`` of the target
         at the episode's last step, the sparse-Reacher criterion) and
-        ``reach_rate`` (within it at any step). Uses the evaluation env, so the
-        training env's episodes are not cut.
+        ``reach_rate`` (within it at any step), unless the learner has no
+        ``distance_fn``; and ``length``, the mean episode length. An episode ends at
+        its first ``done`` or after ``max_episode_steps``. Uses the evaluation env, so
+        the training env's episodes are not cut.
         """
         episodes = self.cfg.eval_episodes if episodes is None else episodes
         if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
             raise ValueError(f"episodes: must be an int >= 1, got {episodes!r}")
-        rets, succ, reach = [], [], []
+        rets, succ, reach, lengths = [], [], [], []
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             while sum(r.numel() for r in rets) < episodes:
                 td = self.eval_env.rollout(self.max_episode_steps, self.actor,
@@ -565,7 +633,10 @@ class SACLearner:
                 # Only the first episode of each sub-env counts: mask what follows its end.
                 before = (done.long().cumsum(-1) - done.long()) == 0
                 rets.append((reward * before).sum(-1))
-                dist = hurl_mod.reacher_distance(td.get(("next", "observation")))
+                lengths.append(before.sum(-1).float())
+                if self.distance_fn is None:
+                    continue
+                dist = self.distance_fn(td.get(("next", "observation")))
                 ok = dist <= self.success_radius
                 last = torch.where(done.any(-1), done.float().argmax(-1),
                                    torch.full_like(done[:, 0], done.shape[-1] - 1,
@@ -573,13 +644,16 @@ class SACLearner:
                 succ.append(ok.gather(-1, last.unsqueeze(-1)).squeeze(-1))
                 reach.append((ok & before).any(-1))
         r = torch.cat(rets)[:episodes]
-        return {
+        out = {
             "return": float(r.mean()),
             "return_std": float(r.std()) if r.numel() > 1 else 0.0,
-            "success_rate": float(torch.cat(succ)[:episodes].float().mean()),
-            "reach_rate": float(torch.cat(reach)[:episodes].float().mean()),
+            "length": float(torch.cat(lengths)[:episodes].mean()),
             "episodes": int(r.numel()),
         }
+        if succ:
+            out["success_rate"] = float(torch.cat(succ)[:episodes].float().mean())
+            out["reach_rate"] = float(torch.cat(reach)[:episodes].float().mean())
+        return out
 
     def value(self, obs: Tensor) -> Tensor:
         """V(s) = min_i Q_i(s, mu(s)) with the mean action mu (the ``prev_critic`` heuristic)."""
@@ -618,6 +692,7 @@ class SACLearner:
             self._collector.reset()
         if self.cfg.hurl.reset_on_configure:
             self.phase_frames = 0
+            self._lam_frames = 0
         self.num_configures += 1
         self.targets = train_t.clone()
         return realized if isinstance(realized, Tensor) else train_t.clone()
@@ -664,7 +739,7 @@ class SACLearner:
             "actor": self.actor_net.state_dict(),
             "backend": self.backend.state_dict(),
             "counters": {"frames": self.frames, "updates": self.updates,
-                         "phase_frames": self.phase_frames,
+                         "phase_frames": self.phase_frames, "lam_frames": self._lam_frames,
                          "num_configures": self.num_configures, "utd_acc": self._utd_acc},
             "targets": self.targets,
             "rng": rng_state(),
@@ -686,6 +761,7 @@ class SACLearner:
         self.frames, self.updates = int(c["frames"]), int(c["updates"])
         self.phase_frames, self.num_configures = int(c["phase_frames"]), int(c["num_configures"])
         self._utd_acc = float(c["utd_acc"])
+        self._lam_frames = int(c.get("lam_frames", self.phase_frames))
         if "buffer" in sd:
             self.buffer.load_state_dict(sd["buffer"])
         if sd.get("targets") is not None and self._set_targets is not None:

@@ -1,0 +1,149 @@
+"""Seed 001's sparse-Reacher experiment: SAC against HuRL (distance heuristic), many seeds.
+
+    python scripts/hurl_sparse_experiment.py                      # 10 seeds, the yaml's budget
+    python scripts/hurl_sparse_experiment.py --seeds 10 --iterations 50 --num-cpus 2
+    python scripts/hurl_sparse_experiment.py --plot-only          # figure from what finished
+
+Every run uses ``configs/hurl_sparse_reacher.yaml`` (Table 2; ``--override`` adds Hydra
+overrides); SAC is the same config with ``sac.hurl.enabled=false``. Runs are concurrent
+Ray tasks of one CPU each. Each writes ``RUN_DIR/<method>/seed<k>/curve.json`` after every
+iteration and a checkpoint every few, so a rerun skips finished runs, resumes killed
+ones, and extends finished ones when ``--iterations`` grows. Then the 25th/50th/75th
+percentiles over seeds of the evaluation return and success rate per iteration go to
+``OUT.csv`` and ``OUT.png`` (``--out``, default ``docs/hurl_sparse``), and a summary of
+the last iteration to ``RUN_DIR/summary.json`` and stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+from bilevel_torchrl.config import compose
+from bilevel_torchrl.inner.experiment import (
+    final_summary,
+    is_done,
+    percentile_rows,
+    plot_percentiles,
+    ray_map,
+    read_curve,
+    run_curve,
+    write_rows_csv,
+)
+
+METHODS = ("sac", "hurl")
+LABELS = {"sac": "SAC", "hurl": "HuRL (distance heuristic, lam0 0.5)"}
+
+
+def jobs_for(cfg: dict, run_dir: str, seeds: list[int], iterations: int,
+             methods=METHODS) -> list[dict]:
+    """One ``run_curve`` job per method and seed."""
+    out = []
+    for method in methods:
+        for seed in seeds:
+            sac = json.loads(json.dumps(cfg["sac"]))
+            sac["seed"] = seed
+            sac["hurl"]["num_iters"] = iterations
+            if method == "sac":
+                sac["hurl"]["enabled"] = False
+            out.append({"run_dir": os.path.join(run_dir, method, f"seed{seed}"), "sac": sac,
+                        "env": cfg["env"], "iterations": iterations,
+                        "eval_episodes": int(cfg["train"]["eval_episodes"]),
+                        "meta": {"method": method, "seed": seed}})
+    return out
+
+
+def gather(run_dir: str, methods=METHODS) -> dict[str, list[dict]]:
+    """The curves found under ``run_dir`` (finished or not), by method."""
+    out: dict[str, list[dict]] = {}
+    for method in methods:
+        folder = os.path.join(run_dir, method)
+        names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
+        out[method] = [c for n in names if (c := read_curve(os.path.join(folder, n)))]
+    return out
+
+
+def report(run_dir: str, out: str, iterations: int | None, elapsed: float | None) -> dict:
+    curves = gather(run_dir)
+    rows = percentile_rows(curves)
+    if not rows:
+        raise SystemExit(f"hurl_sparse_experiment.py: no finished iteration under {run_dir}")
+    write_rows_csv(rows, out + ".csv")
+    seeds = {m: len(cs) for m, cs in curves.items()}
+    frames = max(r["frames"] for r in rows)
+    plot_percentiles(rows, out + ".png", labels=LABELS, title=(
+        f"Sparse Reacher (seed 001, Table 2): 25/50/75th percentiles over seeds "
+        f"({frames} frames at the last iteration)"))
+    final = final_summary(rows)
+    summary = {
+        "iterations": iterations, "seeds": seeds, "final": final,
+        "run_wall_s": {m: sum(c.get("wall_s", 0.0) for c in cs) for m, cs in curves.items()},
+        "experiment_wall_s": elapsed,
+    }
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=1)
+    print(f"wrote {out}.csv and {out}.png")
+    print("| method | seeds | iteration | frames | success p50 [p25, p75] | return p50 [p25, p75] |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for m, r in final.items():
+        print(f"| {m} | {r['seeds']} | {r['iteration']} | {r['frames']} | "
+              f"{r.get('success_rate_p50', float('nan')):.2f} "
+              f"[{r.get('success_rate_p25', float('nan')):.2f}, "
+              f"{r.get('success_rate_p75', float('nan')):.2f}] | "
+              f"{r['return_p50']:.1f} [{r['return_p25']:.1f}, {r['return_p75']:.1f}] |")
+    return summary
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--run-dir", default="runs/hurl_sparse")
+    ap.add_argument("--out", default="docs/hurl_sparse", help="prefix of the CSV and PNG")
+    ap.add_argument("--seeds", type=int, default=10, help="seeds 0 .. N-1")
+    ap.add_argument("--iterations", type=int, default=None,
+                    help="iterations per run (default: train.total_frames / frames_per_batch)")
+    ap.add_argument("--num-cpus", type=int, default=2, help="concurrent Ray tasks")
+    ap.add_argument("--config-name", default="hurl_sparse_reacher")
+    ap.add_argument("--override", nargs="*", default=[], help="Hydra overrides of the config")
+    ap.add_argument("--plot-only", action="store_true")
+    a = ap.parse_args(argv)
+    for name in ("seeds", "num_cpus"):
+        if getattr(a, name) < 1:
+            ap.error(f"--{name.replace('_', '-')}: must be >= 1, got {getattr(a, name)}")
+    cfg = compose(a.config_name, a.override)
+    fpb = int(cfg["sac"]["frames_per_batch"])
+    iterations = a.iterations if a.iterations is not None else \
+        int(cfg["train"]["total_frames"]) // fpb
+    if iterations < 1:
+        ap.error(f"--iterations: must be >= 1, got {iterations}")
+    if a.plot_only:
+        report(a.run_dir, a.out, iterations, None)
+        return
+    jobs = jobs_for(cfg, a.run_dir, list(range(a.seeds)), iterations)
+    # Every config is checked here, before any task starts.
+    from bilevel_torchrl.inner.config import InnerEnvConfig, SACConfig
+
+    for j in jobs:
+        SACConfig.from_dict(j["sac"])
+    InnerEnvConfig.from_dict(cfg["env"])
+    todo = [j for j in jobs if not is_done(j["run_dir"], iterations)]
+    print(f"{len(jobs)} runs ({len(METHODS)} methods x {a.seeds} seeds) of {iterations} "
+          f"iterations x {fpb} frames; {len(jobs) - len(todo)} finished, {len(todo)} to run "
+          f"on {a.num_cpus} CPUs", flush=True)
+    t0 = time.perf_counter()
+
+    def done(job, curve):
+        r = curve["records"][-1]
+        print(f"[{time.perf_counter() - t0:7.0f} s] {job['meta']['method']} seed "
+              f"{job['meta']['seed']}: iteration {r['iteration']}, return {r['return']:.1f}, "
+              f"success {r.get('success_rate', float('nan')):.2f} ({curve['wall_s']:.0f} s)",
+              flush=True)
+
+    ray_map(run_curve, todo, num_cpus=a.num_cpus, on_result=done)
+    report(a.run_dir, a.out, iterations, time.perf_counter() - t0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
