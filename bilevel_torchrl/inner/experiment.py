@@ -305,3 +305,37 @@ def final_summary(rows: list[dict], metrics: Sequence[str] = METRICS) -> dict[st
         if r["method"] not in out or r["iteration"] >= out[r["method"]]["iteration"]:
             out[r["method"]] = r
     return out
+
+
+def make_offline_data(path: str, policies: Sequence[str], env: dict, *,
+                      frames_per_policy: int, gamma: float, seed: int) -> dict:
+    """Offline data of ``policies`` (``offline.collect``) written to ``path`` (atomic);
+    skipped when ``path`` exists. Returns ``{"path", "transitions", "mc_return_mean"}``."""
+    from ..checkpoint import load_data
+    from .config import InnerEnvConfig
+    from .offline import collect
+
+    if not os.path.exists(path):
+        env_cfg = InnerEnvConfig.from_dict(env)
+        if env_cfg.is_reacher:
+            from ..envs import ReacherConfig, make_reacher_env
+
+            kw = {} if env_cfg.max_episode_steps is None else \
+                {"max_episode_steps": env_cfg.max_episode_steps}
+            rc = ReacherConfig(sparse=env_cfg.sparse, success_radius=env_cfg.success_radius,
+                               **kw)
+
+            def make_env(s):
+                return make_reacher_env(rc, target=env_cfg.target, seed=s)
+        else:
+            from ..envs import make_gym_env
+
+            def make_env(s):
+                return make_gym_env(env_cfg.id, seed=s,
+                                    max_episode_steps=env_cfg.max_episode_steps)
+        data = collect(list(policies), make_env, frames_per_policy, gamma, seed)
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        atomic_torch_save(data, path)
+    data = load_data(path)
+    return {"path": path, "transitions": int(data["observation"].shape[0]),
+            "mc_return_mean": float(data["mc_return"].float().mean())}
