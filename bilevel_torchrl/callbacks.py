@@ -21,6 +21,8 @@ import glob
 import os
 import signal
 
+import torch
+
 from .checkpoint import list_checkpoints, save_run_checkpoint
 from .dashboard import Dashboard
 
@@ -132,8 +134,10 @@ class DashboardLogger(Callback):
                 purge_inner=trainer.inner_frames + 1 if resumed else None)
 
     def on_outer_step(self, trainer, k, result, step) -> None:
-        self.dashboard.log_inner({**result.metrics, "eval_return": float(step.state.J.mean())},
-                                 trainer.inner_frames)
+        scalars = {**result.metrics, "eval_return": float(step.state.J.mean())}
+        if result.J_stderr is not None and bool(torch.isfinite(result.J_stderr).any()):
+            scalars["J_stderr"] = float(result.J_stderr.nanmean())  # over J's episodes
+        self.dashboard.log_inner(scalars, trainer.inner_frames)
 
     def on_iteration_end(self, trainer, stats) -> None:
         d, cfg = self.dashboard, trainer.cfg

@@ -276,11 +276,13 @@ RESUME_FIXED = (
     "inner",                   # the lower level: kind, lane groups G, sub-envs per lane
     "reacher",                 # the env: sparse reward, radii, weights, episode length, bounds
     "upper",                   # the upper MDP: shifts, horizon K, lambda_cost, reset, bounds,
-                               # objective, discount, inner frames N, observation features
+                               # objective, discount, inner frames N, observation features,
+                               # J's estimator, the inner reset per outer episode
     "ppo",                     # the configurator's network sizes and its updates
     "sac",                     # the inner learner's network sizes, buffer, updates, HuRL
     "trainer.lanes", "trainer.configurator", "trainer.eval_episodes", "trainer.reward_scale",
     "trainer.oracle_grid", "trainer.oracle_shifts", "trainer.oracle_every", "trainer.seed",
+    "trainer.reference_episodes",  # the grid reference's J (the grid oracle acts on it)
 )
 RESUME_ALLOWED = (
     "run_dir", "resume", "inner_init", "device",

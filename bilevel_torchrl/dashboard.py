@@ -18,10 +18,14 @@ from torch.utils.tensorboard import SummaryWriter
 LAYOUT = {
     "bilevel": {
         "upper return and J": ["Multiline", ["outer/episode_return", "outer/J_mean",
-                                              "outer/oracle_W_star", "outer/oracle_W_fixed"]],
+                                              "outer/oracle_W_star", "outer/oracle_W_star_fresh",
+                                              "outer/oracle_W_fixed"]],
+        "J's noise": ["Multiline", ["outer/J_stderr", "outer/J_grid_stderr",
+                                    "outer/J_grid_neighbour_diff"]],
         "cost and shifts": ["Multiline", ["outer/cost_mean", "outer/shift_norm_mean"]],
         "gap to the grid oracle": ["Multiline", ["outer/oracle_gap"]],
-        "normalized score": ["Multiline", ["outer/normalized_score"]],
+        "normalized score": ["Multiline", ["outer/normalized_score",
+                                           "outer/normalized_score_fresh"]],
         "PPO": ["Multiline", ["outer/ppo/loss_objective", "outer/ppo/loss_critic",
                               "outer/ppo/entropy"]],
         "inner learning": ["Multiline", ["inner/eval_return", "inner/episode_return"]],

@@ -20,6 +20,7 @@ configurator's sampling) do not depend on where the groups run.
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import inspect
 import math
@@ -32,6 +33,7 @@ import torch
 from torch import Tensor
 
 from .checkpoint import CheckpointError, file_sha256, load_checkpoint, save_atomic
+from .envs.config import INNER_RESETS
 from .seeding import rng_state, seed_everything, set_rng_state
 
 
@@ -61,6 +63,10 @@ class InnerResult:
     """Seconds a group spent configuring and training (``phase_s``) and evaluating J
     (``evaluate_s``): the slowest group's (the cost model of docs/scaling.md reads these)."""
 
+    J_stderr: Tensor | None = None
+    """Standard error of each lane's J over its evaluation episodes ``[lanes]`` (0 for a
+    closed-form J, NaN for one episode); None when J is."""
+
     @staticmethod
     def merge(parts: list[InnerResult]) -> InnerResult:
         """One result from the groups' results, lanes laid out in group order."""
@@ -69,13 +75,16 @@ class InnerResult:
             vals = [p.metrics[k] for p in parts if k in p.metrics]
             metrics[k] = sum(vals) / len(vals)
         stopped = any(p.stopped for p in parts)
+        J_stderr = None if stopped or any(p.J_stderr is None for p in parts) else \
+            torch.cat([p.J_stderr for p in parts])
         return InnerResult(
             targets=torch.cat([p.targets for p in parts]),
             J=None if stopped or any(p.J is None for p in parts) else torch.cat([p.J for p in parts]),
             frames=min(p.frames for p in parts), stopped=stopped,
             mujoco_warnings=sum(p.mujoco_warnings for p in parts), metrics=metrics,
             timings={k: max(p.timings.get(k, 0.0) for p in parts)
-                     for k in set().union(*(p.timings for p in parts))})
+                     for k in set().union(*(p.timings for p in parts))},
+            J_stderr=J_stderr)
 
 
 class GroupFailure(RuntimeError):
@@ -95,12 +104,23 @@ class LaneGroup:
         index: the group's index g (its lanes are ``g * num_lanes ...``).
         rng: the group's RNG snapshot (:func:`~bilevel_torchrl.seeding.rng_state`);
             None takes the current global state.
+        inner_reset: ``upper.inner_reset``: "none", or "per_episode": the learner's state
+            now (weights, optimizers, replay buffer, frame counters) is kept as the group's
+            initial state and reloaded at every :meth:`reset`; the random streams and the
+            lanes' re-seeding counters go on, so each outer episode draws fresh episodes
+            from the same start. The initial state is part of :meth:`state_dict`.
     """
 
-    def __init__(self, lanes, index: int = 0, rng: dict | None = None):
+    def __init__(self, lanes, index: int = 0, rng: dict | None = None,
+                 inner_reset: str = "none"):
+        if inner_reset not in INNER_RESETS:
+            raise ValueError(f"inner_reset: must be one of {INNER_RESETS}, got {inner_reset!r}")
         self.lanes, self.index = lanes, index
         self.num_lanes = int(lanes.num_lanes)
         self._rng = rng_state() if rng is None else rng
+        self.inner_reset = inner_reset
+        self.initial = copy.deepcopy(_learner_state(lanes)) if inner_reset == "per_episode" \
+            else None
         self._stop = threading.Event()
         self._stoppable = "should_stop" in inspect.signature(lanes.train).parameters
         self._episodes_kw = "episodes" in inspect.signature(lanes.evaluate_at).parameters \
@@ -117,7 +137,7 @@ class LaneGroup:
         try:
             seed_everything(group_seed(cfg, index))
             lanes = make_lanes(cfg, index)
-            return cls(lanes, index, rng_state())
+            return cls(lanes, index, rng_state(), inner_reset=cfg.upper.inner_reset)
         finally:
             set_rng_state(outer)
 
@@ -133,8 +153,11 @@ class LaneGroup:
 
     # ------------------------------------------------------------- one outer step
     def reset(self, targets: Tensor, with_J: bool) -> tuple[Tensor, Tensor | None]:
-        """Configure the reset targets ``[l, 2]``; J of them when ``with_J``."""
+        """Configure the reset targets ``[l, 2]``; J of them when ``with_J``. With
+        ``inner_reset="per_episode"`` the learner's initial state is reloaded first."""
         with self._own_rng():
+            if self.initial is not None:
+                self.restart()
             self.targets = _as_targets(self.lanes.configure(targets), self.num_lanes)
             J = _as_J(self.lanes.evaluate(), self.num_lanes) if with_J else None
         return self.targets.clone(), J
@@ -157,18 +180,45 @@ class LaneGroup:
             metrics = {k: float(val) for k, val in info.items()
                        if isinstance(val, int | float) and not isinstance(val, bool)}
             stopped = ran < frames
-            J = None if stopped else _as_J(self.lanes.evaluate(), self.num_lanes)
+            J, se = (None, None) if stopped else self._evaluate()
         timings = {"phase_s": t1 - t0, "evaluate_s": time.perf_counter() - t1}
-        return InnerResult(self.targets.clone(), J, ran, stopped, warnings, metrics, timings)
+        return InnerResult(self.targets.clone(), J, ran, stopped, warnings, metrics, timings,
+                           J_stderr=se)
+
+    def _evaluate(self) -> tuple[Tensor, Tensor]:
+        """J at the realized targets and its standard error (0 where the lanes have no
+        ``evaluate_stats``: a closed-form J)."""
+        if hasattr(self.lanes, "evaluate_stats"):
+            J, se = self.lanes.evaluate_stats()
+            return _as_J(J, self.num_lanes), _as_J(se, self.num_lanes)
+        return _as_J(self.lanes.evaluate(), self.num_lanes), torch.zeros(self.num_lanes)
+
+    def restart(self) -> None:
+        """Reload the learner's initial state (``inner_reset="per_episode"``); the group's
+        random streams are not rewound (the learner's load would set them)."""
+        outer = rng_state()
+        try:
+            _load_learner_state(self.lanes, copy.deepcopy(self.initial))
+        finally:
+            set_rng_state(outer)
 
     def evaluate_at(self, points: Tensor, episodes: int | None = None) -> Tensor:
         """J of this group's learner at ``points`` ``[n, 2]`` (no training)."""
+        return self.evaluate_at_stats(points, episodes)[0]
+
+    def evaluate_at_stats(self, points: Tensor, episodes: int | None = None
+                          ) -> tuple[Tensor, Tensor]:
+        """J of this group's learner at ``points`` ``[n, 2]`` and its standard error over the
+        episodes (0 for lanes without ``evaluate_at_stats``: a closed-form J)."""
         with self._own_rng():
-            if self._episodes_kw and episodes is not None:
-                out = self.lanes.evaluate_at(points, episodes=episodes)
+            kw = {"episodes": episodes} if self._episodes_kw and episodes is not None else {}
+            if hasattr(self.lanes, "evaluate_at_stats"):
+                J, se = self.lanes.evaluate_at_stats(points, **kw)
             else:
-                out = self.lanes.evaluate_at(points)
-        return torch.as_tensor(out, dtype=torch.float32).reshape(-1)
+                J = self.lanes.evaluate_at(points, **kw)
+                se = torch.zeros(len(points))
+        return (torch.as_tensor(J, dtype=torch.float32).reshape(-1),
+                torch.as_tensor(se, dtype=torch.float32).reshape(-1))
 
     def request_stop(self) -> None:
         self._stop.set()
@@ -181,7 +231,7 @@ class LaneGroup:
         lanes = self.lanes.state_dict() if hasattr(self.lanes, "state_dict") else {}
         return {"kind": "bilevel_torchrl.LaneGroup", "index": self.index,
                 "num_lanes": self.num_lanes, "lanes": lanes, "rng": self._rng,
-                "targets": self.targets}
+                "targets": self.targets, "initial": self.initial}
 
     def load_state_dict(self, state: dict) -> None:
         if int(state.get("num_lanes", self.num_lanes)) != self.num_lanes:
@@ -192,6 +242,8 @@ class LaneGroup:
                 self.lanes.load_state_dict(state["lanes"])
         self._rng = state["rng"]
         self.targets = state.get("targets")
+        if self.initial is not None and state.get("initial") is not None:
+            self.initial = state["initial"]  # the run's own start (inner_init may have moved)
 
     def save(self, path: str) -> str:
         """Write this group's state atomically to ``path``; returns the file's SHA-256."""
@@ -209,6 +261,21 @@ class LaneGroup:
         close = getattr(self.lanes, "close", None)
         if callable(close):
             close()
+
+
+def _learner_state(lanes) -> dict:
+    """The state ``inner_reset="per_episode"`` restores: the learner's own
+    (``learner_state``) where the lanes have one, else their whole ``state_dict``."""
+    if hasattr(lanes, "learner_state"):
+        return lanes.learner_state()
+    return lanes.state_dict() if hasattr(lanes, "state_dict") else {}
+
+
+def _load_learner_state(lanes, state: dict) -> None:
+    if hasattr(lanes, "load_learner_state"):
+        lanes.load_learner_state(state)
+    elif state and hasattr(lanes, "load_state_dict"):
+        lanes.load_state_dict(state)
 
 
 def group_seed(cfg, index: int) -> int:
@@ -236,6 +303,14 @@ def split_targets(targets: Tensor, sizes: list[int]) -> list[Tensor]:
 def reference_episodes(episodes: int, groups: int) -> int:
     """Episodes per group behind the grid reference: the groups share the work."""
     return max(1, math.ceil(episodes / groups))
+
+
+def combine_stats(parts: list[tuple[Tensor, Tensor]]) -> tuple[Tensor, Tensor]:
+    """The mean over G groups' ``(J, stderr)`` and its standard error,
+    sqrt(sum_g stderr_g^2) / G (independent episodes)."""
+    J = torch.stack([j for j, _ in parts])
+    se = torch.stack([s for _, s in parts])
+    return J.mean(0), se.pow(2).sum(0).sqrt() / len(parts)
 
 
 def group_file(run_dir: str, index: int, tag: str) -> str:
@@ -273,8 +348,12 @@ class SerialExecutor:
     def evaluate_at(self, points: Tensor, episodes: int) -> Tensor:
         """J at ``points`` from every group's learner, each on its share of the episodes;
         the mean over the groups (one group: its learner's J)."""
+        return self.evaluate_at_stats(points, episodes)[0]
+
+    def evaluate_at_stats(self, points: Tensor, episodes: int) -> tuple[Tensor, Tensor]:
+        """:meth:`evaluate_at` and the standard error of that mean (:func:`combine_stats`)."""
         e = reference_episodes(episodes, len(self.groups))
-        return torch.stack([g.evaluate_at(points, e) for g in self.groups]).mean(0)
+        return combine_stats([g.evaluate_at_stats(points, e) for g in self.groups])
 
     def request_stop(self) -> None:
         for g in self.groups:
@@ -327,6 +406,9 @@ class _GroupActor:
 
     def evaluate_at(self, points, episodes):
         return self.group.evaluate_at(points, episodes)
+
+    def evaluate_at_stats(self, points, episodes):
+        return self.group.evaluate_at_stats(points, episodes)
 
     def request_stop(self) -> None:
         self.group.request_stop()
@@ -455,6 +537,11 @@ class RayExecutor:
     def evaluate_at(self, points: Tensor, episodes: int) -> Tensor:
         e = reference_episodes(episodes, len(self.actors))
         return torch.stack(self._get([a.evaluate_at.remote(points, e) for a in self.actors])).mean(0)
+
+    def evaluate_at_stats(self, points: Tensor, episodes: int) -> tuple[Tensor, Tensor]:
+        e = reference_episodes(episodes, len(self.actors))
+        return combine_stats(self._get([a.evaluate_at_stats.remote(points, e)
+                                        for a in self.actors]))
 
     def request_stop(self) -> None:
         # Called from a signal handler: only a flag here; _get forwards it to the actors.

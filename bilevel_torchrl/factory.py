@@ -83,7 +83,8 @@ def make_lanes(cfg: BilevelConfig, index: int = 0):
         return PerLane([TabularOracle(base.points, base.returns, bounds=up.bounds)
                         for _ in range(n)])
     learner, rc = make_sac_learner(cfg, n * cfg.inner.envs_per_lane, seed)
-    return SACLanes(learner, rc, n, eval_episodes=cfg.trainer.eval_episodes, seed=seed)
+    return SACLanes(learner, rc, n, eval_episodes=cfg.trainer.eval_episodes, seed=seed,
+                    j_estimator=cfg.upper.j_estimator)
 
 
 def make_configurator(cfg: BilevelConfig, obs_dim: int):

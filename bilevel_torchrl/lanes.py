@@ -14,6 +14,8 @@ from typing import Protocol, runtime_checkable
 import torch
 from torch import Tensor
 
+from .envs.config import J_ESTIMATORS
+
 
 @runtime_checkable
 class LaneOracle(Protocol):
@@ -124,15 +126,22 @@ class SACLanes:
         eval_episodes: deterministic episodes behind each J.
         seed: base seed of the re-seeding.
         include_buffer: keep the replay buffer in ``state_dict`` (exact resume).
+        j_estimator: what an evaluation episode contributes to J: "undiscounted" (its
+            return, the sum of its rewards) or "discounted" (sum_t gamma^t r_t with the
+            learner's ``gamma``: seed 000's J = mu0^T V, estimated from mu0's episodes).
     """
 
     def __init__(self, learner, reacher_cfg, num_lanes: int, eval_episodes: int = 2,
-                 seed: int = 0, include_buffer: bool = True, max_eval_envs: int = 64):
+                 seed: int = 0, include_buffer: bool = True, max_eval_envs: int = 64,
+                 j_estimator: str = "undiscounted"):
         from .envs import make_reacher_env
 
         n = learner.cfg.num_envs
         if n % num_lanes:
             raise ValueError(f"num_envs: {n} sub-envs cannot be split over {num_lanes} lanes")
+        if j_estimator not in J_ESTIMATORS:
+            raise ValueError(f"j_estimator: must be one of {J_ESTIMATORS}, got {j_estimator!r}")
+        self.j_estimator = j_estimator
         self.learner, self.num_lanes = learner, num_lanes
         self.per_lane = n // num_lanes
         self.eval_episodes, self.seed = eval_episodes, int(seed)
@@ -173,10 +182,25 @@ class SACLanes:
         """J of each lane at its realized target (the one ``configure`` returned)."""
         return self.evaluate_at(self.targets)
 
-    @torch.no_grad()
+    def evaluate_stats(self) -> tuple[Tensor, Tensor]:
+        """J of each lane at its realized target and its standard error, ``([L], [L])``."""
+        return self.evaluate_at_stats(self.targets)
+
     def evaluate_at(self, targets: Tensor, episodes: int | None = None) -> Tensor:
-        """Mean return of ``episodes`` (default ``eval_episodes``) deterministic episodes at
-        each target ``[n, 2]``, exactly there: the evaluation env has no realization noise
+        """J at each target ``[n, 2]``: the mean over ``episodes`` (default ``eval_episodes``)
+        deterministic episodes (:meth:`evaluate_at_stats`)."""
+        return self.evaluate_at_stats(targets, episodes)[0]
+
+    @torch.no_grad()
+    def evaluate_at_stats(self, targets: Tensor, episodes: int | None = None
+                          ) -> tuple[Tensor, Tensor]:
+        """J at each target ``[n, 2]`` and its standard error over the episodes, ``([n], [n])``.
+
+        Each of ``episodes`` (default ``eval_episodes``) deterministic episodes starts from
+        Reacher's start-state distribution mu0 and contributes its return (``j_estimator``
+        "undiscounted") or its discounted return under the learner's gamma ("discounted");
+        J is their mean, the standard error their sample std / sqrt(episodes) (NaN for one
+        episode). The targets are used exactly: the evaluation env has no realization noise
         (a realized target is evaluated as realized, not perturbed a second time)."""
         from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -203,9 +227,24 @@ class SACLanes:
             env.set_seed(self.seed + 104729 + 7919 * self.evaluations)
             with set_exploration_type(ExplorationType.DETERMINISTIC):
                 td = env.rollout(T, self.learner.actor, break_when_any_done=False)
-            ret = td.get(("next", "reward")).reshape(E, T).sum(-1).cpu()
+            r = td.get(("next", "reward")).reshape(E, T).cpu().double()
+            if self.j_estimator == "discounted":
+                r = r * self.learner.cfg.gamma ** torch.arange(T, dtype=torch.float64)
+            ret = r.sum(-1)
             returns.append(ret[:E - pad] if pad else ret)
-        return torch.cat(returns).reshape(-1, episodes).mean(-1)
+        per = torch.cat(returns).reshape(-1, episodes)
+        stderr = per.std(-1) / episodes ** 0.5 if episodes > 1 else torch.full(
+            (per.shape[0],), float("nan"), dtype=per.dtype)
+        return per.mean(-1).float(), stderr.float()
+
+    def learner_state(self) -> dict:
+        """The learner's own state (weights, optimizers, replay buffer, frame counters), without
+        the lanes' re-seeding counters: what ``upper.inner_reset: per_episode`` restores."""
+        return self.learner.state_dict(include_buffer=True)
+
+    def load_learner_state(self, state: dict) -> None:
+        """Restore a :meth:`learner_state`; the re-seeding counters go on (fresh episodes)."""
+        self.learner.load_state_dict(state)
 
     def state_dict(self) -> dict:
         return {"learner": self.learner.state_dict(include_buffer=self.include_buffer),

@@ -66,6 +66,14 @@ class TrainerConfig:
     """Re-evaluate J on the grid and the oracle's W* every this many iterations (0: never;
     the grid_oracle configurator always refreshes at this rate, at least once)."""
 
+    reference_episodes: int = 0
+    """Inner evaluation episodes behind each grid point's J in the grid reference, shared
+    among the lane groups (0: ``eval_episodes``). Enough of them make J's standard error
+    (logged as ``outer/J_grid_stderr``) smaller than the J difference between neighbouring
+    grid cells (``outer/J_grid_neighbour_diff``), so that the oracle's choices are not noise.
+    The oracle's chosen path is then evaluated again on as many fresh episodes
+    (``outer/oracle_W_star_fresh``)."""
+
     figure_every: int = 5
     """Draw target trajectories over the J heatmap every this many iterations (0: never)."""
 
@@ -97,6 +105,7 @@ class TrainerConfig:
             raise ValueError(f"{o}.oracle_grid: must be 0 (auto) or >= 2, got 1")
         self.oracle_shifts = v.integer(f"{o}.oracle_shifts", self.oracle_shifts, 2)
         self.oracle_every = v.integer(f"{o}.oracle_every", self.oracle_every, 0)
+        self.reference_episodes = v.integer(f"{o}.reference_episodes", self.reference_episodes, 0)
         self.figure_every = v.integer(f"{o}.figure_every", self.figure_every, 0)
         self.seed = v.integer(f"{o}.seed", self.seed, 0)
         self.keep_checkpoints = v.integer(f"{o}.keep_checkpoints", self.keep_checkpoints, 1)
@@ -108,6 +117,14 @@ class TrainerConfig:
 def oracle_grid_size(cfg: TrainerConfig, upper: ConfiguratorConfig) -> int:
     """Grid points per axis: ``cfg.oracle_grid``, or (0) spacing = ``upper.max_shift``."""
     return cfg.oracle_grid or int(round(2 * upper.bounds / upper.max_shift)) + 1
+
+
+def neighbour_diff(J: torch.Tensor, n: int) -> float:
+    """The median |J difference| between neighbouring cells of the ``n x n`` grid (x-major,
+    as ``grid_points``): the resolution J's standard error has to beat."""
+    g = torch.as_tensor(J, dtype=torch.float64).reshape(n, n)
+    d = torch.cat([(g[1:] - g[:-1]).abs().reshape(-1), (g[:, 1:] - g[:, :-1]).abs().reshape(-1)])
+    return float(d.median())
 
 
 class Interrupted(Exception):
@@ -137,7 +154,12 @@ class NestedTrainer:
         from .callbacks import default_callbacks
 
         if not hasattr(lower, "step"):  # a lane oracle: one group in this process
-            lower = SerialExecutor([LaneGroup(lower)])
+            lower = SerialExecutor([LaneGroup(lower, inner_reset=upper.inner_reset)])
+        mismatched = [g.index for g in getattr(lower, "groups", [])
+                      if getattr(g, "inner_reset", upper.inner_reset) != upper.inner_reset]
+        if mismatched:
+            raise ValueError(f"lower level: lane group(s) {mismatched} were built with another "
+                             f"inner_reset than upper.inner_reset={upper.inner_reset!r}")
         if lower.num_lanes != cfg.lanes:
             raise ValueError(f"lower level: has {lower.num_lanes} lanes, TrainerConfig.lanes is "
                              f"{cfg.lanes}")
@@ -196,8 +218,8 @@ class NestedTrainer:
         mdp, L, K = self.mdp, self.cfg.lanes, self.upper.horizon
         p, self.partial = self.partial, None
         if p is None:
-            p = {"k": 0, "steps": [], "state": mdp.reset().to_dict(), "pending": None,
-                 "frames_done": 0}
+            p = {"k": 0, "steps": [], "state": mdp.reset(self.inner_frames // L).to_dict(),
+                 "pending": None, "frames_done": 0}
         steps, s = list(p["steps"]), UpperState.from_dict(p["state"])
         for k in range(p["k"], K):
             where = f"outer iteration {self.iteration + 1}, outer step {k}"
@@ -219,11 +241,13 @@ class NestedTrainer:
                                 "frames_done": done_before + res.frames}
                 raise Interrupted
             R = out.reward
+            se = res.J_stderr if res.J_stderr is not None else torch.full((L,), float("nan"))
             td["next"] = TensorDict({
                 "observation": mdp.observation(out.state),
                 "reward": (R * self.cfg.reward_scale).reshape(L, 1),
                 "raw_reward": R.reshape(L, 1),
                 "J": out.state.J.reshape(L, 1),
+                "J_stderr": se.float().reshape(L, 1),
                 "cost": out.cost.reshape(L, 1),
                 "shift": out.shift,
                 "target": out.state.targets.clone(),
@@ -242,14 +266,40 @@ class NestedTrainer:
         return torch.stack(steps, dim=1)
 
     def reference(self) -> dict:
-        """J on the grid from the current inner learner(s), and the grid oracle's W*."""
+        """J on the grid from the current inner learner(s), and the grid oracle's W*.
+
+        Each grid point's J is the mean of ``reference_episodes`` evaluation episodes
+        (``J_grid_stderr``: the median of their standard errors over the grid, beside
+        ``J_grid_neighbour_diff``: the median |J difference| between neighbouring cells).
+        W* is the maximum over paths of that J, so it also picks the noise; the chosen
+        path is evaluated again on fresh episodes (at the points it visits), giving
+        ``oracle_W_star_fresh``, an unbiased estimate of what the oracle's path is worth.
+        """
         t0 = time.perf_counter()
-        J_grid = self.executor.evaluate_at(self.grid.points.float(), self.cfg.eval_episodes)
+        episodes = self.cfg.reference_episodes or self.cfg.eval_episodes
+        evaluate = getattr(self.executor, "evaluate_at_stats", None)
+        points = self.grid.points.float()
+        if evaluate is None:  # an executor without standard errors
+            J_grid, se = self.executor.evaluate_at(points, episodes), None
+        else:
+            J_grid, se = evaluate(points, episodes)
         self.grid.refresh(J_grid)
-        w_star, w_fixed = self.grid.values_at_reset(self.upper.reset_mode, self.upper.start_target)
+        mode, start = self.upper.reset_mode, self.upper.start_target
+        w_star, w_fixed = self.grid.values_at_reset(mode, start)
+        # The chosen path, re-evaluated on fresh episodes at the points it visits.
+        starts = self.grid.reset_indices(mode, start)
+        visited = torch.unique(self.grid.paths(starts)[:, 1:])
+        J_fresh = self.grid.J.clone()
+        J_fresh[visited] = torch.as_tensor(
+            self.executor.evaluate_at(points[visited], episodes), dtype=torch.float64)
+        w_fresh = float(self.grid.policy_values(J_fresh)[starts].mean())
         self.timings["reference"] += time.perf_counter() - t0
-        return {"oracle_W_star": w_star, "oracle_W_fixed": w_fixed,
-                "J_grid_max": float(J_grid.max()), "J_grid_min": float(J_grid.min())}
+        out = {"oracle_W_star": w_star, "oracle_W_star_fresh": w_fresh, "oracle_W_fixed": w_fixed,
+               "J_grid_max": float(J_grid.max()), "J_grid_min": float(J_grid.min()),
+               "J_grid_neighbour_diff": neighbour_diff(J_grid, self.grid_n)}
+        if se is not None:
+            out["J_grid_stderr"] = float(se.double().median())
+        return out
 
     @staticmethod
     def discounted_return(batch: TensorDict, lam: float) -> torch.Tensor:
@@ -320,6 +370,8 @@ class NestedTrainer:
             "episode_return_undiscounted": float(batch["next", "raw_reward"].sum(1).mean()),
             "J_mean": float(batch["next", "J"].mean()),
             "J_final": float(batch["next", "J"][:, -1].mean()),
+            # standard error of J over its evaluation episodes, mean over lanes and steps
+            "J_stderr": float(batch["next", "J_stderr"].nanmean()),
             "cost_mean": float(batch["next", "cost"].mean()),
             "shift_norm_mean": float(batch["next", "shift"].norm(dim=-1).mean()),
             "target_x_final": float(batch["next", "target"][:, -1, 0].mean()),
@@ -332,6 +384,9 @@ class NestedTrainer:
             # S = (R - W_fixed) / (W* - W_fixed): 0 is staying put, 1 the grid oracle
             stats["normalized_score"] = normalized_score(
                 stats["episode_return"], ref["oracle_W_fixed"], ref["oracle_W_star"])
+            if "oracle_W_star_fresh" in ref:  # against the oracle's path on fresh episodes
+                stats["normalized_score_fresh"] = normalized_score(
+                    stats["episode_return"], ref["oracle_W_fixed"], ref["oracle_W_star_fresh"])
         self.iteration += 1
         self.last_batch, self.last_update = batch, ppo
         stats.update({f"ppo/{k}": val for k, val in ppo.items()})

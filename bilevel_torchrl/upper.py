@@ -14,11 +14,14 @@ outer step for all lanes.
 
 Observation ``[lanes, 2 + len(features)]``: target / bounds (in [-1, 1]), then the
 features in ``cfg.features`` order: "time" = k / K, "return" = J * ``return_scale``
-(the trainer passes its reward scale, so that the configurator sees J and R alike).
+(the trainer passes its reward scale, so that the configurator sees J and R alike),
+"inner_frames" = log(1 + F / (K N)) for the F inner frames per lane the learner has trained
+on (since the run's start; since the episode's start with ``inner_reset: per_episode``).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -31,18 +34,20 @@ from .objective import change_cost, configurator_reward, next_target
 
 @dataclass
 class UpperState:
-    """Where each lane of M_U is: realized targets ``[L, 2]``, J of them ``[L]``, step k."""
+    """Where each lane of M_U is: realized targets ``[L, 2]``, J of them ``[L]``, step k, and
+    the inner frames per lane the learner has trained on (the "inner_frames" feature)."""
 
     targets: Tensor
     J: Tensor
     k: int = 0
+    frames: int = 0
 
     def to_dict(self) -> dict:
-        return {"targets": self.targets, "J": self.J, "k": self.k}
+        return {"targets": self.targets, "J": self.J, "k": self.k, "frames": self.frames}
 
     @classmethod
     def from_dict(cls, d: dict) -> UpperState:
-        return cls(d["targets"], d["J"], int(d["k"]))
+        return cls(d["targets"], d["J"], int(d["k"]), int(d.get("frames", 0)))
 
 
 @dataclass
@@ -83,23 +88,30 @@ class UpperMDP:
             return torch.tensor(self.cfg.start_target, dtype=torch.float32).expand(L, 2).clone()
         return ((torch.rand(L, 2, generator=self.gen) * 2 - 1) * b).float()
 
-    def reset(self) -> UpperState:
-        """Start an outer episode: configure the reset targets (J of them with "return")."""
+    def reset(self, frames: int = 0) -> UpperState:
+        """Start an outer episode: configure the reset targets (J of them with "return").
+        ``frames``: inner frames per lane the lower level has trained on so far (the
+        "inner_frames" feature; 0 with ``inner_reset: per_episode``, which restarts it)."""
         with_J = "return" in self.cfg.features
         targets, J = self.lower.reset(self.start_targets(), with_J)
         if J is None:
             J = torch.zeros(self.num_lanes)
         else:
             self._check_J(J, "reset (oracle.evaluate)")
-        return UpperState(targets.float(), J.float(), 0)
+        frames = 0 if self.cfg.inner_reset == "per_episode" else int(frames)
+        return UpperState(targets.float(), J.float(), 0, frames)
 
     def observation(self, s: UpperState) -> Tensor:
         feats = [s.targets / self.cfg.bounds]
+        L = s.targets.shape[0]
         for f in self.cfg.features:
             if f == "time":
-                feats.append(torch.full((s.targets.shape[0], 1), s.k / self.cfg.horizon))
-            else:
+                feats.append(torch.full((L, 1), s.k / self.cfg.horizon))
+            elif f == "return":
                 feats.append(s.J.reshape(-1, 1) * self.return_scale)
+            else:  # "inner_frames": outer episodes' worth of inner training, log-scaled
+                episode = max(1, self.cfg.horizon * self.cfg.inner_frames)
+                feats.append(torch.full((L, 1), math.log1p(s.frames / episode)))
         return torch.cat(feats, -1).float()
 
     def propose(self, s: UpperState, action: Tensor) -> tuple[Tensor, Tensor]:
@@ -120,6 +132,8 @@ class UpperMDP:
     def finish(self, s: UpperState, shift: Tensor, frames_left: int, where: str | None = None):
         """The rest of an inner phase that a stop request cut short, then the transition."""
         res = self.lower.step(None, frames_left)
+        # the frames the cut phase ran before the stop count towards the learner's frames
+        s = UpperState(s.targets, s.J, s.k, s.frames + self.cfg.inner_frames - int(frames_left))
         return (None if res.stopped else self.transition(s, shift, res, where)), res
 
     def transition(self, s: UpperState, shift: Tensor, res, where: str | None = None) -> UpperStep:
@@ -127,7 +141,7 @@ class UpperMDP:
         J = res.J.float()
         self._check_J(J, where or f"outer step {s.k} (oracle.evaluate)")
         R = configurator_reward(J, shift, self.cfg.lambda_cost, self.cfg.objective)
-        nxt = UpperState(res.targets.float(), J, s.k + 1)
+        nxt = UpperState(res.targets.float(), J, s.k + 1, s.frames + int(res.frames))
         return UpperStep(nxt, R, shift, change_cost(shift, self.cfg.lambda_cost),
                          nxt.k >= self.cfg.horizon)
 

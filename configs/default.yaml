@@ -58,7 +58,9 @@ upper:
   objective: cooperative    # or adversarial (R = -J - C)
   upper_discount: 0.9       # the seed's lambda (GAE's gamma)
   inner_frames: 250         # N inner frames per lane per inner phase
-  features: [time]
+  features: [time]          # time, return, inner_frames (the learner's frames so far)
+  j_estimator: undiscounted # or discounted: sum_t sac.gamma^t r_t (seed 000's mu0^T V)
+  inner_reset: none         # or per_episode: each outer episode starts from the built learner
 
 ppo:
   hidden: [64, 64]
@@ -94,6 +96,7 @@ trainer:
   oracle_grid: 0           # 0: spacing = upper.max_shift
   oracle_shifts: 3
   oracle_every: 3
+  reference_episodes: 0     # episodes behind each grid point's J (0: eval_episodes)
   figure_every: 3
   seed: 0
   keep_checkpoints: 3

@@ -15,6 +15,13 @@ from ..objective import OBJECTIVES
 #: it would be pushed back by the joint limit, so no box may extend past it.
 TARGET_JOINT_LIMIT = 0.27
 
+#: What an evaluation episode contributes to J (``ConfiguratorConfig.j_estimator``).
+J_ESTIMATORS = ("undiscounted", "discounted")
+#: What the lower level does at an upper reset (``ConfiguratorConfig.inner_reset``).
+INNER_RESETS = ("none", "per_episode")
+#: Observation features after the target (``ConfiguratorConfig.features``).
+FEATURES = ("time", "return", "inner_frames")
+
 
 # Thin wrappers that name the field "<Owner>.<field>" (the shared validators do the work).
 def _real(owner: str, name: str, value, **bounds) -> float:
@@ -134,7 +141,23 @@ class ConfiguratorConfig:
 
     features: tuple[str, ...] = ()
     """Extra observation features after the target: "time" (fraction of the K steps
-    done) and/or "return" (J of the current configuration)."""
+    done), "return" (J of the current configuration) and/or "inner_frames" (the learner's
+    state in the continual case: log(1 + F / (K N)) for the F inner frames per lane it has
+    trained on since the run's start, or since the episode's start with ``inner_reset:
+    per_episode``; K N is one outer episode's inner frames)."""
+
+    j_estimator: str = "undiscounted"
+    """What an inner evaluation episode contributes to J: "undiscounted" (its return, the
+    sum of its rewards) or "discounted" (sum_t gamma^t r_t with the inner ``sac.gamma``:
+    seed 000's J = mu0^T V, the discounted value from the start-state distribution,
+    estimated by the episodes). Closed-form oracles (inner kind analytic, tabular) keep
+    their own J."""
+
+    inner_reset: str = "none"
+    """What the lower level does at each upper reset: "none" (the inner learner carries on:
+    the continual, non-stationary case) or "per_episode" (each lane group reloads the state
+    it had when built, a fresh learner or the ``inner_init`` one, so that J depends only on
+    the configuration sequence, as in seed 000)."""
 
     def __post_init__(self):
         o = "ConfiguratorConfig"
@@ -152,7 +175,9 @@ class ConfiguratorConfig:
             raise ValueError(f"{o}.features: must be a tuple of names, got {self.features!r}")
         feats = tuple(self.features)
         for f in feats:
-            _choice(o, "features", f, ("time", "return"))
+            _choice(o, "features", f, FEATURES)
         if len(set(feats)) != len(feats):
             raise ValueError(f"{o}.features: names must not repeat, got {feats!r}")
         self.features = feats
+        self.j_estimator = _choice(o, "j_estimator", self.j_estimator, J_ESTIMATORS)
+        self.inner_reset = _choice(o, "inner_reset", self.inner_reset, INNER_RESETS)

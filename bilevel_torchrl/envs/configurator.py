@@ -73,8 +73,10 @@ class ConfiguratorEnv(EnvBase):
         self._gen.manual_seed(seed if seed is not None else int(torch.randint(2**62, ())))
         # The oracle's calls share this process's random streams (rng=None is a snapshot
         # that the group then keeps as its own).
-        self.mdp = UpperMDP(cfg, SerialExecutor([LaneGroup(PerLane([oracle]))]),
+        self.mdp = UpperMDP(cfg, SerialExecutor([LaneGroup(PerLane([oracle]),
+                                                           inner_reset=cfg.inner_reset)]),
                             generator=self._gen)
+        self._frames = 0  # inner frames the oracle has trained on (the "inner_frames" feature)
         self._state = None
         self.last_train_info: dict = {}
         obs_dim = self.mdp.obs_dim
@@ -111,7 +113,7 @@ class ConfiguratorEnv(EnvBase):
 
     # -------------------------------------------------------------------- EnvBase
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        self._state = self.mdp.reset()
+        self._state = self.mdp.reset(self._frames)
         false = torch.zeros(1, dtype=torch.bool)
         out = self._obs(0.0)
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
@@ -122,6 +124,7 @@ class ConfiguratorEnv(EnvBase):
         if action.shape != (2,) or not bool(torch.isfinite(action).all()):
             raise ValueError(f"action: must be a finite (dx, dy), got {action.tolist()}")
         step, res, _ = self.mdp.step(self._state, action.reshape(1, 2))
+        self._frames += int(res.frames)
         self.last_train_info = dict(res.metrics)
         self._state = step.state
         end = torch.tensor([step.done])

@@ -145,6 +145,48 @@ class GridOracleConfigurator(FixedConfigurator):
             return float(self.W_star.mean()), float(self.W_fixed.mean())
         raise ValueError(f"reset_mode: must be one of ('fixed', 'uniform'), got {reset_mode!r}")
 
+    def reset_indices(self, reset_mode: str = "fixed", start_target=None) -> Tensor:
+        """The grid points of the reset configuration: the one nearest ``start_target``
+        (``"fixed"``) or all of them (``"uniform"``), ``[n]`` long."""
+        if reset_mode == "fixed":
+            if start_target is None:
+                raise ValueError("start_target: needed with reset_mode='fixed', got None")
+            return self.snap(torch.as_tensor(start_target, dtype=torch.float64).reshape(1, 2))
+        if reset_mode == "uniform":
+            return torch.arange(self.points.shape[0])
+        raise ValueError(f"reset_mode: must be one of ('fixed', 'uniform'), got {reset_mode!r}")
+
+    def paths(self, starts: Tensor) -> Tensor:
+        """The greedy policy's grid points from each start ``[n]``: ``[n, K + 1]`` indices
+        (column 0 the start, column k the point after k outer steps)."""
+        if self.policies is None:
+            raise RuntimeError("GridOracleConfigurator.paths: call refresh(J) first")
+        p = torch.as_tensor(starts, dtype=torch.long).reshape(-1)
+        out = [p]
+        for k in range(self.horizon):
+            p = self.next_index[p, self.policies[k, p]]
+            out.append(p)
+        return torch.stack(out, -1)
+
+    def policy_values(self, J: Tensor) -> Tensor:
+        """The K-step discounted upper return of the current greedy policy (the one
+        :meth:`refresh` chose) under another J ``[m]``, from every grid point ``[m]``.
+
+        Under the J it was chosen on this is ``W_star``. Under an independent estimate
+        of J (fresh evaluation episodes) it is an unbiased estimate of the chosen path's
+        value, which ``W_star`` overstates: the max over paths also picks the noise."""
+        if self.policies is None:
+            raise RuntimeError("GridOracleConfigurator.policy_values: call refresh(J) first")
+        J = torch.as_tensor(J, dtype=torch.float64)
+        sign = 1.0 if self.objective == "cooperative" else -1.0
+        idx = torch.arange(self.points.shape[0])
+        V = torch.zeros_like(J)
+        for k in reversed(range(self.horizon)):
+            b = self.policies[k]
+            nxt = self.next_index[idx, b]
+            V = sign * J[nxt] - self.cost[idx, b] + self.lam * V[nxt]
+        return V
+
     def act(self, td: TensorDictBase, deterministic: bool = False) -> TensorDictBase:
         if self.policies is None:
             raise RuntimeError("GridOracleConfigurator.act: call refresh(J) first")
