@@ -1,0 +1,151 @@
+"""upper.inner_reset: per_episode starts every outer episode from the lane group's built learner
+(serial and Ray, across checkpoints); the "inner_frames" feature shows the continual learner's
+progress."""
+
+import dataclasses
+import math
+import os
+
+import pytest
+import torch
+
+from bilevel_torchrl.checkpoint import load_checkpoint
+from bilevel_torchrl.config import ConfigError, compose, load_config
+from bilevel_torchrl.envs.config import ConfiguratorConfig
+from bilevel_torchrl.envs.oracles import AnalyticOracle
+from bilevel_torchrl.executors import LaneGroup, SerialExecutor
+from bilevel_torchrl.factory import make_trainer
+from bilevel_torchrl.lanes import PerLane
+from bilevel_torchrl.outer.baselines import FixedConfigurator
+from bilevel_torchrl.trainer import NestedTrainer, TrainerConfig
+
+
+def smoke(tmp_path, *overrides):
+    return load_config(compose("smoke", [f"run_dir={tmp_path}", "trainer.tensorboard=false",
+                                         "trainer.figure_every=0", *overrides]))
+
+
+def weights(group):
+    return {k: v.clone() for k, v in group.lanes.learner.actor_net.state_dict().items()}
+
+
+def same(a, b):
+    return all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.parametrize("mode", ["none", "per_episode"])
+def test_per_episode_reloads_the_built_learner_at_every_upper_reset(tmp_path, mode):
+    tr = make_trainer(smoke(tmp_path, f"upper.inner_reset={mode}"))
+    try:
+        g = tr.executor.groups[0]
+        built, frames0 = weights(g), g.lanes.learner.frames
+        tr.run()  # 2 outer iterations: the learner trains in each
+        trained = weights(g)
+        assert not same(built, trained)
+        n = g.lanes.evaluations
+        tr.mdp.reset()
+        learner = g.lanes.learner
+        if mode == "per_episode":
+            assert same(built, weights(g)) and learner.frames == frames0 and len(learner.buffer) == 0
+        else:
+            assert same(trained, weights(g)) and learner.frames > frames0 and len(learner.buffer) > 0
+        assert g.lanes.evaluations == n  # the re-seeding counters go on either way
+    finally:
+        tr.close()
+
+
+def test_per_episode_survives_a_checkpoint_and_resume(tmp_path):
+    overrides = ("upper.inner_reset=per_episode",)
+    full = make_trainer(smoke(tmp_path / "full", *overrides, "trainer.outer_iterations=3"))
+    try:
+        h_full = full.run()
+    finally:
+        full.close()
+    part = make_trainer(smoke(tmp_path / "part", *overrides, "trainer.outer_iterations=2"))
+    try:
+        part.run()
+        initial = part.executor.groups[0].initial
+        state = load_checkpoint(os.path.join(tmp_path, "part", "groups", "group000_00000002.pt"))
+        assert state["initial"] is not None and torch.equal(
+            state["initial"]["actor"][next(iter(initial["actor"]))],
+            initial["actor"][next(iter(initial["actor"]))])
+    finally:
+        part.close()
+    resumed = make_trainer(smoke(tmp_path / "resumed", *overrides, "trainer.outer_iterations=3"))
+    try:
+        g = resumed.executor.groups[0]
+        for v in g.initial["actor"].values():  # the file's initial state wins over the rebuild
+            v.zero_()
+        resumed.resume(str(tmp_path / "part"))
+        assert not all(bool((v == 0).all()) for v in g.initial["actor"].values())
+        h_res = resumed.run()
+    finally:
+        resumed.close()
+    assert [h["episode_return"] for h in h_res] == [h["episode_return"] for h in h_full]
+
+
+def test_per_episode_under_the_ray_executor(tmp_path):
+    ray = pytest.importorskip("ray")
+    cfg = smoke(tmp_path, "upper.inner_reset=per_episode", "executor=ray", "inner.lane_groups=2",
+                "trainer.outer_iterations=1", "ray.num_cpus=2", "ray.cpus_per_actor=0.5")
+    started = not ray.is_initialized()
+    tr = make_trainer(cfg)
+    try:
+        tr.run()
+
+        def actors(tag):
+            files = tr.executor.save(str(tmp_path), tag)
+            return [load_checkpoint(os.path.join(tmp_path, f["file"])) for f in files]
+
+        def learner_is_initial(s):
+            return all(torch.equal(s["lanes"]["learner"]["actor"][k], s["initial"]["actor"][k])
+                       for k in s["initial"]["actor"])
+
+        after = actors("after")
+        assert len(after) == 2 and not any(learner_is_initial(s) for s in after)
+        tr.mdp.reset()
+        assert all(learner_is_initial(s) for s in actors("reset"))
+    finally:
+        tr.close()
+        if started:
+            ray.shutdown()
+
+
+def test_inner_frames_feature_counts_the_learners_frames():
+    up = dict(max_shift=0.05, horizon=2, lambda_cost=0.5, start_target=(0.0, 0.0),
+              inner_frames=10, features=("time", "inner_frames"))
+    # K N = 20 frames per lane per outer episode; before the second episode a continual
+    # learner has trained on 20 per lane
+    for mode, at_reset in (("none", math.log1p(20 / 20)), ("per_episode", 0.0)):
+        cfg = ConfiguratorConfig(**up, inner_reset=mode)
+        tr = NestedTrainer(TrainerConfig(outer_iterations=2, lanes=2, progress=False,
+                                         oracle_every=0), cfg,
+                           PerLane([AnalyticOracle() for _ in range(2)]), FixedConfigurator())
+        tr.run()
+        obs = tr.last_batch["observation"][..., -1]  # the second outer episode's
+        # k = 0: the frames before the episode; k = 1: one phase (10 frames) more
+        assert obs[:, 0].tolist() == pytest.approx([at_reset] * 2)
+        frames = (0 if mode == "per_episode" else 20) + 10
+        assert obs[:, 1].tolist() == pytest.approx([math.log1p(frames / 20)] * 2)
+
+
+def test_a_lower_level_built_for_another_inner_reset_is_refused():
+    ex = SerialExecutor([LaneGroup(PerLane([AnalyticOracle()]), inner_reset="none")])
+    up = ConfiguratorConfig(inner_reset="per_episode")
+    with pytest.raises(ValueError, match="another inner_reset"):
+        NestedTrainer(TrainerConfig(lanes=1, progress=False), up, ex, FixedConfigurator())
+
+
+def test_new_fields_are_validated_and_fixed_on_resume():
+    with pytest.raises(ConfigError) as e:
+        load_config({"upper": {"inner_reset": "always", "features": ["frames"]},
+                     "trainer": {"reference_episodes": -1}})
+    msg = str(e.value)
+    for field in ("upper.inner_reset", "upper.features", "trainer.reference_episodes"):
+        assert field in msg
+    from bilevel_torchrl.config import resume_rule
+
+    for field in ("upper.inner_reset", "upper.j_estimator", "upper.features",
+                  "trainer.reference_episodes"):
+        assert resume_rule(field) == "fixed"
+    assert dataclasses.fields(ConfiguratorConfig)
