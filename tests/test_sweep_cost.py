@@ -1,0 +1,93 @@
+"""scripts/sweep_cost.py: resumable runs, the figure and CSVs from whatever finished, and PPO
+against the exact K-step optimum at every lambda_cost on the analytic oracle."""
+
+import csv
+import importlib.util
+import json
+import os
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+spec = importlib.util.spec_from_file_location("sweep_cost",
+                                              os.path.join(ROOT, "scripts", "sweep_cost.py"))
+sweep = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(sweep)
+
+# J = -||(0.21, 0) - target|| (exact, fixed). From (-0.2, 0) the way to higher J is +x, along
+# a grid axis, so the continuous problem's optimum is on the grid too: a shift of 0.05 at
+# step k gains 0.05 sum_{j < K - k} 0.9^j and costs 0.05 lambda_cost, and the optimum moves
+# 4, 3, 2, 1 or 0 times as lambda_cost passes 1, 1.9, 2.71, 3.44.
+ANALYTIC = ["inner=analytic", "upper.inner_frames=0", "upper.start_target=[-0.2,0.0]",
+            "trainer.tensorboard=false"]
+
+
+def specs(tmp_path, lambdas, methods, overrides, seeds=(0,), variant="stationary"):
+    return [{"folder": sweep.task_folder(str(tmp_path), variant, lam, m, s), "variant": variant,
+             "lambda_cost": lam, "method": m, "seed": s, "config_name": "default",
+             "overrides": overrides} for lam in lambdas for m in methods for s in seeds]
+
+
+def test_ppo_ends_within_one_grid_cell_of_the_exact_optimum_at_every_lambda(tmp_path):
+    lambdas = (0.5, 1.45, 2.3, 3.1, 4.5)
+    budget = ["trainer.outer_iterations=100", "trainer.lanes=16", "ppo.minibatch_size=32",
+              "trainer.oracle_every=0", "trainer.keep_checkpoints=1"]
+    ends = []
+    for s in specs(tmp_path, lambdas, ["ppo"], ANALYTIC + budget):
+        r = sweep.run_task(s)
+        ppo = (r["target_x_final"], r["target_y_final"])
+        best = (r["oracle_plan_x_final"], r["oracle_plan_y_final"])  # on the exact J
+        assert max(abs(a - b) for a, b in zip(ppo, best, strict=True)) <= 0.05 + 1e-6, (r, ppo, best)
+        assert r["W_star_bias"] == pytest.approx(0.0, abs=1e-9)  # J is exact
+        ends.append(best)
+    # the optimum's end moves with the cost: one grid cell per band
+    assert [round(x, 3) for x, _ in ends] == [0.0, -0.05, -0.1, -0.15, -0.2]
+
+
+def test_the_sweep_is_resumable_and_reports_whatever_finished(tmp_path, capsys):
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    args = ["--config-name", "default", "--lambdas", "0.5", "3.1", "--seeds", "0",
+            "--variants", "stationary", "--inner-init", "none", "--runs", str(runs),
+            "--out", str(out), "--", *ANALYTIC, "trainer.outer_iterations=2", "trainer.lanes=2"]
+    assert sweep.main(args) == 0
+    assert "4 runs, 0 done before, 4 to run" in capsys.readouterr().out
+    with open(out / "sweep_cost.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 4 and {r["method"] for r in rows} == {"ppo", "grid_oracle"}
+    with open(out / "sweep_cost_summary.csv") as f:
+        summary = list(csv.DictReader(f))
+    assert len(summary) == 4 and "shift_distance_p50" in summary[0]
+    assert os.path.getsize(out / "sweep_cost.png") > 0
+    # the finished runs' checkpoints are gone, their results stay
+    one = sweep.task_folder(str(runs), "stationary", 0.5, "ppo", 0)
+    assert os.path.exists(os.path.join(one, "result.json"))
+    assert not os.path.exists(os.path.join(one, "checkpoints"))
+    # a rerun runs nothing; a wider one runs only what is new, and reports all of it
+    mtime = os.path.getmtime(os.path.join(one, "result.json"))
+    assert sweep.main(args) == 0
+    assert "4 runs, 4 done before, 0 to run" in capsys.readouterr().out
+    assert os.path.getmtime(os.path.join(one, "result.json")) == mtime
+    wider = list(args)
+    wider.insert(wider.index("--seeds") + 2, "1")  # seeds 0 1
+    assert sweep.main(wider) == 0
+    assert "8 runs, 4 done before, 4 to run" in capsys.readouterr().out
+    with open(out / "sweep_cost.csv") as f:
+        assert len(list(csv.DictReader(f))) == 8
+    # --plot-only reads whatever finished
+    os.remove(out / "sweep_cost.csv")
+    assert sweep.main(["--plot-only", "--runs", str(runs), "--out", str(out)]) == 0
+    assert os.path.exists(out / "sweep_cost.csv")
+
+
+def test_a_run_cut_short_resumes_from_its_checkpoint(tmp_path):
+    base = ANALYTIC + ["trainer.lanes=2"]
+    (s,) = specs(tmp_path, [0.5], ["ppo"], base + ["trainer.outer_iterations=2"])
+    s["keep_checkpoints"] = True
+    sweep.run_task(s)
+    path = os.path.join(s["folder"], "result.json")
+    os.remove(path)  # as if the run had died before its result
+    s["overrides"] = base + ["trainer.outer_iterations=3"]
+    r = sweep.run_task(s)
+    assert r["outer_iterations"] == 3 and r["resumed_from"].endswith("ckpt_00000002.pt")
+    with open(path) as f:
+        assert json.load(f)["outer_iterations"] == 3
