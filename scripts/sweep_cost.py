@@ -194,15 +194,17 @@ def pretrain(cfg, folder: str, frames: int) -> str:
         return ckpt
     skip = {"num_envs", "device", "seed", "hurl", "num_threads"}
     sac = {k: v for k, v in cfg.sac.to_dict().items() if k not in skip}
-    args = [f"sac.{k}={hydra_value(v)}" for k, v in sac.items()] + [
+    args = [f"++sac.{k}={hydra_value(v)}" for k, v in sac.items()] + [
         f"run_dir={folder}", f"train.total_frames={frames}", "train.resume=auto",
         "train.progress=false", f"train.checkpoint_every={max(1000, frames // 10)}",
         f"train.eval_every={max(1000, frames // 4)}", "sac.num_threads=1",
         f"env.sparse={hydra_value(cfg.reacher.sparse)}",
         f"env.max_episode_steps={cfg.reacher.max_episode_steps}"]
     print(f"pretraining the inner SAC ({frames} frames) into {folder}", flush=True)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [ROOT] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
     subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "train_sac.py"), *args],
-                   check=True, cwd=ROOT)
+                   check=True, cwd=ROOT, env=env)
     return ckpt
 
 
@@ -330,7 +332,13 @@ def main(argv=None) -> int:
         inner_init = None
         if a.inner_init == "auto":
             if cfg.inner.kind == "sac":
-                inner_init = pretrain(cfg, os.path.join(a.runs, "inner_init"), a.pretrain_frames)
+                try:
+                    inner_init = pretrain(cfg, os.path.join(a.runs, "inner_init"),
+                                          a.pretrain_frames)
+                except subprocess.CalledProcessError as err:
+                    print(f"sweep_cost.py: pretraining the inner SAC failed (exit status "
+                          f"{err.returncode})", file=sys.stderr)
+                    return 2
         elif a.inner_init != "none":
             inner_init = a.inner_init
         specs = [{"folder": task_folder(a.runs, v, lam, m, s), "variant": v, "lambda_cost": lam,
