@@ -1,34 +1,41 @@
-# The full experiment of seed 000 (hours on a CPU): the target box [-0.25, 0.25]^2,
-# shifts (dx, dy), R = J - lambda_cost ||(dx, dy)||, SAC inner phases of 2000 frames.
+# Seed 000's figure at a paper-like scale: K = 10 shifts (dx, dy) per outer episode from
+# uniform resets over the target box [-0.25, 0.25]^2, R = J - lambda_cost ||(dx, dy)||
+# (lambda_cost = 25, the default), two lane groups as Ray actors (one per core of a 2-core
+# machine). Sized so that the comparison of configs/paper.yaml's figure,
+#   python scripts/compare.py --config-name paper --seeds 0 1 2 --out docs/paper --runs runs/paper
+# (4 configurators x 3 seeds = 12 runs), takes under 2 hours on 2 CPU cores: one outer
+# iteration (4 lanes x 10 outer steps x 100 inner frames, two groups in parallel) measured
+# 10 s on a loaded 2-core machine, the grid reference 4 s, building the Ray actors 13 s:
+# about 8.6 min per run of 45 iterations, 1.7 h for the 12 (docs/benchmarks.md).
 defaults:
   - default
   - _self_
 
 run_dir: runs/paper
+executor: ray
+
+inner:
+  lane_groups: 2             # 2 lanes per group, one SAC (128, 128) each
+
+ray:
+  num_cpus: 2
+  cpus_per_actor: 1
+  threads_per_actor: 1
 
 upper:
   horizon: 10
-  inner_frames: 2000
+  inner_frames: 100
   reset_mode: uniform
-  lambda_cost: 0.5
 
 ppo:
   epochs: 10
-  minibatch_size: 64
-  lr: 3.0e-4
-
-sac:
-  actor_hidden: [256, 256]
-  critic_hidden: [256, 256]
-  batch_size: 256
-  init_random_frames: 5000
-  utd_ratio: 1.0
-  buffer_size: 1000000
+  minibatch_size: 20         # the batch is lanes x K = 40 outer transitions
 
 trainer:
-  outer_iterations: 200
-  lanes: 8
-  eval_episodes: 5
+  outer_iterations: 45
+  lanes: 4
+  eval_episodes: 4
+  reference_episodes: 8      # 4 per group
   oracle_grid: 0             # spacing = upper.max_shift (11 x 11)
-  oracle_every: 10
-  figure_every: 10
+  oracle_every: 5
+  figure_every: 5
