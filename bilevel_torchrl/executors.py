@@ -157,7 +157,7 @@ class LaneGroup:
         ``inner_reset="per_episode"`` the learner's initial state is reloaded first."""
         with self._own_rng():
             if self.initial is not None:
-                self.restart()
+                self._restart()
             self.targets = _as_targets(self.lanes.configure(targets), self.num_lanes)
             J = _as_J(self.lanes.evaluate(), self.num_lanes) if with_J else None
         return self.targets.clone(), J
@@ -194,9 +194,14 @@ class LaneGroup:
         return _as_J(self.lanes.evaluate(), self.num_lanes), torch.zeros(self.num_lanes)
 
     def restart(self) -> None:
-        """Reload the learner's initial state (``inner_reset="per_episode"``); the group's
-        random streams are not rewound (the learner's load would set them)."""
-        outer = rng_state()
+        """Reload the learner's initial state (``inner_reset="per_episode"``; otherwise a
+        no-op), as the next :meth:`reset` would; the random streams are not rewound."""
+        if self.initial is not None:
+            with self._own_rng():
+                self._restart()
+
+    def _restart(self) -> None:
+        outer = rng_state()  # the learner's load sets the streams it saved: undo that
         try:
             _load_learner_state(self.lanes, copy.deepcopy(self.initial))
         finally:
@@ -359,6 +364,11 @@ class SerialExecutor:
         for g in self.groups:
             g.request_stop()
 
+    def restart(self) -> None:
+        """Every group reloads its initial learner (``inner_reset: per_episode``)."""
+        for g in self.groups:
+            g.restart()
+
     def save(self, run_dir: str, tag: str) -> list[dict]:
         return [{"file": os.path.relpath(path, run_dir), "sha256": g.save(path)}
                 for g in self.groups for path in [group_file(run_dir, g.index, tag)]]
@@ -409,6 +419,9 @@ class _GroupActor:
 
     def evaluate_at_stats(self, points, episodes):
         return self.group.evaluate_at_stats(points, episodes)
+
+    def restart(self) -> None:
+        self.group.restart()
 
     def request_stop(self) -> None:
         self.group.request_stop()
@@ -546,6 +559,9 @@ class RayExecutor:
     def request_stop(self) -> None:
         # Called from a signal handler: only a flag here; _get forwards it to the actors.
         self._stop = True
+
+    def restart(self) -> None:
+        self._get([a.restart.remote() for a in self.actors])
 
     def save(self, run_dir: str, tag: str) -> list[dict]:
         paths = [group_file(run_dir, g, tag) for g in range(len(self.actors))]

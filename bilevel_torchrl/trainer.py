@@ -274,8 +274,13 @@ class NestedTrainer:
         W* is the maximum over paths of that J, so it also picks the noise; the chosen
         path is evaluated again on fresh episodes (at the points it visits), giving
         ``oracle_W_star_fresh``, an unbiased estimate of what the oracle's path is worth.
+        With ``upper.inner_reset: per_episode`` the lane groups first reload the learner
+        every outer episode starts from, so that the oracle plans on that learner.
         """
         t0 = time.perf_counter()
+        if self.upper.inner_reset == "per_episode" and hasattr(self.executor, "restart"):
+            # the learner every episode starts from, as the next reset reloads it anyway
+            self.executor.restart()
         episodes = self.cfg.reference_episodes or self.cfg.eval_episodes
         evaluate = getattr(self.executor, "evaluate_at_stats", None)
         points = self.grid.points.float()

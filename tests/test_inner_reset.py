@@ -50,6 +50,9 @@ def test_per_episode_reloads_the_built_learner_at_every_upper_reset(tmp_path, mo
         else:
             assert same(trained, weights(g)) and learner.frames > frames0 and len(learner.buffer) > 0
         assert g.lanes.evaluations == n  # the re-seeding counters go on either way
+        tr.run_iteration()
+        tr.reference()  # per_episode: the grid reference is the episodes' starting learner
+        assert same(built, weights(g)) == (mode == "per_episode")
     finally:
         tr.close()
 
@@ -103,6 +106,10 @@ def test_per_episode_under_the_ray_executor(tmp_path):
 
         after = actors("after")
         assert len(after) == 2 and not any(learner_is_initial(s) for s in after)
+        tr.executor.restart()
+        assert all(learner_is_initial(s) for s in actors("restart"))
+        tr.run_iteration()
+        assert not any(learner_is_initial(s) for s in actors("again"))
         tr.mdp.reset()
         assert all(learner_is_initial(s) for s in actors("reset"))
     finally:
