@@ -6,6 +6,10 @@
   batched TorchRL env over it, reconfigurable in place.
 - :func:`make_gym_env`, :func:`check_env_id`: any gymnasium env with flat Box spaces
   (Hopper-v5, ...) as a batched TorchRL env with the same keys, for the inner learner.
+- :class:`ConfigSpace`, :class:`Param`, :class:`ConfigurableMujocoEnv`: d-dimensional
+  configurations of MuJoCo model parameters (masses, frictions, gravity, gears,
+  positions, held joints) for any gymnasium MuJoCo env; Reacher's target is
+  :func:`reacher_target_space`.
 - :class:`ConfiguratorEnv`: seed 000's upper-level MDP as a TorchRL env, with
   a pluggable :class:`InnerOracle` (:class:`AnalyticOracle`, :class:`TabularOracle`).
 
@@ -16,6 +20,15 @@ Importing this package registers ``bilevel_torchrl/ConfigurableReacher-v0`` and
 import gymnasium as _gym
 
 from .config import ConfiguratorConfig, ReacherConfig
+from .config_space import (
+    REACHER_RESET_NOISE,
+    ConfigSpace,
+    ConfigurableMujocoEnv,
+    Param,
+    halfcheetah_friction_space,
+    hopper_physics_space,
+    reacher_target_space,
+)
 from .configurator import ConfiguratorEnv
 from .gym_envs import GymBatchEnv, check_env_id, make_gym_env
 from .oracles import (
@@ -45,13 +58,17 @@ _register()
 
 __all__ = [
     "DENSE_ID",
+    "REACHER_RESET_NOISE",
     "SPARSE_ID",
     "AnalyticOracle",
+    "ConfigSpace",
+    "ConfigurableMujocoEnv",
     "ConfigurableReacher",
     "ConfiguratorConfig",
     "ConfiguratorEnv",
     "GymBatchEnv",
     "InnerOracle",
+    "Param",
     "ReacherBatchEnv",
     "ReacherConfig",
     "TabularOracle",
@@ -59,9 +76,12 @@ __all__ = [
     "get_targets",
     "grid_points",
     "grid_upper_mdp",
+    "halfcheetah_friction_space",
+    "hopper_physics_space",
     "make_gym_env",
     "make_reacher_env",
     "reacher_episode_oracle",
+    "reacher_target_space",
     "reacher_grid_mdp",
     "set_targets",
     "sparse_reacher_heuristic",
