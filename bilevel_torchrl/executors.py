@@ -460,7 +460,8 @@ def connect_ray(ray_cfg):
     # log files: what the driver needs comes back in the results and errors.
     kw = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
     if ray_cfg.address is None:
-        ray.init(num_cpus=ray_cfg.num_cpus or None, **kw)
+        # "local": a new Ray of this process, never a cluster another process runs here
+        ray.init(address="local", num_cpus=ray_cfg.num_cpus or None, **kw)
     else:
         _probe(ray_cfg.address)  # Ray itself retries an unreachable head for minutes
         try:

@@ -57,13 +57,16 @@ def run_variant(config_name: str, executor: str, groups: int, iterations: int, o
             trainer.close()
     steps = cfg.trainer.lanes * cfg.upper.horizon * iterations
     last = hist[-1]
+    ref = next((h for h in reversed(hist) if h.get("oracle_W_star") is not None), {})
     # Steady state: the median over the iterations after the first (which holds the random
     # warm-up frames and each process's first-call costs).
     per_it = sorted(h["time/outer_steps_per_s"] for h in hist[1:]) or [steps / wall]
     return {"variant": f"{executor} G={groups}", "build_s": build, "wall_s": wall,
             "steps_per_s": steps / wall, "steady_steps_per_s": per_it[len(per_it) // 2],
             "final_return": last["episode_return"],
-            "W_star": last.get("oracle_W_star"), "S": last.get("normalized_score"),
+            # the last iteration that had a reference (trainer.oracle_every)
+            "ref_iteration": ref.get("iteration"), "ref_return": ref.get("episode_return"),
+            "W_star": ref.get("oracle_W_star"), "S": ref.get("normalized_score"),
             "timings": dict(trainer.timings)}
 
 
@@ -71,7 +74,8 @@ def table(rows: list[dict]) -> None:
     base = rows[0]
     ref2 = {r["variant"]: r for r in rows}.get("serial G=2")
     print(f"{'variant':<12} {'build s':>8} {'wall s':>8} {'steps/s':>8} {'steady':>8} "
-          f"{'x serial G=1':>13} {'x serial G=2':>13} {'final R':>9} {'W*':>9} {'S':>6}")
+          f"{'x serial G=1':>13} {'x serial G=2':>13} {'final R':>9} {'ref it':>6} {'R there':>9} "
+          f"{'W*':>9} {'S':>6}")
     print(f"{'':<12} {'':>8} {'':>8} {'(all)':>8} {'steps/s':>8} {'(all / steady)':>13} "
           f"{'(all / steady)':>13}")
     for r in rows:
@@ -79,11 +83,14 @@ def table(rows: list[dict]) -> None:
              f"{r['steady_steps_per_s'] / base['steady_steps_per_s']:.2f}"
         x2 = f"{r['steps_per_s'] / ref2['steps_per_s']:.2f}/" \
              f"{r['steady_steps_per_s'] / ref2['steady_steps_per_s']:.2f}" if ref2 else "-"
-        w = f"{r['W_star']:.3f}" if r["W_star"] is not None else "-"
-        s = f"{r['S']:.2f}" if r["S"] is not None else "-"
+        has = r["W_star"] is not None
+        w = f"{r['W_star']:.3f}" if has else "-"
+        s = f"{r['S']:.2f}" if has else "-"
+        it = f"{r['ref_iteration']}" if has else "-"
+        rt = f"{r['ref_return']:.3f}" if has else "-"
         print(f"{r['variant']:<12} {r['build_s']:>8.1f} {r['wall_s']:>8.1f} {r['steps_per_s']:>8.3f} "
               f"{r['steady_steps_per_s']:>8.3f} {x1:>13} {x2:>13} {r['final_return']:>9.3f} "
-              f"{w:>9} {s:>6}")
+              f"{it:>6} {rt:>9} {w:>9} {s:>6}")
 
 
 # ------------------------------------------------------------------ the cost model
@@ -91,18 +98,26 @@ def measure_pieces(config_name: str, extra: list[str]) -> dict:
     """Seconds per inner frame (collection) and per SAC update, per evaluation episode and
     per configurator update, at ``config_name``'s sizes, from one short serial run."""
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = load_config(compose(config_name, [*QUIET, "trainer.outer_iterations=1",
+        cfg = load_config(compose(config_name, [*QUIET, "trainer.outer_iterations=2",
                                                 "trainer.oracle_every=0", f"run_dir={tmp}",
+                                                "executor=serial", "inner.lane_groups=1",
                                                 *extra]))
         trainer = make_trainer(cfg)
-        seen: list[InnerResult] = []
+        seen: list[tuple[float, InnerResult]] = []
 
         class Record:
+            t = time.perf_counter()
+
             def __getattr__(self, name):
                 return lambda *a: None
 
+            def on_iteration_start(self, tr):
+                self.t = time.perf_counter()
+
             def on_outer_step(self, tr, k, result, step):
-                seen.append(result)
+                now = time.perf_counter()
+                seen.append((now - self.t, result))
+                self.t = now
 
         trainer.callbacks.append(Record())
         trainer.run()
@@ -113,25 +128,31 @@ def measure_pieces(config_name: str, extra: list[str]) -> dict:
         t0 = time.perf_counter()
         trainer.executor.evaluate_at(torch.zeros(4, 2), 1)
         eval_episode = (time.perf_counter() - t0) / 4
-        res = seen[-1]
+        # What an outer step costs beyond its frames, updates and evaluation episodes
+        # (configure, collector reset, the upper MDP's step), over the second iteration.
+        L, N, E = cfg.trainer.lanes, cfg.upper.inner_frames, cfg.trainer.eval_episodes
+        steady = seen[cfg.upper.horizon:]
+        per_step = sum(w for w, _ in steady) / len(steady)
+        modelled = L * N * (collect_per_frame + cfg.sac.utd_ratio * update_s) + L * E * eval_episode
+        res = seen[-1][1]
         moved = len(pickle.dumps(res)) + len(pickle.dumps(torch.zeros(cfg.trainer.lanes, 2)))
         trainer.close()
     return {"collect_per_frame": collect_per_frame, "update_s": update_s,
-            "eval_episode_s": eval_episode,
-            "configurator_update_s": trainer.timings["update"],
+            "eval_episode_s": eval_episode, "step_overhead_s": max(per_step - modelled, 0.0),
+            "configurator_update_s": trainer.timings["update"] / 2,
             "bytes_per_step": moved, "utd": cfg.sac.utd_ratio,
             "init_random": cfg.sac.init_random_frames}
 
 
-def predict(p: dict, lanes: int, K: int, N: int, eval_episodes: int, workers: int,
-            overhead_s: float = 0.0) -> float:
+def predict(p: dict, lanes: int, K: int, N: int, eval_episodes: int, workers: int) -> float:
     """Outer steps/s (lanes x K per iteration) with G = workers groups, one per worker: an
-    outer step takes the slowest group's inner phase and J, and an iteration adds one
-    configurator update (the reference is left out: it runs every ``oracle_every``)."""
+    outer step takes the slowest group's inner phase and J plus the measured per-step
+    overhead, and an iteration adds one configurator update (the reference is left out: it
+    runs every ``oracle_every``)."""
     per_group = lanes // workers
     phase = per_group * N * (p["collect_per_frame"] + p["utd"] * p["update_s"])
     evaluate = per_group * eval_episodes * p["eval_episode_s"]
-    step = phase + evaluate + overhead_s
+    step = phase + evaluate + p["step_overhead_s"]
     iteration = K * step + p["configurator_update_s"]
     return lanes * K / iteration
 
@@ -147,12 +168,14 @@ def cost_model(args) -> None:
     p = measure_pieces("paper", scaled)
     print(f"  inner frame (collection) {p['collect_per_frame'] * 1e3:.2f} ms, SAC update "
           f"{p['update_s'] * 1e3:.2f} ms (utd {p['utd']}), evaluation episode "
-          f"{p['eval_episode_s'] * 1e3:.1f} ms, configurator update {p['configurator_update_s']:.2f} s, "
-          f"data per outer step {p['bytes_per_step'] / 1024:.1f} KiB")
+          f"{p['eval_episode_s'] * 1e3:.1f} ms, other work per outer step "
+          f"{p['step_overhead_s'] * 1e3:.0f} ms, configurator update "
+          f"{p['configurator_update_s']:.2f} s, data per outer step "
+          f"{p['bytes_per_step'] / 1024:.1f} KiB")
     up, tr = paper.upper, paper.trainer
     print(f"  prediction for paper.yaml (lanes {tr.lanes}, K {up.horizon}, N {up.inner_frames}, "
           f"{tr.eval_episodes} eval episodes), G = workers:")
-    for w in (1, 2, 4, 8):
+    for w in [w for w in (1, 2, 4, 8, 16) if tr.lanes % w == 0]:
         s = predict(p, tr.lanes, up.horizon, up.inner_frames, tr.eval_episodes, w)
         print(f"    {w} worker(s): {s:.4f} outer steps/s, {tr.lanes * up.horizon / s / 60:.1f} min "
               f"per outer iteration, {tr.outer_iterations * tr.lanes * up.horizon / s / 3600:.1f} h "
