@@ -69,15 +69,16 @@ def _fsync_dir(path: str) -> None:
         os.close(fd)
 
 
-def atomic_torch_save(obj, path: str) -> str:
-    """``torch.save(obj)`` to ``path`` through a fsynced temporary file and a rename (plain
-    format, for data files read with :func:`load_data`); returns ``path``."""
+def atomic_write(path: str, write, binary: bool = True) -> str:
+    """``write(f)`` into a temporary file in ``path``'s folder, fsynced, then renamed over
+    ``path`` (and the folder fsynced): a reader sees the old file or the new one, never half
+    of one. Returns ``path``."""
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=".pt", dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=os.path.splitext(path)[1], dir=folder)
     try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
+        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as f:
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -87,6 +88,37 @@ def atomic_torch_save(obj, path: str) -> str:
         raise
     _fsync_dir(folder)
     return path
+
+
+def atomic_torch_save(obj, path: str) -> str:
+    """``torch.save(obj)`` to ``path`` atomically (plain format, for data files read with
+    ``load_data``); returns ``path``."""
+    return atomic_write(path, lambda f: torch.save(obj, f))
+
+
+def atomic_write_json(obj, path: str, indent: int = 1) -> str:
+    """``obj`` as JSON at ``path``, atomically (results and curves of experiment scripts)."""
+    import json
+
+    return atomic_write(path, lambda f: json.dump(obj, f, indent=indent), binary=False)
+
+
+def atomic_write_csv(rows: list[dict], path: str, fmt=None) -> str:
+    """``rows`` as a CSV at ``path``, atomically; columns in first-seen order, each value
+    through ``fmt`` when given."""
+    import csv
+
+    cols: list[str] = []
+    for r in rows:
+        cols += [k for k in r if k not in cols]
+
+    def write(f):
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: fmt(v) for k, v in r.items()} if fmt else r)
+
+    return atomic_write(path, write, binary=False)
 
 
 # ------------------------------------------------------------------ plain data

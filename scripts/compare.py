@@ -25,13 +25,13 @@ the CPUs.
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import sys
 import time
 
 import numpy as np
 
+from bilevel_torchrl.checkpoint import atomic_write_csv
 from bilevel_torchrl.config import compose
 
 METHODS = ("ppo", "fixed", "random", "grid_oracle")
@@ -63,9 +63,9 @@ def run_one(raw: dict) -> list[dict]:
     finally:
         trainer.close()
     if len(hist) == cfg.trainer.outer_iterations:
-        with open(done + ".tmp", "w") as f:
-            json.dump(hist, f)
-        os.replace(done + ".tmp", done)
+        from bilevel_torchrl.checkpoint import atomic_write_json
+
+        atomic_write_json(hist, done)
     return hist
 
 
@@ -148,12 +148,7 @@ def main(argv=None) -> int:
                          "oracle_W_fixed": h.get("oracle_W_fixed"),
                          "normalized_score": h.get("normalized_score")})
     print(f"grid of {len(jobs)} runs: {time.perf_counter() - t0:.0f} s ({a.executor})")
-    csv_path = os.path.join(a.out, "comparison.csv")
-    with open(csv_path + ".tmp", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(csv_path + ".tmp", csv_path)
+    csv_path = atomic_write_csv(rows, os.path.join(a.out, "comparison.csv"))
     png = os.path.join(a.out, "comparison.png")
     plot(rows, png, "Performance comparison of configurable Reacher")
     print(f"wrote {csv_path} and {png}")

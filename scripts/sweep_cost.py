@@ -34,7 +34,6 @@ over seeds) and <out>/sweep_cost.png.
 from __future__ import annotations
 
 import argparse
-import csv
 import glob
 import json
 import math
@@ -42,10 +41,7 @@ import os
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 
 import numpy as np
 
@@ -53,6 +49,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, ROOT)
 
+from bilevel_torchrl.checkpoint import atomic_write_csv, atomic_write_json  # noqa: E402
 from bilevel_torchrl.config import compose  # noqa: E402
 
 METHODS = ("ppo", "grid_oracle")
@@ -74,20 +71,8 @@ def task_folder(runs: str, variant: str, lam: float, method: str, seed: int) -> 
 
 
 def write_json(obj, path: str) -> None:
-    """``obj`` as JSON at ``path``, atomically (a temporary file renamed over it)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=".json", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=2)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """``obj`` as JSON at ``path``, atomically."""
+    atomic_write_json(obj, path, indent=2)
 
 
 def final_evaluation(trainer) -> dict:
@@ -242,15 +227,7 @@ def summarize(rows: list[dict]) -> list[dict]:
 
 
 def write_csv(rows: list[dict], path: str) -> None:
-    names = []
-    for r in rows:
-        names += [k for k in r if k not in names]
-    tmp = path + ".tmp"
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=names)
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, path)
+    atomic_write_csv(rows, path)
 
 
 def plot(summary: list[dict], path: str, title: str) -> None:
@@ -311,7 +288,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--runs", default="runs/sweep_cost", help="folder of the runs and results")
     ap.add_argument("--out", default="docs", help="folder of the figure and the CSVs")
-    ap.add_argument("--jobs", type=int, default=1, help="runs at once (processes, 1 thread each)")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="runs at once (1: in this process; more: Ray tasks, 1 thread each)")
     ap.add_argument("--inner-init", default="auto",
                     help="auto (pretrain once into <runs>/inner_init), none, or a checkpoint")
     ap.add_argument("--pretrain-frames", type=int, default=20000)
@@ -353,9 +331,11 @@ def main(argv=None) -> int:
         if a.jobs == 1:
             done = (_run_logged(s) for s in todo)
             failed = sum(r is None for r in done)
-        else:
-            with ProcessPoolExecutor(a.jobs, mp_context=get_context("spawn")) as pool:
-                failed = sum(r is None for r in pool.map(_run_logged, todo))
+        else:  # concurrent Ray tasks of one CPU each, on a private local Ray
+            from bilevel_torchrl.inner.experiment import ray_map
+
+            done = ray_map(_run_logged, [{"spec": s} for s in todo], num_cpus=a.jobs)
+            failed = sum(r is None for r in done)
         if failed:
             print(f"{failed} run(s) did not finish; rerun the same command to resume them",
                   file=sys.stderr)

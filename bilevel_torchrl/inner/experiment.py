@@ -14,7 +14,6 @@ extended to more iterations. :func:`ray_map` runs many of them as Ray tasks;
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import time
@@ -23,19 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from ..checkpoint import atomic_torch_save
+from ..checkpoint import atomic_torch_save, atomic_write_csv, atomic_write_json
 
 CURVE = "curve.json"
 METRICS = ("return", "success_rate")
 
 
 def _write_json(obj: Any, path: str) -> None:
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=1)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    atomic_write_json(obj, path)
 
 
 def read_curve(run_dir: str) -> dict | None:
@@ -249,18 +243,7 @@ def percentile_rows(curves: dict[str, list[dict]], metrics: Sequence[str] = METR
 
 def write_rows_csv(rows: list[dict], path: str) -> str:
     """The percentile rows as CSV (atomic), columns in first-seen order."""
-    cols: list[str] = []
-    for r in rows:
-        cols += [k for k in r if k not in cols]
-    tmp = f"{path}.tmp{os.getpid()}"
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
-    os.replace(tmp, path)
-    return path
+    return atomic_write_csv(rows, path, fmt=lambda v: f"{v:.6g}" if isinstance(v, float) else v)
 
 
 LABELS = {"return": "evaluation return (undiscounted, 10 rollouts)",
