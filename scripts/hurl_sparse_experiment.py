@@ -42,8 +42,10 @@ def jobs_for(cfg: dict, run_dir: str, seeds: list[int], iterations: int,
              methods=METHODS) -> list[dict]:
     """One ``run_curve`` job per method and seed."""
     out = []
-    for method in methods:
-        for seed in seeds:
+    # Seed-major: the methods of a seed run side by side, so that a grid stopped part-way
+    # has paired seeds of every method (a later run finishes the rest).
+    for seed in seeds:
+        for method in methods:
             sac = json.loads(json.dumps(cfg["sac"]))
             sac["seed"] = seed
             sac["hurl"]["num_iters"] = iterations
