@@ -124,15 +124,13 @@ def main(argv=None) -> int:
 
     if a.executor == "ray":
         from bilevel_torchrl.config import RayConfig
-        from bilevel_torchrl.executors import connect_ray
+        from bilevel_torchrl.executors import run_tasks
 
-        ray = connect_ray(RayConfig(address=a.ray_address))
-        task = ray.remote(num_cpus=a.cpus_per_run)(run_one)
-        pending = {task.remote(raw): key for key, raw in jobs.items()}
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            for ref in ready:
-                report(pending.pop(ref), ray.get(ref))
+        key_of = {id(raw): key for key, raw in jobs.items()}
+        run_tasks(run_one, [{"raw": raw} for raw in jobs.values()], RayConfig(address=a.ray_address),
+                  cpus_per_task=a.cpus_per_run,
+                  on_result=lambda job, hist: report(key_of[id(job["raw"])], hist),
+                  describe=lambda job: job["raw"]["run_dir"])
     else:
         for key, raw in jobs.items():
             report(key, run_one(raw))

@@ -170,33 +170,11 @@ def ray_map(fn: Callable[..., Any], jobs: Sequence[dict], *, num_cpus: int = 2,
     called as each finishes. A failed task raises after the others have finished,
     naming the job.
     """
-    if not jobs:
-        return []
-    import ray
+    from ..config import RayConfig
+    from ..executors import run_tasks
 
-    if not ray.is_initialized():
-        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
-                 log_to_driver=False, configure_logging=False)
-    task = ray.remote(num_cpus=1, max_retries=0)(fn)
-    refs = {task.remote(**job): i for i, job in enumerate(jobs)}
-    results: list[Any] = [None] * len(jobs)
-    errors = []
-    pending = list(refs)
-    while pending:
-        ready, pending = ray.wait(pending, num_returns=1)
-        i = refs[ready[0]]
-        try:
-            results[i] = ray.get(ready[0])
-        except Exception as err:  # noqa: BLE001 -- reported with its job below
-            errors.append((jobs[i], err))
-            continue
-        if on_result is not None:
-            on_result(jobs[i], results[i])
-    if errors:
-        job, err = errors[0]
-        raise RuntimeError(f"{len(errors)} of {len(jobs)} runs failed; first: "
-                           f"{ {k: v for k, v in job.items() if k != 'sac'} }: {err}")
-    return results
+    return run_tasks(fn, jobs, RayConfig(num_cpus=num_cpus), on_result=on_result,
+                     describe=lambda job: {k: v for k, v in job.items() if k != "sac"})
 
 
 # --------------------------------------------------------------------- percentiles
