@@ -35,6 +35,17 @@ def _inputs(P, r, h, gamma, lam):
     return P, r, h, check_discount(gamma, "gamma"), check_unit_interval(lam, "lam")
 
 
+
+def _one_mdp_inputs(P, r, h, gamma, lam, d0, policy):
+    """The checked inputs of one MDP (a single kernel), its start distribution and ``policy``
+    as an ``[S, A]`` matrix."""
+    P, r, h, gamma, lam = _inputs(P, r, h, gamma, lam)
+    if P.ndim != 3:
+        raise ValueError(f"P: expected a single kernel [S, A, S], got {list(P.shape)}")
+    S, A = P.shape[0], P.shape[1]
+    d0 = _d0(d0, S, P.dtype, P.device)
+    return P, r, h, gamma, lam, d0, _policy_matrix(policy, S, A, "policy", P.dtype, P.device)
+
 def reshape_mdp(P, r, h, lam, gamma) -> tuple[Tensor, float]:
     """HuRL's reshaped MDP (seed 001, eq. (1)).
 
@@ -82,12 +93,7 @@ def hurl_decomposition(P, r, h, lam, gamma, policy, d0=None) -> HuRLDecompositio
     Optimal values come from policy iteration (exact), policy values from the
     closed form. ``policy`` is ``[S]`` (long) or ``[S, A]``.
     """
-    P, r, h, gamma, lam = _inputs(P, r, h, gamma, lam)
-    if P.ndim != 3:
-        raise ValueError(f"P: expected a single kernel [S, A, S], got {list(P.shape)}")
-    S, A = P.shape[0], P.shape[1]
-    d0 = _d0(d0, S, P.dtype, P.device)
-    pi = _policy_matrix(policy, S, A, "policy", P.dtype, P.device)
+    P, r, h, gamma, lam, d0, pi = _one_mdp_inputs(P, r, h, gamma, lam, d0, policy)
     r_t, gamma_t = reshape_mdp(P, r, h, lam, gamma)
     V_star, _ = policy_iteration(P, r, gamma)
     V_pi = policy_evaluation(P, r, pi, gamma)
@@ -137,12 +143,7 @@ def prop_4_1_regret(P, r, h, lam, gamma, policy, d0=None, discount=None) -> floa
     of eq. (3) (Lemma B.6 with V = V~*, whose backup uses M~'s discount); the seed's printed
     gamma does not.
     """
-    P, r, h, gamma, lam = _inputs(P, r, h, gamma, lam)
-    if P.ndim != 3:
-        raise ValueError(f"P: expected a single kernel [S, A, S], got {list(P.shape)}")
-    S, A = P.shape[0], P.shape[1]
-    d0 = _d0(d0, S, P.dtype, P.device)
-    pi = _policy_matrix(policy, S, A, "policy", P.dtype, P.device)
+    P, r, h, gamma, lam, d0, pi = _one_mdp_inputs(P, r, h, gamma, lam, d0, policy)
     adv = reshaped_optimal_advantage(P, r, h, lam, gamma, discount)
     d_pi = state_visitation(P, pi, gamma, d0)
     return float(-(d_pi.unsqueeze(-1) * pi * adv).sum() / (1 - gamma))
