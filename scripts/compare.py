@@ -9,8 +9,10 @@ and 75th percentiles over seeds of the upper return per outer episode.
     python scripts/compare.py --methods ppo fixed -- upper.lambda_cost=0.2
     python scripts/compare.py --executor ray --seeds 0 1 2        # the grid as Ray tasks
 
-Writes <out>/comparison.csv (one row per method, seed and outer iteration) and
-<out>/comparison.png ("Performance comparison of configurable Reacher").
+Writes <out>/comparison.csv (one row per method, seed and outer iteration),
+<out>/comparison_scores.csv (per seed, each method's normalized score on the last grid
+reference, paired by seed; also printed) and <out>/comparison.png ("Performance
+comparison of configurable Reacher").
 
 Each run keeps its own folder <runs>/<method>_seed<seed> (checkpoints, history.json). A rerun
 skips the runs whose history.json is complete and resumes the ones that stopped part-way,
@@ -67,6 +69,43 @@ def run_one(raw: dict) -> list[dict]:
 
         atomic_write_json(hist, done)
     return hist
+
+
+def paired_scores(hists: dict) -> list[dict]:
+    """Per seed, each method's normalized score S on the last iteration that has a grid
+    reference: one row per seed, so that methods are compared on the same seed (paired)."""
+    out = []
+    for s in sorted({seed for _, seed in hists}):
+        row = {"seed": s}
+        for m in METHODS:
+            hist = [h for h in hists.get((m, s), []) if h.get("normalized_score") is not None]
+            if hist:
+                row[f"{m}_iteration"] = hist[-1]["iteration"]
+                row[f"{m}_S"] = hist[-1]["normalized_score"]
+                row[f"{m}_S_fresh"] = hist[-1].get("normalized_score_fresh")
+        if len(row) > 1:
+            out.append(row)
+    return out
+
+
+def print_scores(scores: list[dict]) -> None:
+    """The paired table: S (against W*) and S_fresh (against W* on fresh episodes) per seed,
+    then the median over seeds."""
+    methods = [m for m in METHODS if any(f"{m}_S" in r for r in scores)]
+    fmt = lambda v: "      -" if v is None else f"{v:7.3f}"  # noqa: E731
+    print("normalized score S = (R - W_fixed) / (W* - W_fixed) on the last reference, per seed "
+          "(S / S with the fresh W*)")
+    print("seed " + "".join(f"{m:>18}" for m in methods))
+    for r in scores:
+        print(f"{r['seed']:>4} " + "".join(f"  {fmt(r.get(f'{m}_S'))}/{fmt(r.get(f'{m}_S_fresh'))}"
+                                            for m in methods))
+    med = []
+    for m in methods:
+        vals = [r[f"{m}_S"] for r in scores if r.get(f"{m}_S") is not None and r[f"{m}_S"] == r[f"{m}_S"]]
+        fresh = [r[f"{m}_S_fresh"] for r in scores
+                 if r.get(f"{m}_S_fresh") is not None and r[f"{m}_S_fresh"] == r[f"{m}_S_fresh"]]
+        med.append((float(np.median(vals)) if vals else None, float(np.median(fresh)) if fresh else None))
+    print("med  " + "".join(f"  {fmt(a)}/{fmt(b)}" for a, b in med))
 
 
 def plot(rows: list[dict], path: str, title: str) -> None:
@@ -143,10 +182,18 @@ def main(argv=None) -> int:
                          "cost_mean": h["cost_mean"],
                          # empty on iterations without a reference (trainer.oracle_every)
                          "oracle_W_star": h.get("oracle_W_star"),
+                         "oracle_W_star_fresh": h.get("oracle_W_star_fresh"),
                          "oracle_W_fixed": h.get("oracle_W_fixed"),
-                         "normalized_score": h.get("normalized_score")})
+                         "normalized_score": h.get("normalized_score"),
+                         "normalized_score_fresh": h.get("normalized_score_fresh"),
+                         "J_grid_stderr": h.get("J_grid_stderr"),
+                         "J_grid_neighbour_diff": h.get("J_grid_neighbour_diff")})
     print(f"grid of {len(jobs)} runs: {time.perf_counter() - t0:.0f} s ({a.executor})")
     csv_path = atomic_write_csv(rows, os.path.join(a.out, "comparison.csv"))
+    scores = paired_scores(hists)
+    if scores:
+        atomic_write_csv(scores, os.path.join(a.out, "comparison_scores.csv"))
+        print_scores(scores)
     png = os.path.join(a.out, "comparison.png")
     plot(rows, png, "Performance comparison of configurable Reacher")
     print(f"wrote {csv_path} and {png}")

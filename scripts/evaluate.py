@@ -8,7 +8,8 @@ Reports J (deterministic inner evaluation) at every point of the trainer's grid
 over the target box, the configurator's deterministic path from each lane's reset
 configuration (targets, J, upper rewards), the worst-case J over the grid (the
 robustness figure: what an adversarial configurator could do), the grid oracle's W*
-and W_fixed and the path's normalized score. Writes a PNG of the path over the J
+and W_fixed, W* re-evaluated on fresh episodes (W*_fresh, free of the maximum over
+evaluation noise) and the path's normalized score against both. Writes a PNG of the path over the J
 heatmap next to the checkpoint unless --no-plot. With --inner-frames 0 (default)
 the agent does not train during the path.
 
@@ -37,8 +38,10 @@ from bilevel_torchrl.outer.baselines import normalized_score
 from bilevel_torchrl.plotting import save_figure
 
 
-def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bool = True) -> dict:
-    """``grid`` None: the run's own grid (the trainer's ``oracle_grid_size``)."""
+def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bool = True,
+             episodes: int | None = None) -> dict:
+    """``grid`` None: the run's own grid (the trainer's ``oracle_grid_size``); ``episodes``
+    None: the run's ``trainer.reference_episodes`` per grid point."""
     state, used, skipped = load_latest(path)
     for s in skipped:
         print(f"warning: skipped checkpoint: {s}", file=sys.stderr)
@@ -48,6 +51,8 @@ def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bo
     raw["trainer"] = dict(raw["trainer"], progress=False, tensorboard=False)
     if grid is not None:
         raw["trainer"]["oracle_grid"] = grid
+    if episodes is not None:
+        raw["trainer"]["reference_episodes"] = episodes
     raw["upper"] = dict(raw["upper"], inner_frames=inner_frames)
     cfg = load_config(raw)
     run_dir = os.path.dirname(os.path.dirname(os.path.abspath(used)))
@@ -59,8 +64,10 @@ def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bo
     trainer.load_state_dict(dict(state, grid_J=None,
                                  configurator={} if own else state["configurator"]), run_dir)
     points = trainer.grid.points.float()  # the trainer's grid: the one its W* is solved on
-    J = trainer.executor.evaluate_at(points, cfg.trainer.eval_episodes)
-    trainer.grid.refresh(J)
+    # The trainer's own reference: J on the grid (trainer.reference_episodes each), W*,
+    # W_fixed and W*_fresh (the oracle's path on fresh episodes, without the max over noise).
+    ref = trainer.reference()
+    J = trainer.grid.J
     moves = trainer.grid.moves()
     spacing = 2 * cfg.upper.bounds / (trainer.grid_n - 1)
     note = None if moves else (
@@ -95,10 +102,14 @@ def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bo
         "grid_oracle_note": note,
         "grid_oracle_W_star": float(trainer.grid.W_star[starts].mean()),
         "grid_oracle_W_fixed": float(trainer.grid.W_fixed[starts].mean()),
-        "grid_oracle_at_reset": {"W_star": w_star, "W_fixed": w_fixed},
+        "grid_oracle_at_reset": {"W_star": w_star, "W_fixed": w_fixed,
+                                 "W_star_fresh": ref["oracle_W_star_fresh"]},
+        "J_grid_stderr": ref.get("J_grid_stderr"),
+        "J_grid_neighbour_diff": ref["J_grid_neighbour_diff"],
     }
     out["normalized_score"] = normalized_score(upper_return, out["grid_oracle_W_fixed"],
                                                out["grid_oracle_W_star"])
+    out["normalized_score_fresh"] = normalized_score(upper_return, w_fixed, ref["oracle_W_star_fresh"])
     if plot:
         png = os.path.join(os.path.dirname(os.path.abspath(used)), f"evaluate_{trainer.iteration:08d}.png")
         out["picture"] = save_figure(trainer.trajectory_figure(batch), png)
@@ -110,6 +121,8 @@ def main(argv=None) -> int:
     ap.add_argument("path", help="a run folder or a checkpoint file")
     ap.add_argument("--grid", type=int, default=None,
                     help="grid points per axis (>= 2); default: the run's own grid")
+    ap.add_argument("--episodes", type=int, default=None,
+                    help="evaluation episodes per grid point; default: the run's reference_episodes")
     ap.add_argument("--inner-frames", type=int, default=0,
                     help="inner frames per lane per outer step along the path")
     ap.add_argument("--json", action="store_true", help="print JSON")
@@ -118,9 +131,11 @@ def main(argv=None) -> int:
     try:
         if a.grid is not None and a.grid < 2:
             raise ValueError(f"--grid: must be >= 2, got {a.grid}")
+        if a.episodes is not None and a.episodes < 1:
+            raise ValueError(f"--episodes: must be >= 1, got {a.episodes}")
         if a.inner_frames < 0:
             raise ValueError(f"--inner-frames: must be >= 0, got {a.inner_frames}")
-        out = evaluate(a.path, a.grid, a.inner_frames, not a.no_plot)
+        out = evaluate(a.path, a.grid, a.inner_frames, not a.no_plot, a.episodes)
     except (ValueError, ConfigError, CheckpointError, FileNotFoundError) as err:
         print(f"evaluate.py: error: {err}", file=sys.stderr)
         return 2
@@ -144,6 +159,14 @@ def main(argv=None) -> int:
     print(f"upper return (discounted) {out['upper_return']:.4f}; grid oracle W* "
           f"{out['grid_oracle_W_star']:.4f}, fixed configuration W_fixed "
           f"{out['grid_oracle_W_fixed']:.4f}; normalized score {out['normalized_score']:.3f}")
+    at = out["grid_oracle_at_reset"]
+    print(f"at the reset configuration: W* {at['W_star']:.4f}, W* on fresh episodes "
+          f"{at['W_star_fresh']:.4f} (bias of the max over noise {at['W_star'] - at['W_star_fresh']:+.4f}), "
+          f"W_fixed {at['W_fixed']:.4f}; normalized score against the fresh W* "
+          f"{out['normalized_score_fresh']:.3f}")
+    if out["J_grid_stderr"] is not None and math.isfinite(out["J_grid_stderr"]):
+        print(f"J's standard error on the grid (median) {out['J_grid_stderr']:.4f}, "
+              f"|J difference| between neighbouring cells (median) {out['J_grid_neighbour_diff']:.4f}")
     if out["grid_oracle_note"]:
         print(f"note: {out['grid_oracle_note']}")
     if "picture" in out:

@@ -1,6 +1,7 @@
 """The bi-level entry points as a user runs them: train (smoke), resume, evaluate, compare, bad config."""
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -80,12 +81,22 @@ def test_resume_continues_without_duplicated_steps(smoke_run, tmp_path):
 
 
 def test_evaluate_reports_grid_path_and_worst_case(smoke_run):
-    out = json.loads(script("evaluate.py", str(smoke_run), "--grid", "3", "--json").stdout)
+    out = json.loads(script("evaluate.py", str(smoke_run), "--grid", "3", "--episodes", "3",
+                            "--json").stdout)
     assert len(out["grid"]) == 9
     Js = [p["J"] for p in out["grid"]]
     assert out["worst_case"]["J"] == min(Js) and out["best_case"]["J"] == max(Js)
     assert len(out["path"]) == 2 and len(out["path"][0]["targets"]) == 3  # start + K
     assert os.path.exists(out["picture"])
+    # The trainer's reference: W* re-evaluated on fresh episodes, and J's standard error.
+    at = out["grid_oracle_at_reset"]
+    assert math.isfinite(at["W_star_fresh"]) and math.isfinite(at["W_star"])
+    assert out["J_grid_stderr"] > 0  # 3 episodes per grid point
+    gap = at["W_star_fresh"] - at["W_fixed"]  # S against the fresh W*, NaN without a gap
+    if gap > 1e-6:
+        assert out["normalized_score_fresh"] == pytest.approx((out["upper_return"] - at["W_fixed"]) / gap)
+    else:
+        assert math.isnan(out["normalized_score_fresh"])
 
 
 def test_evaluate_uses_the_trainers_grid_where_the_grid_oracle_moves(tmp_path):
@@ -112,6 +123,9 @@ def test_evaluate_uses_the_trainers_grid_where_the_grid_oracle_moves(tmp_path):
     # The grid oracle drives the path: its realized return is its W* (J is exact), S = 1.
     assert out["upper_return"] == pytest.approx(out["grid_oracle_W_star"], abs=1e-5)
     assert out["grid_oracle_W_star"] > w_fixed + 0.1 and out["normalized_score"] == pytest.approx(1.0)
+    # Exact J: fresh episodes give the same values, so W*_fresh = W* (no bias) and S_fresh = 1.
+    assert out["grid_oracle_at_reset"]["W_star_fresh"] == pytest.approx(out["grid_oracle_W_star"], abs=1e-5)
+    assert out["normalized_score_fresh"] == pytest.approx(1.0)
     # A 5 x 5 grid (spacing 0.125 > 2 * max_shift): no shift leaves its point; the report says why.
     r = script("evaluate.py", str(run), "--json", "--no-plot", "--grid", "5")
     coarse = json.loads(r.stdout)
@@ -162,6 +176,14 @@ def test_compare_writes_csv_and_figure(tmp_path):
         by.setdefault((r["method"], r["seed"]), []).append(float(r["episode_return"]))
     for s in ("0", "1"):
         assert min(by[("grid_oracle", s)]) > max(by[("fixed", s)])
+    # Paired by seed: S = 0 for the fixed configuration and 1 for the oracle, as J is exact
+    # (so the fresh W* equals W* and S_fresh equals S).
+    scores = list(csv.DictReader((tmp_path / "comparison_scores.csv").open()))
+    assert [r["seed"] for r in scores] == ["0", "1"]
+    for r in scores:
+        for col, want in (("fixed_S", 0.0), ("fixed_S_fresh", 0.0), ("grid_oracle_S", 1.0),
+                          ("grid_oracle_S_fresh", 1.0)):
+            assert float(r[col]) == pytest.approx(want, abs=1e-6), col
 
 
 def test_per_lane_sharing_and_inner_init_warm_start(tmp_path):
