@@ -4,7 +4,9 @@
 by field where it is defined):
 
     inner     InnerConfig              the lower level's kind and its lane groups
-    reacher   envs.ReacherConfig       the configurable Reacher (lower level)
+    env       inner.InnerEnvConfig     the lower level's env: Reacher (id null) or a gymnasium
+                                       MuJoCo env made configurable by a named space
+    reacher   envs.ReacherConfig       the configurable Reacher (lower level, env.id null)
     upper     envs.ConfiguratorConfig  the upper MDP: shifts, K, lambda_cost, N, reset
     ppo       outer.PPOConfig          the PPO configurator
     sac       inner.SACConfig          the SAC inner learner (with its HuRL options)
@@ -25,7 +27,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 from . import _validate as v
 from .envs.config import ConfiguratorConfig, ReacherConfig
-from .inner.config import HuRLConfig, SACConfig
+from .inner.config import HuRLConfig, InnerEnvConfig, SACConfig
 from .outer.config import PPOConfig
 from .trainer import TrainerConfig
 
@@ -112,6 +114,7 @@ class BilevelConfig:
     """Device of both learners: "auto" (CUDA when present), "cpu", "cuda", "cuda:N"."""
 
     inner: InnerConfig = field(default_factory=InnerConfig)
+    env: InnerEnvConfig = field(default_factory=InnerEnvConfig)
 
     reacher: ReacherConfig = field(default_factory=ReacherConfig)
     upper: ConfiguratorConfig = field(default_factory=ConfiguratorConfig)
@@ -124,10 +127,11 @@ class BilevelConfig:
         return asdict(self)
 
 
-SECTIONS = {"inner": InnerConfig, "reacher": ReacherConfig, "upper": ConfiguratorConfig, "ppo": PPOConfig,
-            "sac": SACConfig, "trainer": TrainerConfig, "ray": RayConfig}
+SECTIONS = {"inner": InnerConfig, "env": InnerEnvConfig, "reacher": ReacherConfig,
+            "upper": ConfiguratorConfig, "ppo": PPOConfig, "sac": SACConfig,
+            "trainer": TrainerConfig, "ray": RayConfig}
 _TUPLE_FIELDS = {"hidden", "actor_hidden", "critic_hidden", "mc_hidden", "features",
-                 "start_target"}
+                 "start_target", "low", "high", "cost_weights", "max_shift", "config"}
 
 
 def _normalise(d: Mapping) -> dict:
@@ -149,12 +153,23 @@ def _build(cls, section: str, d, errors: list[str]):
         errors.append(f"{section}.{k}: unknown field (known: {', '.join(sorted(known))})")
     d = {k: val for k, val in d.items() if k in known}
     before = len(errors)
+    # Fields that others are checked against (the upper box's low/high): checked together
+    # first, then passed along with each other field.
+    ctx = {k: d[k] for k in getattr(cls, "CONTEXT_FIELDS", ()) if k in d}
+    if ctx:
+        try:
+            cls(**ctx)
+        except (ValueError, TypeError) as err:
+            errors.append(f"{section}: {err}")
+            ctx = {}
     for k, val in d.items():
         if cls is SACConfig and k == "hurl":
             _build(HuRLConfig, f"{section}.hurl", val, errors)
             continue
+        if k in getattr(cls, "CONTEXT_FIELDS", ()):
+            continue
         try:
-            cls(**{k: val})
+            cls(**{**ctx, k: val})
         except (ValueError, TypeError) as err:
             errors.append(f"{section}.{k}: {_strip(str(err))}")
     if len(errors) > before:
@@ -177,7 +192,7 @@ def _strip(msg: str) -> str:
 def load_config(d: Mapping | None = None) -> BilevelConfig:
     """A validated :class:`BilevelConfig` from a mapping; raises :class:`ConfigError`
     listing every bad or unknown field."""
-    d = _migrate(dict(d or {}))
+    d = _fill_box(_migrate(dict(d or {})))
     errors: list[str] = []
     known = {f.name for f in fields(BilevelConfig)}
     for k in sorted(set(d) - known):
@@ -207,6 +222,9 @@ def load_config(d: Mapping | None = None) -> BilevelConfig:
     if inn is not None and tr is not None and tr.lanes % inn.lane_groups:
         errors.append(f"inner.lane_groups: must divide trainer.lanes ({tr.lanes}), "
                       f"got {inn.lane_groups}")
+    env = parts["env"]
+    if up is not None and inn is not None and env is not None:
+        _check_box(up, inn, env, errors)
     rc = parts["reacher"]
     if up is not None and rc is not None and up.bounds != rc.bounds:
         errors.append(f"upper.bounds: must equal reacher.bounds ({rc.bounds}), got {up.bounds}")
@@ -263,6 +281,58 @@ def _migrate(d: dict) -> dict:
     return d
 
 
+def _fill_box(d: dict) -> dict:
+    """With ``env.space`` and no ``upper.low``/``upper.high``, the upper box is the space's."""
+    env, up = d.get("env"), d.get("upper")
+    if not isinstance(env, Mapping) or not env.get("space") or not isinstance(up or {}, Mapping):
+        return d
+    from .envs.config_space import SPACES
+
+    if not isinstance(env["space"], str) or env["space"] not in SPACES:
+        return d  # reported by the env section
+    up = dict(up or {})
+    if up.get("low") is None and up.get("high") is None:
+        space = SPACES[env["space"]][0]()
+        up["low"], up["high"] = tuple(space.low.tolist()), tuple(space.high.tolist())
+    d["upper"] = up
+    return d
+
+
+def _check_box(up, inn, env, errors: list[str]) -> None:
+    """The upper box against the lower level: Reacher's target box unless ``env.space``
+    (inside the space's bounds) or the analytic oracle (any box)."""
+    if env.id is None and (env.sparse, env.target, env.success_radius, env.max_episode_steps) \
+            != (False, None, 0.01, None):
+        errors.append("env: with env.id null the Reacher is set by the reacher section "
+                      "(reacher.sparse, reacher.success_radius, reacher.max_episode_steps); "
+                      "env.sparse, env.target, env.success_radius and env.max_episode_steps "
+                      "are for scripts/train_sac.py")
+    if env.space is None:
+        if up.low is not None and inn.kind != "analytic":
+            errors.append(f"upper.low: a configuration box other than Reacher's target box needs "
+                          f"env.space (a configurable gymnasium env) or inner.kind=analytic (the "
+                          f"{inn.kind} lower level configures Reacher's target only), got "
+                          f"inner.kind={inn.kind!r}")
+        return
+    if inn.kind == "tabular":
+        errors.append(f"inner.kind: 'tabular' is the grid stand-in of Reacher's target, not of "
+                      f"env.space={env.space!r}; use sac or analytic")
+    if env.config is not None:
+        errors.append("env.config: a bi-level run's configuration is the configurator's "
+                      "(upper.start_target); leave env.config null")
+    from .envs.config_space import SPACES
+
+    space = SPACES[env.space][0]()
+    if up.low is None or len(up.low) != space.dim:
+        errors.append(f"upper.low: env.space={env.space!r} has {space.dim} parameters "
+                      f"{list(space.names)}, the upper box {0 if up.low is None else len(up.low)}")
+        return
+    for i, (p, lo, hi) in enumerate(zip(space.params, up.low, up.high, strict=True)):
+        if lo < p.low or hi > p.high:
+            errors.append(f"upper.low/upper.high[{i}] ({p.name}): [{lo:g}, {hi:g}] must lie within "
+                          f"the space's bounds [{p.low:g}, {p.high:g}]")
+
+
 def _bad(name, value, what):
     raise ValueError(f"{name}: must be {what}, got {value!r}")
 
@@ -274,6 +344,7 @@ def _bad(name, value, what):
 # Adding a field is one line in one of the two tuples.
 RESUME_FIXED = (
     "inner",                   # the lower level: kind, lane groups G, sub-envs per lane
+    "env",                     # the lower level's env and its configuration space
     "reacher",                 # the env: sparse reward, radii, weights, episode length, bounds
     "upper",                   # the upper MDP: shifts, horizon K, lambda_cost, reset, bounds,
                                # objective, discount, inner frames N, observation features,

@@ -158,7 +158,7 @@ class LaneGroup:
         with self._own_rng():
             if self.initial is not None:
                 self._restart()
-            self.targets = _as_targets(self.lanes.configure(targets), self.num_lanes)
+            self.targets = _as_targets(self.lanes.configure(targets), self.num_lanes, targets.shape[-1])
             J = _as_J(self.lanes.evaluate(), self.num_lanes) if with_J else None
         return self.targets.clone(), J
 
@@ -168,7 +168,7 @@ class LaneGroup:
         t0 = time.perf_counter()
         with self._own_rng():
             if targets is not None:
-                self.targets = _as_targets(self.lanes.configure(targets), self.num_lanes)
+                self.targets = _as_targets(self.lanes.configure(targets), self.num_lanes, targets.shape[-1])
             if self._stoppable:
                 info = self.lanes.train(frames, should_stop=self._stop.is_set)
             else:
@@ -287,12 +287,13 @@ def group_seed(cfg, index: int) -> int:
     return cfg.trainer.seed + 1000 * index
 
 
-def _as_targets(t, n: int) -> Tensor:
-    t = torch.as_tensor(t, dtype=torch.float32).reshape(-1, 2)
-    if t.shape[0] != n or not bool(torch.isfinite(t).all()):
-        raise ValueError(f"oracle.configure: must return {n} finite targets [{n}, 2], got "
-                         f"{t.tolist()}")
-    return t
+def _as_targets(t, n: int, d: int) -> Tensor:
+    """The realized configurations ``[n, d]`` a lower level returned, checked."""
+    t = torch.as_tensor(t, dtype=torch.float32)
+    if t.numel() != n * d or not bool(torch.isfinite(t).all()):
+        raise ValueError(f"oracle.configure: must return {n} finite configurations [{n}, {d}], "
+                         f"got {t.tolist()}")
+    return t.reshape(n, d)
 
 
 def _as_J(J, n: int) -> Tensor:
@@ -300,8 +301,8 @@ def _as_J(J, n: int) -> Tensor:
 
 
 def split_targets(targets: Tensor, sizes: list[int]) -> list[Tensor]:
-    if targets.shape != (sum(sizes), 2):
-        raise ValueError(f"targets: expected shape [{sum(sizes)}, 2], got {list(targets.shape)}")
+    if targets.ndim != 2 or targets.shape[0] != sum(sizes):
+        raise ValueError(f"targets: expected shape [{sum(sizes)}, d], got {list(targets.shape)}")
     return list(torch.split(targets, sizes))
 
 

@@ -14,8 +14,8 @@ from .lanes import PerLane, SACLanes
 from .outer import PPOConfigurator
 from .outer.baselines import FixedConfigurator, RandomConfigurator
 from .seeding import seed_everything
-from .trainer import NestedTrainer, oracle_grid_size
-from .upper import observation_dim
+from .trainer import NestedTrainer
+from .upper import default_box, observation_dim
 
 
 def resolve_device(name: str) -> str:
@@ -25,17 +25,35 @@ def resolve_device(name: str) -> str:
 
 
 def make_sac_learner(cfg: BilevelConfig, num_envs: int, seed: int):
-    """A SAC learner on ConfigurableReacher with ``num_envs`` sub-envs."""
+    """A SAC learner with ``num_envs`` sub-envs on the run's env (ConfigurableReacher, or the
+    gymnasium env of ``env.id`` configurable through ``env.space``), by the builder that
+    scripts/train_sac.py uses too (``SACLearner.from_env_config``)."""
     from .inner import SACLearner
 
     device = resolve_device(cfg.device)
     sac = dataclasses.replace(cfg.sac, num_envs=num_envs, seed=seed, device=device,
                               frames_per_batch=_round_up(cfg.sac.frames_per_batch, num_envs))
     rc = dataclasses.replace(cfg.reacher, num_envs=num_envs, device=device)
-    learner = SACLearner.for_reacher(sac, rc)
+    learner = SACLearner.from_env_config(sac, cfg.env, reacher_cfg=rc)
     if cfg.inner_init:
         load_inner_weights(learner, cfg.inner_init)
     return learner, rc
+
+
+def _space_eval_env(cfg: BilevelConfig, device: str):
+    """``(make_eval_env(num_envs), set_env_config)`` of a configurable gymnasium env: the
+    evaluation env behind J (the space's realization noise off)."""
+    from .envs import make_gym_env, set_env_config
+    from .envs.config_space import ConfigSpace, make_space
+
+    space = make_space(cfg.env.space, cfg.env.id)
+    exact = ConfigSpace([dataclasses.replace(p, noise=0.0) for p in space.params])
+
+    def make_eval_env(num_envs: int):
+        return make_gym_env(cfg.env.id, num_envs=num_envs, max_episode_steps=cfg.env.max_episode_steps,
+                            device=device, space=exact)
+
+    return make_eval_env, set_env_config
 
 
 def _round_up(x: int, k: int) -> int:
@@ -76,27 +94,47 @@ def make_lanes(cfg: BilevelConfig, index: int = 0):
     n, seed = cfg.trainer.lanes // G, cfg.trainer.seed + 1000 * index
     up, first = cfg.upper, index * n  # global index of the group's first lane
     if cfg.inner.kind == "analytic":
+        box = None if up.low is None else default_box(up)  # None: Reacher's J and box
         return PerLane([AnalyticOracle(bounds=up.bounds, config_noise=cfg.reacher.config_noise,
-                                       seed=cfg.trainer.seed + first + i) for i in range(n)])
+                                       seed=cfg.trainer.seed + first + i, box=box)
+                        for i in range(n)])
     if cfg.inner.kind == "tabular":
-        base = TabularOracle.reacher_grid(n=oracle_grid_size(cfg.trainer, up), bounds=up.bounds)
+        base = TabularOracle.reacher_grid(n=default_box(up).grid_sizes(cfg.trainer.oracle_grid)[0],
+                                          bounds=up.bounds)
         return PerLane([TabularOracle(base.points, base.returns, bounds=up.bounds)
                         for _ in range(n)])
     learner, rc = make_sac_learner(cfg, n * cfg.inner.envs_per_lane, seed)
+    make_eval_env = set_config = None
+    if cfg.env.space is not None:
+        make_eval_env, set_config = _space_eval_env(cfg, str(learner.device))
     return SACLanes(learner, rc, n, eval_episodes=cfg.trainer.eval_episodes, seed=seed,
-                    j_estimator=cfg.upper.j_estimator)
+                    j_estimator=cfg.upper.j_estimator, make_eval_env=make_eval_env,
+                    set_config=set_config)
 
 
-def make_configurator(cfg: BilevelConfig, obs_dim: int):
+def make_box(cfg: BilevelConfig):
+    """The upper level's configuration box, its dimensions named after ``env.space``'s
+    parameters when there is one."""
+    names = None
+    if cfg.env.space is not None:
+        from .envs.config_space import SPACES
+
+        names = SPACES[cfg.env.space][0]().names
+    return default_box(cfg.upper, names)
+
+
+def make_configurator(cfg: BilevelConfig, obs_dim: int, box=None):
+    """The outer learner (or a baseline) over the shifts of ``box`` (default: the config's)."""
     kind = cfg.trainer.configurator
+    box = box or make_box(cfg)
     if kind == "ppo":
-        return PPOConfigurator(obs_dim, cfg.upper.max_shift, cfg.ppo,
+        return PPOConfigurator(obs_dim, box.max_shift, cfg.ppo,
                                upper_discount=cfg.upper.upper_discount,
-                               device=resolve_device(cfg.device))
+                               device=resolve_device(cfg.device), act_dim=box.dim)
     if kind == "fixed":
         return FixedConfigurator()
     if kind == "random":
-        return RandomConfigurator(cfg.upper.max_shift, seed=cfg.trainer.seed)
+        return RandomConfigurator(box.max_shift, seed=cfg.trainer.seed)
     return None  # grid_oracle: the trainer's own reference
 
 
@@ -108,6 +146,7 @@ def make_trainer(cfg: BilevelConfig) -> NestedTrainer:
     """
     seed_everything(cfg.trainer.seed)
     executor = make_executor(cfg)
-    configurator = make_configurator(cfg, observation_dim(cfg.upper))
+    box = make_box(cfg)
+    configurator = make_configurator(cfg, observation_dim(cfg.upper, box.dim), box)
     return NestedTrainer(cfg.trainer, cfg.upper, executor, configurator, run_dir=cfg.run_dir,
-                         resolved_config=cfg.to_dict())
+                         resolved_config=cfg.to_dict(), box=box)

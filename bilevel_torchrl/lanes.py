@@ -67,13 +67,13 @@ class PerLane:
         return torch.split(targets, self.sizes)
 
     def configure(self, targets: Tensor) -> Tensor:
-        if targets.shape != (self.num_lanes, 2):
-            raise ValueError(f"targets: expected shape [{self.num_lanes}, 2], got "
+        if targets.ndim != 2 or targets.shape[0] != self.num_lanes:
+            raise ValueError(f"targets: expected shape [{self.num_lanes}, d], got "
                              f"{list(targets.shape)}")
-        out = []
+        out, d = [], targets.shape[-1]
         for o, b, t in zip(self.oracles, self.batched, self._split(targets), strict=True):
             real = o.configure(t if b else t[0])
-            out.append(torch.as_tensor(real, dtype=torch.float32).reshape(-1, 2))
+            out.append(torch.as_tensor(real, dtype=torch.float32).reshape(-1, d))
         return torch.cat(out)
 
     def train(self, frames: int, should_stop=None) -> dict:
@@ -129,12 +129,20 @@ class SACLanes:
         j_estimator: what an evaluation episode contributes to J: "undiscounted" (its
             return, the sum of its rewards) or "discounted" (sum_t gamma^t r_t with the
             learner's ``gamma``: seed 000's J = mu0^T V, estimated from mu0's episodes).
+        make_eval_env: ``make_eval_env(num_envs)``, the evaluation env of J without
+            realization noise; None: ConfigurableReacher of ``reacher_cfg`` (noise off).
+        set_config: ``set_config(env, values [n, d])`` of that env; None: Reacher's
+            ``set_targets``.
+
+    Any configuration space: the learner's ``config_dim`` d is the size of a lane's
+    configuration (2: Reacher's target; a ``ConfigSpace``'s parameters with
+    ``SACLearner.for_gym(..., space=...)`` and a ``make_eval_env`` over the same space).
     """
 
     def __init__(self, learner, reacher_cfg, num_lanes: int, eval_episodes: int = 2,
                  seed: int = 0, include_buffer: bool = True, max_eval_envs: int = 64,
-                 j_estimator: str = "undiscounted"):
-        from .envs import make_reacher_env
+                 j_estimator: str = "undiscounted", make_eval_env=None, set_config=None):
+        from .envs import make_reacher_env, set_targets
 
         n = learner.cfg.num_envs
         if n % num_lanes:
@@ -149,19 +157,26 @@ class SACLanes:
         self.reacher_cfg = reacher_cfg
         self.max_eval_envs = max_eval_envs
         self._eval_env = None
-        self._make_env = make_reacher_env
+        if make_eval_env is None:
+            def make_eval_env(num_envs):
+                return make_reacher_env(dataclasses.replace(reacher_cfg, config_noise=0.0),
+                                        num_envs=num_envs, device=learner.device)
+        self._make_eval_env = make_eval_env
+        self._set_config = set_config or set_targets
+        self.dim = int(getattr(learner, "config_dim", 2))
         self.configures = 0
         self.evaluations = 0
         self._warnings = 0
-        self.targets = torch.zeros(num_lanes, 2)
+        self.targets = torch.zeros(num_lanes, self.dim)
 
     def configure(self, targets: Tensor) -> Tensor:
-        targets = torch.as_tensor(targets, dtype=torch.float32).reshape(self.num_lanes, 2)
+        d = self.dim
+        targets = torch.as_tensor(targets, dtype=torch.float32).reshape(self.num_lanes, d)
         self.learner.env.set_seed(self.seed + 7919 * (self.configures + 1))
         real = self.learner.configure(targets.repeat_interleave(self.per_lane, 0))
         self.configures += 1
         self.targets = torch.as_tensor(real, dtype=torch.float32).reshape(
-            self.num_lanes, self.per_lane, 2)[:, 0].clone()
+            self.num_lanes, self.per_lane, d)[:, 0].clone()
         return self.targets.clone()
 
     def train(self, frames: int, should_stop=None) -> dict:
@@ -187,14 +202,14 @@ class SACLanes:
         return self.evaluate_at_stats(self.targets)
 
     def evaluate_at(self, targets: Tensor, episodes: int | None = None) -> Tensor:
-        """J at each target ``[n, 2]``: the mean over ``episodes`` (default ``eval_episodes``)
+        """J at each target ``[n, d]``: the mean over ``episodes`` (default ``eval_episodes``)
         deterministic episodes (:meth:`evaluate_at_stats`)."""
         return self.evaluate_at_stats(targets, episodes)[0]
 
     @torch.no_grad()
     def evaluate_at_stats(self, targets: Tensor, episodes: int | None = None
                           ) -> tuple[Tensor, Tensor]:
-        """J at each target ``[n, 2]`` and its standard error over the episodes, ``([n], [n])``.
+        """J at each target ``[n, d]`` and its standard error over the episodes, ``([n], [n])``.
 
         Each of ``episodes`` (default ``eval_episodes``) deterministic episodes starts from
         Reacher's start-state distribution mu0 and contributes its return (``j_estimator``
@@ -204,25 +219,22 @@ class SACLanes:
         (a realized target is evaluated as realized, not perturbed a second time)."""
         from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-        from .envs import set_targets
-
         episodes = self.eval_episodes if episodes is None else int(episodes)
-        targets = torch.as_tensor(targets, dtype=torch.float32).reshape(-1, 2)
+        targets = torch.as_tensor(targets, dtype=torch.float32).reshape(-1, self.dim)
         todo = targets.repeat_interleave(episodes, 0)
         E = min(len(todo), self.max_eval_envs)
         if self._eval_env is None or self._eval_env.batch_size[0] != E:
             if self._eval_env is not None:
                 self._eval_env.close()
-            self._eval_env = self._make_env(dataclasses.replace(self.reacher_cfg, config_noise=0.0),
-                                            num_envs=E, device=self.learner.device)
+            self._eval_env = self._make_eval_env(E)
         env, T = self._eval_env, self.learner.max_episode_steps
         returns = []
         for i in range(0, len(todo), E):
             chunk = todo[i:i + E]
             pad = E - len(chunk)
             if pad:
-                chunk = torch.cat([chunk, chunk[-1:].expand(pad, 2)])
-            set_targets(env, chunk)
+                chunk = torch.cat([chunk, chunk[-1:].expand(pad, self.dim)])
+            self._set_config(env, chunk)
             self.evaluations += 1
             env.set_seed(self.seed + 104729 + 7919 * self.evaluations)
             with set_exploration_type(ExplorationType.DETERMINISTIC):

@@ -13,7 +13,8 @@ OBJECTIVES = ("cooperative", "adversarial")
 
 
 def change_cost(delta: Tensor, lambda_cost: float) -> Tensor:
-    """C(P, b) = lambda_cost * ||(dx, dy)||_2 over the last dimension of ``delta``."""
+    """C(P, b) = lambda_cost * ||b||_2 over the last dimension of ``delta`` (d entries; (dx, dy)
+    on Reacher). Per-dimension weights: ``box.ConfigBox.cost``."""
     return lambda_cost * torch.linalg.vector_norm(delta, dim=-1)
 
 
@@ -22,7 +23,7 @@ def configurator_reward(J: Tensor, delta: Tensor, lambda_cost: float,
     """Upper reward R = J - lambda_cost ||delta||_2 (cooperative) or
     R = -J - lambda_cost ||delta||_2 (adversarial: the configurator hurts the agent).
 
-    ``J`` is ``[...]``, ``delta`` is ``[..., 2]`` (the requested shift).
+    ``J`` is ``[...]``, ``delta`` is ``[..., d]`` (the applied shift).
     """
     if objective not in OBJECTIVES:
         raise ValueError(f"objective: must be one of {OBJECTIVES}, got {objective!r}")
@@ -31,8 +32,9 @@ def configurator_reward(J: Tensor, delta: Tensor, lambda_cost: float,
 
 
 def next_target(target: Tensor, shift: Tensor, max_shift: float, bounds: float) -> tuple[Tensor, Tensor]:
-    """The configuration step: clip the shift to [-max_shift, max_shift]^2, then the
-    requested target ``target + shift`` to the box [-bounds, bounds]^2.
+    """The configuration step: clip the shift to [-max_shift, max_shift]^d, then the
+    requested target ``target + shift`` to the box [-bounds, bounds]^d (a box of other
+    bounds: ``box.ConfigBox.step``).
 
     Returns ``(requested_target, applied_shift)``; the cost is that of the applied shift.
     """

@@ -24,11 +24,11 @@ import torch
 from tensordict import TensorDict
 
 from . import _validate as v
+from .box import GRID_ORACLE_MAX_DIM, ConfigBox
 from .checkpoint import CheckpointError, load_latest
 from .envs.config import ConfiguratorConfig
-from .envs.oracles import grid_points
 from .executors import GroupFailure, LaneGroup, SerialExecutor
-from .outer.baselines import GridOracleConfigurator, normalized_score, shift_grid
+from .outer.baselines import GridOracleConfigurator, SamplingOracle, normalized_score
 from .plotting import pyplot
 from .seeding import rng_state, set_rng_state
 from .upper import UpperMDP, UpperState
@@ -115,15 +115,18 @@ class TrainerConfig:
 
 
 def oracle_grid_size(cfg: TrainerConfig, upper: ConfiguratorConfig) -> int:
-    """Grid points per axis: ``cfg.oracle_grid``, or (0) spacing = ``upper.max_shift``."""
+    """Grid points per axis of Reacher's target box: ``cfg.oracle_grid``, or (0) spacing =
+    ``upper.max_shift`` (any box: ``ConfigBox.grid_sizes``)."""
     return cfg.oracle_grid or int(round(2 * upper.bounds / upper.max_shift)) + 1
 
 
-def neighbour_diff(J: torch.Tensor, n: int) -> float:
-    """The median |J difference| between neighbouring cells of the ``n x n`` grid (x-major,
-    as ``grid_points``): the resolution J's standard error has to beat."""
-    g = torch.as_tensor(J, dtype=torch.float64).reshape(n, n)
-    d = torch.cat([(g[1:] - g[:-1]).abs().reshape(-1), (g[:, 1:] - g[:, :-1]).abs().reshape(-1)])
+def neighbour_diff(J: torch.Tensor, n) -> float:
+    """The median |J difference| between neighbouring cells of the grid (``n`` points per
+    axis, or one size per axis; the first axis slowest, as ``ConfigBox.grid``): the
+    resolution J's standard error has to beat."""
+    sizes = (int(n), int(n)) if isinstance(n, int) else tuple(int(x) for x in n)
+    g = torch.as_tensor(J, dtype=torch.float64).reshape(sizes)
+    d = torch.cat([g.diff(dim=i).abs().reshape(-1) for i in range(g.ndim) if sizes[i] > 1])
     return float(d.median())
 
 
@@ -146,11 +149,15 @@ class NestedTrainer:
         resolved_config: the whole run's config, stored in every checkpoint.
         callbacks: extra :class:`~bilevel_torchrl.callbacks.Callback` objects, fired after the
             default ones (progress bars, stop signals, dashboard, checkpoints).
+        box: the configuration space (``box.ConfigBox``, any d); None is Reacher's target
+            box ``[-upper.bounds, upper.bounds]^2``. Up to ``GRID_ORACLE_MAX_DIM`` dimensions
+            the reference is the exact grid oracle on an n^d grid; above, the sampling oracle
+            (cross-entropy search on the same J: a reference, not an optimum).
     """
 
     def __init__(self, cfg: TrainerConfig, upper: ConfiguratorConfig, lower, configurator,
                  run_dir: str | None = None, resolved_config: dict | None = None,
-                 callbacks: list | None = None):
+                 callbacks: list | None = None, box: ConfigBox | None = None):
         from .callbacks import default_callbacks
 
         if not hasattr(lower, "step"):  # a lane oracle: one group in this process
@@ -170,7 +177,8 @@ class NestedTrainer:
         # Global RNGs are seeded once, before any part is built (factory.make_trainer);
         # the trainer's own draws (reset configurations) use this generator.
         self.gen = torch.Generator().manual_seed(cfg.seed)
-        self.mdp = UpperMDP(upper, lower, generator=self.gen, return_scale=cfg.reward_scale)
+        self.mdp = UpperMDP(upper, lower, generator=self.gen, return_scale=cfg.reward_scale, box=box)
+        self.box = self.mdp.box
         self.iteration = 0
         self.outer_steps = 0  # per lane: iteration * K + k
         self.inner_frames = 0  # summed over lanes
@@ -180,11 +188,7 @@ class NestedTrainer:
         self.group_files: list[dict] | None = None  # the last checkpoint's lane-group files
         self.group_restarts = 0
         self.last_checkpoint: str | None = None
-        self.grid_n = oracle_grid_size(cfg, upper)
-        self.grid = GridOracleConfigurator(
-            grid_points(self.grid_n, upper.bounds), shift_grid(upper.max_shift, cfg.oracle_shifts),
-            upper.max_shift, upper.bounds, upper.lambda_cost, upper.upper_discount,
-            upper.horizon, upper.objective)
+        self.grid = self._reference_oracle()
         if configurator is None:
             if cfg.configurator != "grid_oracle":
                 raise ValueError(f"configurator: None needs TrainerConfig.configurator='grid_oracle', "
@@ -192,6 +196,25 @@ class NestedTrainer:
             self.configurator = self.grid
         self.timings = {"inner": 0.0, "update": 0.0, "reference": 0.0}
         self.callbacks = default_callbacks(self) + list(callbacks or [])
+
+    def _reference_oracle(self):
+        """The grid oracle on the box's n^d grid (d <= GRID_ORACLE_MAX_DIM), else the
+        sampling oracle from the reset configuration(s)."""
+        cfg, up, box = self.cfg, self.upper, self.box
+        if box.dim <= GRID_ORACLE_MAX_DIM:
+            self.grid_sizes = box.grid_sizes(cfg.oracle_grid)
+            self.grid_n = self.grid_sizes[0]  # points per axis (of the first axis)
+            self.oracle_kind = "grid"
+            return GridOracleConfigurator(
+                box.grid(self.grid_sizes), box.shift_grid(cfg.oracle_shifts), None, None,
+                up.lambda_cost, up.upper_discount, up.horizon, up.objective, box=box)
+        self.grid_sizes, self.grid_n, self.oracle_kind = None, None, "sampling"
+        if up.reset_mode == "fixed":
+            starts = self.mdp.start.double().reshape(1, -1)
+        else:  # a fixed sample of reset configurations, from a stream of its own
+            starts = box.uniform(8, torch.Generator().manual_seed(cfg.seed + 7)).double()
+        return SamplingOracle(box, up.lambda_cost, up.upper_discount, up.horizon, up.objective,
+                              starts=starts, seed=cfg.seed)
 
     @property
     def oracle(self):
@@ -282,6 +305,8 @@ class NestedTrainer:
             # the learner every episode starts from, as the next reset reloads it anyway
             self.executor.restart()
         episodes = self.cfg.reference_episodes or self.cfg.eval_episodes
+        if self.oracle_kind == "sampling":
+            return self._sampling_reference(episodes, t0)
         evaluate = getattr(self.executor, "evaluate_at_stats", None)
         points = self.grid.points.float()
         if evaluate is None:  # an executor without standard errors
@@ -301,10 +326,26 @@ class NestedTrainer:
         self.timings["reference"] += time.perf_counter() - t0
         out = {"oracle_W_star": w_star, "oracle_W_star_fresh": w_fresh, "oracle_W_fixed": w_fixed,
                "J_grid_max": float(J_grid.max()), "J_grid_min": float(J_grid.min()),
-               "J_grid_neighbour_diff": neighbour_diff(J_grid, self.grid_n)}
+               "J_grid_neighbour_diff": neighbour_diff(J_grid, self.grid_sizes)}
         if se is not None:
             out["J_grid_stderr"] = float(se.double().median())
         return out
+
+    def _sampling_reference(self, episodes: int, t0: float) -> dict:
+        """The sampling oracle's reference (d > GRID_ORACLE_MAX_DIM): W* of the best plans
+        found on J from the current learner(s), their value on fresh episodes, W_fixed."""
+        def J_fn(points):
+            return self.executor.evaluate_at(points.float(), episodes)
+
+        w_star = float(self.grid.solve(J_fn).mean())
+        w_fresh = float(self.grid.plan_values(J_fn).mean())
+        self.timings["reference"] += time.perf_counter() - t0
+        return {"oracle_W_star": w_star, "oracle_W_star_fresh": w_fresh,
+                "oracle_W_fixed": float(self.grid.W_fixed.mean()),
+                "oracle_evaluations": self.grid.evaluations}
+
+    def _has_reference(self) -> bool:
+        return (self.grid.policies if self.oracle_kind == "grid" else self.grid.plans) is not None
 
     @staticmethod
     def discounted_return(batch: TensorDict, lam: float) -> torch.Tensor:
@@ -355,7 +396,7 @@ class NestedTrainer:
         if self.partial is not None:  # resuming this iteration: its reference is done
             ref = self.partial.get("ref", {})
         # The grid oracle acts on the reference, so it needs one before its first step.
-        elif refresh or (self.configurator is self.grid and self.grid.policies is None):
+        elif refresh or (self.configurator is self.grid and not self._has_reference()):
             ref = self.reference()
         else:
             ref = {}
@@ -379,8 +420,7 @@ class NestedTrainer:
             "J_stderr": float(batch["next", "J_stderr"].nanmean()),
             "cost_mean": float(batch["next", "cost"].mean()),
             "shift_norm_mean": float(batch["next", "shift"].norm(dim=-1).mean()),
-            "target_x_final": float(batch["next", "target"][:, -1, 0].mean()),
-            "target_y_final": float(batch["next", "target"][:, -1, 1].mean()),
+            **self._final_configuration(batch),
             "time/outer_steps_per_s": cfg.lanes * up.horizon / max(elapsed, 1e-9),
             **ref,
         }
@@ -399,13 +439,25 @@ class NestedTrainer:
                      inner_frames=self.inner_frames)
         return stats
 
+    def _final_configuration(self, batch: TensorDict) -> dict:
+        """The mean final configuration over lanes: ``target_x_final``, ``target_y_final`` on
+        Reacher's box, ``config_final/<name>`` on any other."""
+        end = batch["next", "target"][:, -1].mean(0)
+        if self.box.names == ("x", "y"):
+            return {"target_x_final": float(end[0]), "target_y_final": float(end[1])}
+        return {f"config_final/{n}": float(x) for n, x in zip(self.box.names, end, strict=True)}
+
     def trajectory_figure(self, batch: TensorDict):
-        """Each lane's targets (start dot, end star) over the heatmap of the grid's J."""
+        """Each lane's targets (start dot, end star) over the heatmap of the grid's J (2-D
+        boxes; other dimensions: each configuration parameter against the outer step)."""
+        if self.box.dim != 2 or self.oracle_kind != "grid":
+            return self._configuration_figure(batch)
         plt = pyplot()
-        n, b = self.grid_n, self.upper.bounds
-        J = self.grid.J.reshape(n, n).T.numpy()  # grid_points is x-major
+        nx, ny = self.grid_sizes
+        J = self.grid.J.reshape(nx, ny).T.numpy()  # the grid is x-major
+        (x0, y0), (x1, y1) = self.box.low.tolist(), self.box.high.tolist()
         fig, ax = plt.subplots(figsize=(5, 4.3))
-        im = ax.imshow(J, origin="lower", extent=(-b, b, -b, b), cmap="viridis")
+        im = ax.imshow(J, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis", aspect="auto")
         fig.colorbar(im, ax=ax, label="J (inner learner)")
         start = batch["target"][:, :1]
         path = torch.cat([start, batch["next", "target"]], 1).numpy()
@@ -419,6 +471,22 @@ class NestedTrainer:
         fig.tight_layout()
         return fig
 
+    def _configuration_figure(self, batch: TensorDict):
+        """Each configuration parameter of each lane against the outer step (any d)."""
+        plt = pyplot()
+        path = torch.cat([batch["target"][:, :1], batch["next", "target"]], 1).numpy()
+        d = path.shape[-1]
+        fig, axes = plt.subplots(1, d, figsize=(3.2 * d, 3.2), squeeze=False)
+        for i, ax in enumerate(axes[0]):
+            for lane in path:
+                ax.plot(range(path.shape[1]), lane[:, i], "-o", ms=3)
+            ax.set_ylim(float(self.box.low[i]), float(self.box.high[i]))
+            ax.set_xlabel("outer step k")
+            ax.set_title(self.box.names[i])
+        fig.suptitle(f"configurations, iteration {self.iteration}")
+        fig.tight_layout()
+        return fig
+
     # --------------------------------------------------------------- checkpoints
     def _driver_state(self) -> dict:
         """The driver's side of the run (everything but the lane groups), copied."""
@@ -427,7 +495,8 @@ class NestedTrainer:
             "outer_steps": self.outer_steps,
             "inner_frames": self.inner_frames,
             "configurator": self.configurator.state_dict(),
-            "grid_J": self.grid.J,
+            "grid_J": getattr(self.grid, "J", None),
+            "sampling": self.grid.state_dict() if self.oracle_kind == "sampling" else None,
             "rng": rng_state(),
             "trainer_gen": self.gen.get_state(),
             "history": self.history,
@@ -442,6 +511,8 @@ class NestedTrainer:
         self.configurator.load_state_dict(state["configurator"])
         if state.get("grid_J") is not None:
             self.grid.refresh(state["grid_J"])
+        if state.get("sampling") is not None and self.oracle_kind == "sampling":
+            self.grid.load_state_dict(state["sampling"])
         set_rng_state(state["rng"])
         self.gen.set_state(state["trainer_gen"])
         self.history = list(state["history"])

@@ -1,18 +1,20 @@
 """Seed 000's upper-level MDP M_U, batched over lanes: the one definition of reset,
 observation and step, shared by the nested trainer and ``envs.ConfiguratorEnv``.
 
-State: each lane's realized target (x, y) in [-bounds, bounds]^2, the outer step k
-and J of the current target. Action b_k = (dx, dy). One outer step:
+State: each lane's realized configuration theta in a box of d dimensions (``box.ConfigBox``:
+Reacher's target (x, y) in [-bounds, bounds]^2 by default), the outer step k and J of the
+current configuration. Action b_k: a shift of theta (d entries). One outer step:
 
-    requested = clip(target + clip(b_k, -max_shift, max_shift), -bounds, bounds)
-    the lower level configures it (realized target), trains N inner frames, evaluates J
-    R_k = +/-J - lambda_cost ||clip(b_k)||_2
+    requested = clip(theta + clip(b_k, -max_shift, max_shift), low, high)
+    the lower level configures it (realized theta), trains N inner frames, evaluates J
+    R_k = +/-J - lambda_cost ||w * clip(b_k)||_2        (w: the box's cost weights, or 1)
 
 An outer episode is K = ``horizon`` steps from a fixed start or a uniform draw over
 the box. The lower level is an executor (``bilevel_torchrl.executors``): one call per
 outer step for all lanes.
 
-Observation ``[lanes, 2 + len(features)]``: target / bounds (in [-1, 1]), then the
+Observation ``[lanes, d + len(features)]``: theta scaled to [-1, 1]^d (target / bounds on
+Reacher), then the
 features in ``cfg.features`` order: "time" = k / K, "return" = J * ``return_scale``
 (the trainer passes its reward scale, so that the configurator sees J and R alike),
 "inner_frames" = log(1 + F / (K N)) for the F inner frames per lane the learner has trained
@@ -27,14 +29,15 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from .box import ConfigBox
 from .envs.config import ConfiguratorConfig
 from .guards import check_finite
-from .objective import change_cost, configurator_reward, next_target
+from .objective import OBJECTIVES
 
 
 @dataclass
 class UpperState:
-    """Where each lane of M_U is: realized targets ``[L, 2]``, J of them ``[L]``, step k, and
+    """Where each lane of M_U is: realized configurations ``[L, d]``, J of them ``[L]``, step k, and
     the inner frames per lane the learner has trained on (the "inner_frames" feature)."""
 
     targets: Tensor
@@ -69,24 +72,32 @@ class UpperMDP:
         lower: an executor (``reset``, ``step``; ``num_lanes``).
         generator: the stream of uniform reset draws (a fresh one seeded 0 when None).
         return_scale: the factor of the "return" feature.
+        box: the configuration space (:class:`~bilevel_torchrl.box.ConfigBox`); None is
+            Reacher's target box ``[-cfg.bounds, cfg.bounds]^2`` with ``cfg.max_shift``.
     """
 
     def __init__(self, cfg: ConfiguratorConfig, lower, generator: torch.Generator | None = None,
-                 return_scale: float = 1.0):
+                 return_scale: float = 1.0, box: ConfigBox | None = None):
         if not isinstance(cfg, ConfiguratorConfig):
             raise ValueError(f"cfg: must be a ConfiguratorConfig, got {type(cfg).__name__}")
+        self.box = default_box(cfg) if box is None else box
+        if not isinstance(self.box, ConfigBox):
+            raise ValueError(f"box: must be a ConfigBox, got {type(self.box).__name__}")
+        if cfg.reset_mode == "fixed":
+            self.start = self.box.check(cfg.start_target, "upper.start_target").float()
         self.cfg, self.lower = cfg, lower
+        self.dim = self.box.dim
         self.num_lanes = int(lower.num_lanes)
         self.gen = generator if generator is not None else torch.Generator().manual_seed(0)
         self.return_scale = float(return_scale)
-        self.obs_dim = observation_dim(cfg)
+        self.obs_dim = observation_dim(cfg, self.dim)
 
     def start_targets(self) -> Tensor:
-        """Each lane's reset configuration ``[L, 2]`` (draws from ``gen`` when uniform)."""
-        L, b = self.num_lanes, self.cfg.bounds
+        """Each lane's reset configuration ``[L, d]`` (draws from ``gen`` when uniform)."""
+        L = self.num_lanes
         if self.cfg.reset_mode == "fixed":
-            return torch.tensor(self.cfg.start_target, dtype=torch.float32).expand(L, 2).clone()
-        return ((torch.rand(L, 2, generator=self.gen) * 2 - 1) * b).float()
+            return self.start.expand(L, self.dim).clone()
+        return self.box.uniform(L, self.gen)
 
     def reset(self, frames: int = 0) -> UpperState:
         """Start an outer episode: configure the reset targets (J of them with "return").
@@ -102,7 +113,7 @@ class UpperMDP:
         return UpperState(targets.float(), J.float(), 0, frames)
 
     def observation(self, s: UpperState) -> Tensor:
-        feats = [s.targets / self.cfg.bounds]
+        feats = [self.box.normalize(s.targets)]
         L = s.targets.shape[0]
         for f in self.cfg.features:
             if f == "time":
@@ -116,10 +127,16 @@ class UpperMDP:
 
     def propose(self, s: UpperState, action: Tensor) -> tuple[Tensor, Tensor]:
         """The configuration step: ``(requested targets, applied shift)``."""
-        action = torch.as_tensor(action).detach().cpu().float().reshape(self.num_lanes, 2)
+        action = torch.as_tensor(action).detach().cpu().float()
+        if action.numel() != self.num_lanes * self.dim:
+            raise ValueError(f"action: must have {self.dim} entries per lane "
+                             f"({list(self.box.names)}) for {self.num_lanes} lanes, got shape "
+                             f"{list(action.shape)}")
+        action = action.reshape(self.num_lanes, self.dim)
         if not bool(torch.isfinite(action).all()):
-            raise ValueError(f"action: must be a finite (dx, dy), got {action.tolist()}")
-        return next_target(s.targets, action, self.cfg.max_shift, self.cfg.bounds)
+            raise ValueError(f"action: must be a finite shift {list(self.box.names)}, "
+                             f"got {action.tolist()}")
+        return self.box.step(s.targets, action)
 
     def step(self, s: UpperState, action: Tensor, where: str | None = None):
         """One outer step for all lanes: ``(UpperStep, InnerResult, shift)``; the UpperStep is
@@ -140,16 +157,27 @@ class UpperMDP:
         """R and the next state from the lower level's result (realized targets and J)."""
         J = res.J.float()
         self._check_J(J, where or f"outer step {s.k} (oracle.evaluate)")
-        R = configurator_reward(J, shift, self.cfg.lambda_cost, self.cfg.objective)
+        cost = self.box.cost(shift, self.cfg.lambda_cost)
+        sign = 1.0 if self.cfg.objective == OBJECTIVES[0] else -1.0
+        R = sign * J - cost  # objective.configurator_reward, with the box's (weighted) cost
         nxt = UpperState(res.targets.float(), J, s.k + 1, s.frames + int(res.frames))
-        return UpperStep(nxt, R, shift, change_cost(shift, self.cfg.lambda_cost),
-                         nxt.k >= self.cfg.horizon)
+        return UpperStep(nxt, R, shift, cost, nxt.k >= self.cfg.horizon)
 
     @staticmethod
     def _check_J(J: Tensor, where: str) -> None:
         check_finite(where, J=J)
 
 
-def observation_dim(cfg: ConfiguratorConfig) -> int:
-    """Size of the configurator's observation: the target, then ``cfg.features``."""
-    return 2 + len(cfg.features)
+def default_box(cfg: ConfiguratorConfig, names=None) -> ConfigBox:
+    """The box of the config: ``[cfg.low, cfg.high]`` when given, else Reacher's target box
+    ``[-cfg.bounds, cfg.bounds]^2``; shifts of ``cfg.max_shift``, cost weights
+    ``cfg.cost_weights``."""
+    if cfg.low is not None:
+        return ConfigBox(cfg.low, cfg.high, cfg.max_shift, cfg.cost_weights, names)
+    return ConfigBox.symmetric(cfg.bounds, cfg.max_shift, weights=cfg.cost_weights)
+
+
+def observation_dim(cfg: ConfiguratorConfig, dim: int = 2) -> int:
+    """Size of the configurator's observation: the ``dim`` configuration entries, then
+    ``cfg.features``."""
+    return dim + len(cfg.features)

@@ -8,6 +8,7 @@
 
 defaults:
   - _self_
+  - env: reacher_target      # the lower level's env: reacher_target, hopper_physics, halfcheetah_friction
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
 
@@ -61,6 +62,9 @@ upper:
   features: [time]          # time, return, inner_frames (the learner's frames so far)
   j_estimator: undiscounted # or discounted: sum_t sac.gamma^t r_t (seed 000's mu0^T V)
   inner_reset: none         # or per_episode: each outer episode starts from the built learner
+  low: null                 # a d-dimensional box [low, high] (inner.kind=analytic for now);
+  high: null                #   null: Reacher's target box [-bounds, bounds]^2
+  cost_weights: null        # per-dimension w of lambda_cost * ||w * delta||; null: w = 1
 
 ppo:
   hidden: [64, 64]

@@ -3,6 +3,10 @@
 #   python scripts/train_sac.py env.sparse=true sac.hurl.enabled=true sac.hurl.heuristic=distance
 # All time fields are in inner frames (env steps of one sub-env).
 
+defaults:
+  - _self_
+  - env: reacher_target        # or hopper_physics, halfcheetah_friction (configs/env/)
+
 run_dir: runs/sac              # TensorBoard events, checkpoints and the final evaluation
 
 env:
@@ -11,6 +15,8 @@ env:
   success_radius: 0.01         # Reacher: m, success criterion (and the sparse reward's radius)
   target: null                 # Reacher: null = Reacher-v5's random target at every reset; [x, y]: fixed
   max_episode_steps: null      # null: the env's own time limit (Reacher 50, Hopper-v5 1000)
+  space: null                  # a gymnasium env's configuration space (env=hopper_physics sets it)
+  config: null                 # with space: the fixed configuration to train at; null: nominal
 
 train:
   total_frames: 30000          # inner frames of the run

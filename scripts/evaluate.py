@@ -63,18 +63,25 @@ def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bo
     own = trainer.configurator is trainer.grid
     trainer.load_state_dict(dict(state, grid_J=None,
                                  configurator={} if own else state["configurator"]), run_dir)
-    points = trainer.grid.points.float()  # the trainer's grid: the one its W* is solved on
     # The trainer's own reference: J on the grid (trainer.reference_episodes each), W*,
     # W_fixed and W*_fresh (the oracle's path on fresh episodes, without the max over noise).
     ref = trainer.reference()
+    if trainer.oracle_kind == "sampling":  # d > 3: no grid, the sampling oracle's reference
+        return _sampling_report(trainer, cfg, used, ref, plot)
+    points = trainer.grid.points.float()  # the trainer's grid: the one its W* is solved on
     J = trainer.grid.J
+    box, sizes = trainer.box, trainer.grid_sizes
     moves = trainer.grid.moves()
-    spacing = 2 * cfg.upper.bounds / (trainer.grid_n - 1)
+    shape = "x".join(str(n) for n in sizes)
+    spacing = ", ".join(f"{float((hi - lo) / (n - 1)):g}"
+                        for lo, hi, n in zip(box.low, box.high, sizes, strict=True))
+    need = max(math.floor(float(h) / float(m) + 1e-9) + 2 for h, m in zip(box.half, box.max_shift_vec,
+                                                                          strict=True))
     note = None if moves else (
-        f"the grid oracle cannot move on this {trainer.grid_n}x{trainer.grid_n} grid: its spacing "
-        f"{spacing:g} is at least twice upper.max_shift={cfg.upper.max_shift:g}, so every shift "
+        f"the grid oracle cannot move on this {shape} grid: its spacing "
+        f"{spacing} is at least twice upper.max_shift={cfg.upper.max_shift}, so every shift "
         f"snaps back to its own grid point and W* equals W_fixed; use the run's own grid "
-        f"(no --grid) or --grid >= {math.floor(cfg.upper.bounds / cfg.upper.max_shift + 1e-9) + 2}")
+        f"(no --grid) or --grid >= {need}")
     if note:
         print(f"warning: {note}", file=sys.stderr)
     batch = trainer.collect(deterministic=True)
@@ -89,15 +96,15 @@ def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bo
     out = {
         "checkpoint": used,
         "iteration": trainer.iteration,
-        "grid": [{"x": float(p[0]), "y": float(p[1]), "J": float(j)} for p, j in zip(points, J, strict=True)],
+        "names": list(box.names),
+        "grid": [{**{n: float(x) for n, x in zip(box.names, p, strict=True)}, "J": float(j)}
+                 for p, j in zip(points, J, strict=True)],
         "worst_case": {"J": float(J[worst]), "target": points[worst].tolist()},
         "best_case": {"J": float(J[best]), "target": points[best].tolist()},
-        "path": [{"targets": path_targets[i].tolist(),
-                  "J": batch["next", "J"][i].squeeze(-1).tolist(),
-                  "R": batch["next", "raw_reward"][i].squeeze(-1).tolist()}
-                 for i in range(batch.shape[0])],
+        **_path(batch, path_targets),
         "upper_return": upper_return,
         "grid_size": trainer.grid_n,
+        "grid_sizes": list(sizes),
         "grid_oracle_moves": moves,
         "grid_oracle_note": note,
         "grid_oracle_W_star": float(trainer.grid.W_star[starts].mean()),
@@ -110,6 +117,36 @@ def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bo
     out["normalized_score"] = normalized_score(upper_return, out["grid_oracle_W_fixed"],
                                                out["grid_oracle_W_star"])
     out["normalized_score_fresh"] = normalized_score(upper_return, w_fixed, ref["oracle_W_star_fresh"])
+    if plot:
+        png = os.path.join(os.path.dirname(os.path.abspath(used)), f"evaluate_{trainer.iteration:08d}.png")
+        out["picture"] = save_figure(trainer.trajectory_figure(batch), png)
+    return out
+
+
+def _path(batch, path_targets) -> dict:
+    return {"path": [{"targets": path_targets[i].tolist(),
+                      "J": batch["next", "J"][i].squeeze(-1).tolist(),
+                      "R": batch["next", "raw_reward"][i].squeeze(-1).tolist()}
+                     for i in range(batch.shape[0])]}
+
+
+def _sampling_report(trainer, cfg, used, ref, plot) -> dict:
+    """More than GRID_ORACLE_MAX_DIM dimensions: the sampling oracle's reference (a
+    reference, not an optimum) beside the configurator's deterministic path."""
+    batch = trainer.collect(deterministic=True)
+    upper_return = float(trainer.discounted_return(batch, cfg.upper.upper_discount).mean())
+    path_targets = torch.cat([batch["target"][:, :1], batch["next", "target"]], 1)
+    out = {"checkpoint": used, "iteration": trainer.iteration, "names": list(trainer.box.names),
+           **_path(batch, path_targets), "upper_return": upper_return,
+           "oracle": "sampling (cross-entropy search: a reference, not an optimum)",
+           "grid_oracle_at_reset": {"W_star": ref["oracle_W_star"], "W_fixed": ref["oracle_W_fixed"],
+                                    "W_star_fresh": ref["oracle_W_star_fresh"]},
+           "grid_oracle_W_star": ref["oracle_W_star"], "grid_oracle_W_fixed": ref["oracle_W_fixed"],
+           "grid_oracle_note": None, "J_grid_stderr": None,
+           "J_grid_neighbour_diff": float("nan")}
+    out["normalized_score"] = normalized_score(upper_return, ref["oracle_W_fixed"], ref["oracle_W_star"])
+    out["normalized_score_fresh"] = normalized_score(upper_return, ref["oracle_W_fixed"],
+                                                     ref["oracle_W_star_fresh"])
     if plot:
         png = os.path.join(os.path.dirname(os.path.abspath(used)), f"evaluate_{trainer.iteration:08d}.png")
         out["picture"] = save_figure(trainer.trajectory_figure(batch), png)
@@ -143,18 +180,24 @@ def main(argv=None) -> int:
         print(json.dumps(out, indent=2))
         return 0
     print(f"checkpoint {out['checkpoint']} (outer iteration {out['iteration']})")
-    n = out["grid_size"]
-    print(f"J on the {n}x{n} grid (rows: y from top, columns: x):")
-    g = {(round(p["x"], 6), round(p["y"], 6)): p["J"] for p in out["grid"]}
-    xs = sorted({k[0] for k in g})
-    ys = sorted({k[1] for k in g}, reverse=True)
-    print("        " + "".join(f"{x:>9.3f}" for x in xs))
-    for y in ys:
-        print(f"{y:>8.3f}" + "".join(f"{g[(x, y)]:>9.3f}" for x in xs))
-    print(f"worst-case J {out['worst_case']['J']:.4f} at {out['worst_case']['target']}; "
-          f"best {out['best_case']['J']:.4f} at {out['best_case']['target']}")
+    if out.get("grid") and len(out["names"]) == 2:
+        a0, a1 = out["names"]
+        print(f"J on the {'x'.join(map(str, out['grid_sizes']))} grid (rows: {a1} from top, "
+              f"columns: {a0}):")
+        g = {(round(p[a0], 6), round(p[a1], 6)): p["J"] for p in out["grid"]}
+        xs = sorted({k[0] for k in g})
+        ys = sorted({k[1] for k in g}, reverse=True)
+        print("        " + "".join(f"{x:>9.3f}" for x in xs))
+        for y in ys:
+            print(f"{y:>8.3f}" + "".join(f"{g[(x, y)]:>9.3f}" for x in xs))
+    if out.get("grid"):
+        print(f"worst-case J {out['worst_case']['J']:.4f} at {out['worst_case']['target']}; "
+              f"best {out['best_case']['J']:.4f} at {out['best_case']['target']} "
+              f"({' '.join(out['names'])})")
+    else:
+        print(f"reference: {out['oracle']}")
     for i, p in enumerate(out["path"]):
-        pts = " -> ".join(f"({x:.3f}, {y:.3f})" for x, y in p["targets"])
+        pts = " -> ".join("(" + ", ".join(f"{x:.3f}" for x in t) + ")" for t in p["targets"])
         print(f"lane {i}: {pts}; J " + ", ".join(f"{j:.3f}" for j in p["J"]))
     print(f"upper return (discounted) {out['upper_return']:.4f}; grid oracle W* "
           f"{out['grid_oracle_W_star']:.4f}, fixed configuration W_fixed "

@@ -46,6 +46,8 @@ def _int_field(tcfg, name: str, low: int = 0) -> int:
 def build(cfg: DictConfig) -> tuple[SACLearner, dict]:
     """The learner and the validated ``train`` settings of a Hydra config."""
     sac_cfg = SACConfig.from_dict(OmegaConf.to_container(cfg.sac, resolve=True))
+    # An env group (configs/env/) also sets the upper box of train_bilevel.py; only its env
+    # section is this script's.
     env_cfg = InnerEnvConfig.from_dict(OmegaConf.to_container(cfg.env, resolve=True))
     t = cfg.train
     tcfg = {

@@ -83,7 +83,7 @@ def test_serial_executor_splits_the_lanes_over_the_groups_and_merges_results():
     J = -torch.linalg.vector_norm(targets.double() - torch.tensor([0.21, 0.0]), dim=-1)
     torch.testing.assert_close(res.J.double(), J, atol=1e-6, rtol=0)
     torch.testing.assert_close(res.targets, targets)
-    with pytest.raises(ValueError, match=r"targets: expected shape \[3, 2\], got \[2, 2\]"):
+    with pytest.raises(ValueError, match=r"targets: expected shape \[3, d\], got \[2, 2\]"):
         ex.step(targets[:2], 5)
     pts = torch.tensor([[0.0, 0.0], [0.21, 0.0]])
     torch.testing.assert_close(ex.evaluate_at(pts, 2), torch.tensor([-0.21, 0.0]), atol=1e-6,

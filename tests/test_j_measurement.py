@@ -27,7 +27,7 @@ def smoke_lanes(*overrides):
 def capture_rollouts(lanes):
     """Record every evaluation rollout (its TensorDict) of ``lanes``."""
     seen = []
-    make = lanes._make_env
+    make = lanes._make_eval_env
 
     def make_env(*a, **kw):
         env = make(*a, **kw)
@@ -41,7 +41,7 @@ def capture_rollouts(lanes):
         env.rollout = recorded
         return env
 
-    lanes._make_env = make_env
+    lanes._make_eval_env = make_env
     return seen
 
 

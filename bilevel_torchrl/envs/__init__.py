@@ -30,7 +30,7 @@ from .config_space import (
     reacher_target_space,
 )
 from .configurator import ConfiguratorEnv
-from .gym_envs import GymBatchEnv, check_env_id, make_gym_env
+from .gym_envs import GymBatchEnv, check_env_id, make_gym_env, set_env_config
 from .oracles import (
     AnalyticOracle,
     InnerOracle,
@@ -79,6 +79,7 @@ __all__ = [
     "halfcheetah_friction_space",
     "hopper_physics_space",
     "make_gym_env",
+    "set_env_config",
     "make_reacher_env",
     "reacher_episode_oracle",
     "reacher_target_space",

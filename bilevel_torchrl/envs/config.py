@@ -36,6 +36,26 @@ def _choice(owner: str, name: str, value, choices: tuple[str, ...]) -> str:
     return v.choice(f"{owner}.{name}", value, choices)
 
 
+def _vector(owner: str, name: str, value, low=None, high=None, size: int | None = None,
+            positive: bool = False) -> tuple[float, ...]:
+    """A tuple of finite floats, each in ``[low[i], high[i]]`` when given (``size`` entries)."""
+    where = f"{owner}.{name}"
+    if isinstance(value, str) or not hasattr(value, "__len__"):
+        raise ValueError(f"{where}: must be a list of numbers, got {value!r}")
+    if size is not None and len(value) != size:
+        raise ValueError(f"{where}: must have {size} entries (one per configuration dimension), "
+                         f"got {len(value)}: {list(value)!r}")
+    if len(value) == 0:
+        raise ValueError(f"{where}: needs at least one entry, got {list(value)!r}")
+    out = []
+    for i, x in enumerate(value):
+        kw = {} if low is None else {"low": low[i], "high": high[i]}
+        if positive:
+            kw = {"low": 0.0, "low_open": True}
+        out.append(_real(owner, f"{name}[{i}]", x, **kw))
+    return tuple(out)
+
+
 def _point(owner: str, name: str, value, bound: float) -> tuple[float, float]:
     where = f"{owner}.{name}"
     try:
@@ -109,10 +129,12 @@ class ReacherConfig:
 
 @dataclass
 class ConfiguratorConfig:
-    """The upper-level MDP (seed 000's M_U) over Reacher targets."""
+    """The upper-level MDP (seed 000's M_U) over a box of configurations: Reacher's targets
+    by default, any d-dimensional box with ``low`` / ``high``."""
 
-    max_shift: float = 0.05
-    """Bound of each component of the action (dx, dy), in m."""
+    max_shift: float | tuple[float, ...] = 0.05
+    """Bound of each component of the action (dx, dy), in m; a list gives one bound per
+    configuration dimension (in each dimension's units)."""
 
     horizon: int = 10
     """K: outer steps per outer episode."""
@@ -123,11 +145,24 @@ class ConfiguratorConfig:
     reset_mode: str = "fixed"
     """Reset configuration: "fixed" (``start_target``) or "uniform" over the box."""
 
-    start_target: tuple[float, float] = (0.0, 0.0)
-    """Reset target for ``reset_mode="fixed"``; must lie in the box."""
+    start_target: tuple[float, ...] | None = None
+    """Reset configuration for ``reset_mode="fixed"`` (d numbers); must lie in the box.
+    null: the box's center ((0, 0) on Reacher's target box)."""
 
     bounds: float = 0.25
-    """Targets live in [-bounds, bounds]^2 (seed 000: 0.25)."""
+    """Targets live in [-bounds, bounds]^2 (seed 000: 0.25), unless ``low`` / ``high`` give
+    another box."""
+
+    low: tuple[float, ...] | None = None
+    """Lower bounds of a d-dimensional configuration box (with ``high``); null: Reacher's
+    target box [-bounds, bounds]^2."""
+
+    high: tuple[float, ...] | None = None
+    """Upper bounds of the configuration box (d numbers, each above its ``low``)."""
+
+    cost_weights: tuple[float, ...] | None = None
+    """Per-dimension weights w of the change cost lambda_cost * ||w * delta||_2 (d numbers
+    >= 0), putting the dimensions' units on one scale; null: w = 1."""
 
     objective: str = "cooperative"
     """"cooperative": R = J - C; "adversarial": R = -J - C (the configurator hurts the agent)."""
@@ -159,14 +194,41 @@ class ConfiguratorConfig:
     it had when built, a fresh learner or the ``inner_init`` one, so that J depends only on
     the configuration sequence, as in seed 000)."""
 
+    #: Checked first and passed along with each other field (config.load_config).
+    CONTEXT_FIELDS = ("low", "high")
+
     def __post_init__(self):
         o = "ConfiguratorConfig"
-        self.max_shift = _real(o, "max_shift", self.max_shift, low=0.0, low_open=True)
         self.horizon = _int(o, "horizon", self.horizon, 1)
         self.lambda_cost = _real(o, "lambda_cost", self.lambda_cost, low=0.0)
         self.reset_mode = _choice(o, "reset_mode", self.reset_mode, ("fixed", "uniform"))
         self.bounds = _real(o, "bounds", self.bounds, low=0.0, low_open=True)
-        self.start_target = _point(o, "start_target", self.start_target, self.bounds)
+        if (self.low is None) != (self.high is None):
+            raise ValueError(f"{o}.low, {o}.high: give both or neither, got low={self.low!r}, "
+                             f"high={self.high!r}")
+        if self.low is None:
+            d = 2
+            if self.start_target is None:
+                self.start_target = (0.0, 0.0)
+            self.start_target = _point(o, "start_target", self.start_target, self.bounds)
+        else:
+            self.low = _vector(o, "low", self.low)
+            d = len(self.low)
+            self.high = _vector(o, "high", self.high, size=d)
+            for i, (a, b) in enumerate(zip(self.low, self.high, strict=True)):
+                if not a < b:
+                    raise ValueError(f"{o}.high[{i}]: must be > low[{i}] = {a}, got {b}")
+            if self.start_target is None:
+                self.start_target = tuple((a + b) / 2 for a, b in zip(self.low, self.high, strict=True))
+            self.start_target = _vector(o, "start_target", self.start_target, self.low,
+                                        self.high, size=d)
+        if isinstance(self.max_shift, int | float) and not isinstance(self.max_shift, bool):
+            self.max_shift = _real(o, "max_shift", self.max_shift, low=0.0, low_open=True)
+        else:
+            self.max_shift = _vector(o, "max_shift", self.max_shift, size=d, positive=True)
+        if self.cost_weights is not None:
+            self.cost_weights = _vector(o, "cost_weights", self.cost_weights, [0.0] * d,
+                                        [float("inf")] * d, size=d)
         self.objective = _choice(o, "objective", self.objective, OBJECTIVES)
         self.upper_discount = _real(o, "upper_discount", self.upper_discount, low=0.0, high=1.0,
                                     high_open=True)

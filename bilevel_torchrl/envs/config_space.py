@@ -38,6 +38,8 @@ from .config import TARGET_JOINT_LIMIT
 
 __all__ = [
     "KINDS",
+    "SPACES",
+    "make_space",
     "REACHER_RESET_NOISE",
     "ConfigSpace",
     "ConfigurableMujocoEnv",
@@ -611,3 +613,27 @@ def halfcheetah_friction_space() -> ConfigSpace:
     """HalfCheetah-v5's ground friction: ``friction`` in [0.1, 1.2], the sliding friction
     of every geom (nominal 0.4 for all of them, floor included)."""
     return ConfigSpace([Param("geom_friction", 0.1, 1.2, target="*", name="friction")])
+
+
+#: The named configuration spaces (``env.space`` in the configs) and the env each is for.
+SPACES = {
+    "hopper_physics": (hopper_physics_space, "Hopper-v5"),
+    "halfcheetah_friction": (halfcheetah_friction_space, "HalfCheetah-v5"),
+}
+
+
+def make_space(name: str, env_id: str | None = None, where: str = "env.space") -> ConfigSpace:
+    """The named space, its names resolved against ``env_id``'s model (default: the space's
+    own env) now, so that a bad space stops a run before any work."""
+    if not isinstance(name, str) or name not in SPACES:
+        raise ValueError(f"{where}: must be one of {sorted(SPACES)} (or null), got {name!r}")
+    build, own = SPACES[name]
+    space = build()
+    env = gym.make(env_id or own)
+    try:
+        space.resolve(env.unwrapped.model)
+    except ValueError as err:
+        raise ValueError(f"{where}: {name!r} does not fit env.id={env_id or own!r}: {err}") from None
+    finally:
+        env.close()
+    return space

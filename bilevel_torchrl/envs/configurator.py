@@ -1,9 +1,10 @@
-"""ConfiguratorEnv: seed 000's upper-level MDP M_U over Reacher targets, as a TorchRL env.
+"""ConfiguratorEnv: seed 000's upper-level MDP M_U over a configuration box, as a TorchRL env.
 
 A TorchRL face of ``bilevel_torchrl.upper.UpperMDP``, the one definition of M_U that
 the nested trainer rolls out too: one lane (batch size ``[]``) over one inner oracle.
-State: the realized target (x, y) in [-bounds, bounds]^2 (plus optional features).
-Action b = (dx, dy), each component in [-max_shift, max_shift]. One outer step:
+State: the realized target (x, y) in [-bounds, bounds]^2 (plus optional features), or any
+d-dimensional configuration of a ``box.ConfigBox``. Action b = (dx, dy) (d entries), each
+component in [-max_shift, max_shift]. One outer step:
 requested target = clip(realized + b), the oracle configures it (returning the
 realized target), trains for ``inner_frames`` inner frames and evaluates J; the
 reward is
@@ -23,7 +24,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from ..objective import configurator_reward
+from ..objective import OBJECTIVES
 from .config import ConfiguratorConfig
 from .oracles import AnalyticOracle, InnerOracle, TabularOracle
 
@@ -37,12 +38,14 @@ class ConfiguratorEnv(EnvBase):
         cfg: the configurator config.
         oracle: an :class:`InnerOracle` (configure / train / evaluate).
         seed: seeds the uniform reset draws; ``set_seed`` re-seeds them.
+        box: the configuration space (``box.ConfigBox``); None: the one of ``cfg``
+            (``upper.default_box``: Reacher's target box unless ``cfg.low``/``cfg.high``).
 
-    Keys: ``observation`` ``[2 + len(cfg.features)]`` (``upper.UpperMDP``'s: the realized
+    Keys (d = 2 on Reacher): ``observation`` ``[d + len(cfg.features)]`` (``upper.UpperMDP``'s: the realized
     target / bounds, then "time" = k / K and/or "return" = J of the current target),
-    ``target`` ``[2]`` (realized), ``inner_return`` ``[1]`` (J after the step; J of the
+    ``target`` ``[d]`` (realized), ``inner_return`` ``[1]`` (J after the step; J of the
     start at a reset when the "return" feature is on, else 0), ``cost`` ``[1]``,
-    ``action`` ``[2]``, ``reward`` ``[1]``, ``done`` / ``terminated`` / ``truncated``. All
+    ``action`` ``[d]``, ``reward`` ``[1]``, ``done`` / ``terminated`` / ``truncated``. All
     float32. The last ``oracle.train`` output is in ``last_train_info``. Run several lanes
     with ``SerialEnv``/``ParallelEnv``, one oracle per lane.
 
@@ -50,7 +53,8 @@ class ConfiguratorEnv(EnvBase):
     the clipped (applied) shift; a NaN or inf action raises ValueError.
     """
 
-    def __init__(self, cfg: ConfiguratorConfig, oracle: InnerOracle, seed: int | None = None):
+    def __init__(self, cfg: ConfiguratorConfig, oracle: InnerOracle, seed: int | None = None,
+                 box=None):
         from ..executors import LaneGroup, SerialExecutor
         from ..lanes import PerLane
         from ..upper import UpperMDP
@@ -75,7 +79,8 @@ class ConfiguratorEnv(EnvBase):
         # that the group then keeps as its own).
         self.mdp = UpperMDP(cfg, SerialExecutor([LaneGroup(PerLane([oracle]),
                                                            inner_reset=cfg.inner_reset)]),
-                            generator=self._gen)
+                            generator=self._gen, box=box)
+        d = self.dim = self.mdp.dim
         self._frames = 0  # inner frames the oracle has trained on (the "inner_frames" feature)
         self._state = None
         self.last_train_info: dict = {}
@@ -83,12 +88,12 @@ class ConfiguratorEnv(EnvBase):
         f32 = torch.float32
         self.observation_spec = Composite(
             observation=Unbounded((obs_dim,), dtype=f32),
-            target=Unbounded((2,), dtype=f32),
+            target=Unbounded((d,), dtype=f32),
             inner_return=Unbounded((1,), dtype=f32),
             cost=Unbounded((1,), dtype=f32),
         )
-        s = cfg.max_shift
-        self.action_spec = Bounded(-s, s, (2,), dtype=f32)
+        s = self.mdp.box.max_shift_vec.float()
+        self.action_spec = Bounded(-s, s, (d,), dtype=f32)
         self.reward_spec = Unbounded((1,), dtype=f32)
         self.done_spec = Composite(
             done=Categorical(2, (1,), dtype=torch.bool),
@@ -106,10 +111,10 @@ class ConfiguratorEnv(EnvBase):
         }
 
     def upper_reward(self, J: float, shift: torch.Tensor) -> float:
-        """R for return J after applying ``shift``: (+/-)J - lambda_cost * ||shift||_2."""
-        return float(configurator_reward(torch.tensor(J, dtype=torch.float64),
-                                         shift.to(torch.float64), self.cfg.lambda_cost,
-                                         self.cfg.objective))
+        """R for return J after applying ``shift``: (+/-)J - lambda_cost * ||w * shift||_2."""
+        sign = 1.0 if self.cfg.objective == OBJECTIVES[0] else -1.0
+        return float(sign * torch.tensor(J, dtype=torch.float64)
+                     - self.mdp.box.cost(shift.to(torch.float64), self.cfg.lambda_cost))
 
     # -------------------------------------------------------------------- EnvBase
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -121,9 +126,10 @@ class ConfiguratorEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").detach().to(torch.float32).reshape(-1)
-        if action.shape != (2,) or not bool(torch.isfinite(action).all()):
-            raise ValueError(f"action: must be a finite (dx, dy), got {action.tolist()}")
-        step, res, _ = self.mdp.step(self._state, action.reshape(1, 2))
+        if action.shape != (self.dim,) or not bool(torch.isfinite(action).all()):
+            raise ValueError(f"action: must be a finite shift of {self.dim} entries "
+                             f"{list(self.mdp.box.names)}, got {action.tolist()}")
+        step, res, _ = self.mdp.step(self._state, action.reshape(1, self.dim))
         self._frames += int(res.frames)
         self.last_train_info = dict(res.metrics)
         self._state = step.state

@@ -28,7 +28,7 @@ from torchrl.envs import (
 
 from ..guards import NonFiniteError
 
-__all__ = ["GymBatchEnv", "check_env_id", "make_gym_env"]
+__all__ = ["GymBatchEnv", "check_env_id", "make_gym_env", "set_env_config"]
 
 
 def check_env_id(env_id, name: str = "env.id") -> gym.envs.registration.EnvSpec:
@@ -61,11 +61,14 @@ class GymBatchEnv(EnvBase):
         num_envs: sub-envs, stepped in this process one after the other.
         max_episode_steps: the time limit; None keeps the registered one.
         device: device of the output tensors.
+        space: a ``config_space.ConfigSpace``: each sub-env is wrapped in a
+            ``ConfigurableMujocoEnv`` over it, configured with :meth:`set_config` (effective at
+            each sub-env's next reset) and read back with :meth:`get_config`.
         **kwargs: passed to ``gymnasium.make``.
     """
 
     def __init__(self, env_id: str, num_envs: int = 1, max_episode_steps: int | None = None,
-                 device="cpu", **kwargs):
+                 device="cpu", space=None, **kwargs):
         spec = check_env_id(env_id)
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs: must be an int >= 1, got {num_envs!r}")
@@ -83,6 +86,11 @@ class GymBatchEnv(EnvBase):
         self.max_episode_steps = int(max_episode_steps or spec.max_episode_steps)
         self.envs = [gym.make(env_id, max_episode_steps=self.max_episode_steps, **kwargs)
                      for _ in range(num_envs)]
+        self.space = space
+        if space is not None:
+            from .config_space import ConfigurableMujocoEnv
+
+            self.envs = [ConfigurableMujocoEnv(e, space) for e in self.envs]
         obs_space = _box(self.envs[0].observation_space, "observation", env_id)
         act_space = _box(self.envs[0].action_space, "action", env_id)
         self.obs_dim = obs_space.shape[0]
@@ -146,13 +154,44 @@ class GymBatchEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         # Sub-env i: seed + i at its next reset (its state stream) and now for its action
-        # space; later resets continue that stream, so a seeded run is reproducible.
+        # space (and its configuration noise); later resets continue that stream, so a
+        # seeded run is reproducible.
         if seed is None:
             self._pending_seeds = None
             return
         self._pending_seeds = [int(seed) + i for i in range(self.num_envs)]
         for env, s in zip(self.envs, self._pending_seeds, strict=True):
             env.action_space.seed(s)
+            if self.space is not None:
+                env.seed_config(s)
+
+    # ------------------------------------------------------------ configuration
+    def _need_space(self, what: str):
+        if self.space is None:
+            raise ValueError(f"{what}: GymBatchEnv({self.env_id}) was built without a "
+                             f"configuration space (space=None)")
+
+    def set_config(self, values) -> torch.Tensor:
+        """Configure every sub-env from its next reset on: ``values`` ``[d]`` (shared) or
+        ``[num_envs, d]``; clipped to the space's bounds, then its realization noise. Every
+        row is checked before any sub-env changes. Returns the realized ``[num_envs, d]``."""
+        self._need_space("set_config")
+        d, n = self.space.dim, self.num_envs
+        arr = np.asarray(values.detach().cpu().numpy() if isinstance(values, torch.Tensor)
+                         else values, dtype=np.float64)
+        if arr.shape == (d,):
+            arr = np.broadcast_to(arr, (n, d))
+        if arr.shape != (n, d):
+            raise ValueError(f"config: must have shape [{d}] or [{n}, {d}] "
+                             f"{list(self.space.names)}, got {list(arr.shape)}")
+        rows = [self.space.check(arr[i], f"config[{i}]") for i in range(n)]
+        real = [env.set_config(r) for env, r in zip(self.envs, rows, strict=True)]
+        return torch.as_tensor(np.stack(real), dtype=torch.float32)
+
+    def get_config(self) -> torch.Tensor:
+        """The configuration in effect in each sub-env, read from MuJoCo, ``[num_envs, d]``."""
+        self._need_space("get_config")
+        return torch.as_tensor(np.stack([env.config for env in self.envs]), dtype=torch.float32)
 
     def close(self, *, raise_if_closed: bool = True):
         for env in getattr(self, "envs", []):
@@ -161,18 +200,32 @@ class GymBatchEnv(EnvBase):
 
 
 def make_gym_env(env_id: str, *, num_envs: int = 1, seed: int | None = None,
-                 max_episode_steps: int | None = None, device="cpu") -> TransformedEnv:
+                 max_episode_steps: int | None = None, device="cpu", space=None,
+                 config=None) -> TransformedEnv:
     """A gymnasium env as a batched TorchRL env with the keys of :func:`make_reacher_env`.
 
     Returns ``TransformedEnv(GymBatchEnv, Compose(DoubleToFloat(), StepCounter(),
-    InitTracker(), RewardSum()))``; ``seed`` seeds sub-env i with ``seed + i``.
+    InitTracker(), RewardSum()))``; ``seed`` seeds sub-env i with ``seed + i``. With a
+    ``space`` (``config_space.ConfigSpace``) the sub-envs are configurable
+    (:func:`set_env_config`), from ``config`` (``[d]`` or ``[num_envs, d]``) on when given.
     """
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
         raise ValueError(f"seed: must be an int or None, got {seed!r}")
     base = GymBatchEnv(env_id, num_envs=num_envs, max_episode_steps=max_episode_steps,
-                       device=device)
+                       device=device, space=space)
     env = TransformedEnv(base, Compose(DoubleToFloat(), StepCounter(), InitTracker(),
                                        RewardSum()))
     if seed is not None:
         env.set_seed(seed)
+    if config is not None:  # after seeding: the realization noise is then reproducible
+        base.set_config(config)
     return env
+
+
+def set_env_config(env, values) -> torch.Tensor:
+    """Configure an env of :func:`make_gym_env` built with a space (see
+    ``GymBatchEnv.set_config``); returns the realized configurations ``[num_envs, d]``."""
+    base = env.base_env if isinstance(env, TransformedEnv) else env
+    if not isinstance(base, GymBatchEnv):
+        raise ValueError(f"env: must be built by make_gym_env, got {type(env).__name__}")
+    return base.set_config(values)

@@ -82,21 +82,29 @@ class AnalyticOracle:
         seed: seed of the noise.
 
     ``train`` does nothing but count frames (in ``frames_trained``).
+
+    Any configuration space: with ``box`` (a ``box.ConfigBox`` of d dimensions) the
+    configuration is a d-vector clipped to that box (``bounds`` is then unused) and ``j_fn``
+    maps a d-vector to J; its default is then minus the distance to the box's center.
     """
 
     def __init__(self, bounds: float = 0.25, j_fn: Callable[[Tensor], float] | None = None,
-                 config_noise: float = 0.0, seed: int | None = None):
+                 config_noise: float = 0.0, seed: int | None = None, box=None):
         o = "AnalyticOracle"
+        self.box = box
+        self.dim = 2 if box is None else box.dim
         self.bounds = _real(o, "bounds", bounds, low=0.0, low_open=True)
         self.config_noise = _real(o, "config_noise", config_noise, low=0.0)
         if j_fn is not None and not callable(j_fn):
             raise ValueError(f"{o}.j_fn: must be callable or None, got {j_fn!r}")
-        self.j_fn = j_fn if j_fn is not None else self.distance_to_start
+        if j_fn is None:
+            j_fn = self.distance_to_start if box is None else self.distance_to_center
+        self.j_fn = j_fn
         self._gen = torch.Generator()
         # Unseeded: from torch's global generator (torch.manual_seed repeats runs).
         self._gen.manual_seed(_int(o, "seed", seed, 0) if seed is not None
                               else int(torch.randint(2**62, ())))
-        self.target = torch.zeros(2, dtype=torch.float64)
+        self.target = torch.zeros(self.dim, dtype=torch.float64)
         self.frames_trained = 0
 
     @staticmethod
@@ -105,11 +113,23 @@ class AnalyticOracle:
         start = torch.tensor(FINGERTIP_START, dtype=torch.float64)
         return -float(torch.linalg.vector_norm(target.to(torch.float64) - start))
 
+    def distance_to_center(self, theta: Tensor) -> float:
+        """Default J of a box: minus the distance to its center, in half-widths."""
+        z = self.box.normalize(theta.to(torch.float64))
+        return -float(torch.linalg.vector_norm(z))
+
+    def _clip(self, xy: Tensor) -> Tensor:
+        return _clip_box(xy, self.bounds) if self.box is None else self.box.clip(xy)
+
     def configure(self, target: Tensor) -> Tensor:
-        xy = torch.as_tensor(check_xy(target, "target"))
-        xy = _clip_box(xy, self.bounds)
+        if self.box is None:
+            xy = torch.as_tensor(check_xy(target, "target"))
+        else:
+            xy = self.box.check(self.box.clip(torch.as_tensor(target, dtype=torch.float64)),
+                                "target").reshape(self.dim)
+        xy = self._clip(xy)
         if self.config_noise > 0:
-            xy = xy + self.config_noise * torch.randn(2, generator=self._gen, dtype=xy.dtype)
+            xy = xy + self.config_noise * torch.randn(self.dim, generator=self._gen, dtype=xy.dtype)
         self.target = xy
         return xy.clone()
 
@@ -122,8 +142,8 @@ class AnalyticOracle:
         return float(self.j_fn(self.target.clone()))
 
     def evaluate_at(self, targets: Tensor) -> Tensor:
-        """J at each target ``[n, 2]`` (clipped to the box, no noise), ``[n]``."""
-        xy = _clip_box(torch.as_tensor(targets, dtype=torch.float64).reshape(-1, 2), self.bounds)
+        """J at each target ``[n, d]`` (clipped to the box, no noise), ``[n]``."""
+        xy = self._clip(torch.as_tensor(targets, dtype=torch.float64).reshape(-1, self.dim))
         return torch.tensor([float(self.j_fn(t)) for t in xy], dtype=torch.float64)
 
 
@@ -138,8 +158,8 @@ def grid_points(n: int, bounds: float) -> Tensor:
 
 
 def _snap(points: Tensor, xy: Tensor) -> Tensor:
-    """Index of the grid point nearest each ``xy`` ``[..., 2]`` (lowest index on ties)."""
-    d = torch.cdist(xy.reshape(-1, 2).to(points.dtype), points)
+    """Index of the grid point nearest each ``xy`` ``[..., d]`` (lowest index on ties)."""
+    d = torch.cdist(xy.reshape(-1, points.shape[-1]).to(points.dtype), points)
     return d.argmin(-1).reshape(xy.shape[:-1])
 
 
@@ -308,15 +328,17 @@ def reacher_episode_oracle(n: int, bounds: float = 0.25, max_episode_steps: int 
     return TabularOracle(points, V @ mu0, bounds=bounds)
 
 
-def grid_upper_mdp(points: Tensor, shifts: Tensor, lambda_cost: float, bounds: float,
-                   max_shift: float | None = None) -> tuple[Tensor, Tensor]:
+def grid_upper_mdp(points: Tensor, shifts: Tensor, lambda_cost: float, bounds: float | None = None,
+                   max_shift: float | None = None, box=None) -> tuple[Tensor, Tensor]:
     """The finite upper MDP that ConfiguratorEnv + TabularOracle realize on a grid.
 
     From configuration i, shift b moves the target to ``clip(points[i] +
     shifts[b])`` snapped to the nearest point (what the env does with the
     action ``shifts[b]``: ``objective.next_target``), at cost
     ``lambda_cost * ||applied shift||_2``; with ``max_shift`` the shifts are first
-    clipped to [-max_shift, max_shift]^2 as the env clips actions.
+    clipped to [-max_shift, max_shift]^d as the env clips actions. ``points`` ``[m, d]``
+    and ``shifts`` ``[B, d]`` have any d; with ``box`` (a ``box.ConfigBox``) its step
+    (bounds, max_shift) and its weighted cost replace ``bounds`` and ``max_shift``.
 
     Returns:
         ``(Q [m, B] long, cost [m, B])``: the deterministic next-configuration
@@ -325,14 +347,22 @@ def grid_upper_mdp(points: Tensor, shifts: Tensor, lambda_cost: float, bounds: f
     o = "grid_upper_mdp"
     points = torch.as_tensor(points, dtype=torch.float64)
     shifts = torch.as_tensor(shifts, dtype=torch.float64)
-    if shifts.ndim != 2 or shifts.shape[-1] != 2:
-        raise ValueError(f"{o}.shifts: must have shape [B, 2], got {list(shifts.shape)}")
+    if points.ndim != 2 or points.shape[0] < 1:
+        raise ValueError(f"{o}.points: must have shape [m, d], got {list(points.shape)}")
+    d = points.shape[-1]
+    if shifts.ndim != 2 or shifts.shape[-1] != d:
+        raise ValueError(f"{o}.shifts: must have shape [B, {d}], got {list(shifts.shape)}")
     if not bool(torch.isfinite(shifts).all()):
         raise ValueError(f"{o}.shifts: must be finite, got {shifts.tolist()}")
     lambda_cost = _real(o, "lambda_cost", lambda_cost, low=0.0)
+    m, B = points.shape[0], shifts.shape[0]
+    src, sh = points[:, None, :].expand(m, B, d), shifts[None].expand(m, B, d)
+    if box is not None:
+        if box.dim != d:
+            raise ValueError(f"{o}.box: has {box.dim} dimensions, the points {d}")
+        requested, applied = box.step(src, sh)
+        return _snap(points, requested), box.cost(applied, lambda_cost).contiguous()
     bounds = _real(o, "bounds", bounds, low=0.0, low_open=True)
     limit = float("inf") if max_shift is None else _real(o, "max_shift", max_shift, low=0.0)
-    m, B = points.shape[0], shifts.shape[0]
-    requested, applied = next_target(points[:, None, :].expand(m, B, 2),
-                                     shifts[None].expand(m, B, 2), limit, bounds)
+    requested, applied = next_target(src, sh, limit, bounds)
     return _snap(points, requested), change_cost(applied, lambda_cost).contiguous()

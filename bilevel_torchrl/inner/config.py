@@ -302,12 +302,43 @@ class InnerEnvConfig:
     max_episode_steps: int | None = None
     """Time limit in inner frames (also the length of an evaluation rollout); None: the env's
     own (ConfigurableReacher 50, Hopper-v5 1000). Seed 001's sparse Reacher uses 500."""
+    space: str | None = None
+    """A gymnasium env only: the named configuration space that makes its physics
+    configurable (``envs.config_space.SPACES``: "hopper_physics" = torso mass and friction of
+    Hopper-v5, "halfcheetah_friction"); checked against ``id``'s model before any work. In a
+    bi-level run the configurator sets it; null: not configurable."""
+    config: tuple[float, ...] | None = None
+    """With ``space``: the configuration the envs run at (one value per parameter, in the
+    space's order and units); null: the model's own (nominal) values. Stand-alone runs only
+    (in a bi-level run the configurator sets the configuration)."""
+
+    #: Checked first and passed along with each other field (config.load_config).
+    CONTEXT_FIELDS = ("id", "space")
 
     def __post_init__(self) -> None:
         if self.id is not None:
             from ..envs.gym_envs import check_env_id
 
             check_env_id(self.id, "env.id")
+        if self.space is not None:
+            if self.id is None:
+                raise _err("env.space", self.space, "needs a gymnasium env.id (the "
+                           "ConfigurableReacher's target is its own configuration)")
+            from ..envs.config_space import make_space
+
+            space = make_space(self.space, self.id)
+            if self.config is not None:
+                if isinstance(self.config, str) or len(self.config) != space.dim:
+                    raise _err("env.config", self.config, f"must be {space.dim} numbers "
+                               f"{list(space.names)}")
+                arr = space.check(self.config, "env.config")
+                for i, p in enumerate(space.params):
+                    if not p.low <= arr[i] <= p.high:
+                        raise _err("env.config", self.config, f"{p.name} must lie in "
+                                   f"[{p.low:g}, {p.high:g}]")
+                self.config = tuple(float(x) for x in arr)
+        elif self.config is not None:
+            raise _err("env.config", self.config, "needs env.space")
         if not isinstance(self.sparse, bool):
             raise _err("env.sparse", self.sparse, "must be a bool")
         r = _positive("env.success_radius", self.success_radius)

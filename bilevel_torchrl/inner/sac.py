@@ -294,15 +294,17 @@ class SACLearner:
         make_env: ``make_env(num_envs=..., seed=...)`` building the TorchRL env;
             called twice, for training (``cfg.num_envs``) and evaluation
             (``min(cfg.eval_episodes, 10)`` sub-envs).
-        set_targets: ``set_targets(env, targets[num_envs, 2])``, in place, effective at
-            each sub-env's next reset (``bilevel_torchrl.envs.set_targets``); needed
-            only by ``configure``; ``bilevel_torchrl.envs.set_targets`` when None.
+        set_targets: ``set_targets(env, targets[num_envs, d])``, in place, effective at
+            each sub-env's next reset (``bilevel_torchrl.envs.set_targets``, Reacher's target,
+            or ``set_env_config``, a configuration space's parameters); needed only by
+            ``configure``; ``bilevel_torchrl.envs.set_targets`` when None.
         max_episode_steps: the env's time limit, the length of an evaluation rollout.
         success_radius: fingertip-target distance counted as success in ``evaluate``.
         heuristic: a custom HuRL heuristic ``h(obs) -> [B]``; overrides
             ``cfg.hurl.heuristic`` when given.
-        targets: the targets ``make_env`` builds the envs with (``[2]`` or
-            ``[num_envs, 2]``), recorded so checkpoints restore them; None = random.
+        targets: the targets ``make_env`` builds the envs with (``[d]`` or
+            ``[num_envs, d]``), recorded so checkpoints restore them; None = random.
+        config_dim: d, the size of a configuration (2: Reacher's target).
         distance_fn: ``d(obs) -> [...]``, the distance to the goal that ``evaluate``
             compares with ``success_radius`` and the ``distance`` heuristic reads; the
             Reacher's fingertip-target distance by default; None for an env without a
@@ -324,6 +326,7 @@ class SACLearner:
         heuristic: hurl_mod.Heuristic | None = None,
         targets=None,
         distance_fn: Callable[[Tensor], Tensor] | None = hurl_mod.reacher_distance,
+        config_dim: int = 2,
     ) -> None:
         if not isinstance(cfg, SACConfig):
             raise ValueError(f"cfg: must be a SACConfig, got {type(cfg).__name__}")
@@ -384,19 +387,24 @@ class SACLearner:
         self._utd_acc = 0.0
         self._collector: Collector | None = None
         self._iter = None
+        self.config_dim = d = int(config_dim)
         self.targets: Tensor | None = None
         if targets is not None:
-            t = torch.as_tensor(targets, dtype=torch.float32).reshape(-1, 2)
-            self.targets = t.expand(cfg.num_envs, 2).clone()
+            t = torch.as_tensor(targets, dtype=torch.float32).reshape(-1, d)
+            self.targets = t.expand(cfg.num_envs, d).clone()
         self.timings = {"collect": 0.0, "update": 0.0}
 
     @classmethod
     def for_gym(cls, cfg: SACConfig, env_id: str, *, max_episode_steps: int | None = None,
-                heuristic: hurl_mod.Heuristic | None = None) -> SACLearner:
+                heuristic: hurl_mod.Heuristic | None = None, space=None,
+                config=None) -> SACLearner:
         """A learner on any gymnasium env with flat Box spaces (``Hopper-v5``, ...).
 
-        The env id is checked before anything is built. There is no target to configure
-        (``configure`` raises) and no goal, so ``evaluate`` reports the return only.
+        The env id is checked before anything is built. Without a ``space`` there is
+        nothing to configure (``configure`` raises); with one (``envs.ConfigSpace``),
+        ``configure`` sets its parameters (``[d]`` or ``[num_envs, d]``) in place, and
+        ``config`` is the one the envs start from (None: the model's own values). There is
+        no goal, so ``evaluate`` reports the return only.
         """
         from bilevel_torchrl.envs import check_env_id, make_gym_env
 
@@ -409,31 +417,49 @@ class SACLearner:
 
         def make_env(num_envs: int, seed: int) -> EnvBase:
             return make_gym_env(env_id, num_envs=num_envs, seed=seed, max_episode_steps=steps,
-                                device=dev)
+                                device=dev, space=space, config=config)
 
         def no_targets(env, targets):
             raise ValueError(f"configure: {env_id} has no target to configure (only the "
-                             f"ConfigurableReacher has)")
+                             f"ConfigurableReacher has; give a configuration space)")
 
-        return cls(cfg, make_env, set_targets=no_targets, max_episode_steps=int(steps),
-                   heuristic=heuristic, distance_fn=None)
+        if space is None:
+            return cls(cfg, make_env, set_targets=no_targets, max_episode_steps=int(steps),
+                       heuristic=heuristic, distance_fn=None)
+        from bilevel_torchrl.envs import set_env_config
+
+        return cls(cfg, make_env, set_targets=set_env_config, max_episode_steps=int(steps),
+                   heuristic=heuristic, distance_fn=None, targets=config, config_dim=space.dim)
 
     @classmethod
     def from_env_config(cls, cfg: SACConfig, env_cfg, *,
-                        heuristic: hurl_mod.Heuristic | None = None) -> SACLearner:
-        """The learner of a stand-alone run: ``env_cfg`` is an ``InnerEnvConfig``
-        (``id: null``, the ConfigurableReacher, or a gymnasium id)."""
+                        heuristic: hurl_mod.Heuristic | None = None,
+                        reacher_cfg=None) -> SACLearner:
+        """The one builder of the inner learner, for stand-alone runs (scripts/train_sac.py)
+        and for the lane groups of bi-level runs: ``env_cfg`` is an ``InnerEnvConfig``
+        (``id: null``, the ConfigurableReacher, or a gymnasium id, with ``space`` a
+        configurable one). ``reacher_cfg`` (a bi-level run's ``reacher`` section) replaces
+        the Reacher settings of ``env_cfg`` when given."""
         from bilevel_torchrl.envs import ReacherConfig
 
         if env_cfg.is_reacher:
+            if reacher_cfg is not None:
+                return cls.for_reacher(cfg, dataclasses.replace(reacher_cfg, num_envs=cfg.num_envs),
+                                       heuristic=heuristic)
             kw = {} if env_cfg.max_episode_steps is None else \
                 {"max_episode_steps": env_cfg.max_episode_steps}
             rc = ReacherConfig(sparse=env_cfg.sparse, success_radius=env_cfg.success_radius,
                                num_envs=cfg.num_envs, **kw)
             target = None if env_cfg.target is None else list(env_cfg.target)
             return cls.for_reacher(cfg, rc, target=target, heuristic=heuristic)
+        space = None
+        if env_cfg.space is not None:
+            from bilevel_torchrl.envs.config_space import make_space
+
+            space = make_space(env_cfg.space, env_cfg.id)
         return cls.for_gym(cfg, env_cfg.id, max_episode_steps=env_cfg.max_episode_steps,
-                           heuristic=heuristic)
+                           heuristic=heuristic, space=space,
+                           config=None if env_cfg.config is None else list(env_cfg.config))
 
     @classmethod
     def for_reacher(cls, cfg: SACConfig, reacher_cfg=None, *, target=None,
@@ -669,20 +695,20 @@ class SACLearner:
         schedule restarts when ``hurl.reset_on_configure``; the ``prev_critic``
         heuristic takes a frozen snapshot of the current critic and actor (once
         any update has been made).
-        Returns the realized targets of the training env ``[num_envs, 2]``.
+        Returns the realized targets of the training env ``[num_envs, d]``.
         """
         if self._set_targets is None:
             from bilevel_torchrl.envs import set_targets
 
             self._set_targets = set_targets
-        t = torch.as_tensor(target, dtype=torch.float32)
-        if t.shape[-1:] != (2,) or t.ndim > 2 or not torch.isfinite(t).all():
-            raise ValueError(f"target: must be finite with shape (2,) or (n, 2), got {target!r}")
+        t, d = torch.as_tensor(target, dtype=torch.float32), self.config_dim
+        if t.shape[-1:] != (d,) or t.ndim > 2 or not torch.isfinite(t).all():
+            raise ValueError(f"target: must be finite with shape ({d},) or (n, {d}), got {target!r}")
         n_train = self.cfg.num_envs
-        train_t = t.expand(n_train, 2) if t.ndim == 1 else t
+        train_t = t.expand(n_train, d) if t.ndim == 1 else t
         if train_t.shape[0] != n_train:
             raise ValueError(f"target: needs {n_train} rows (num_envs), got {tuple(t.shape)}")
-        eval_t = (t if t.ndim == 1 else t[:1]).reshape(-1, 2).expand(self.eval_num_envs, 2)
+        eval_t = (t if t.ndim == 1 else t[:1]).reshape(-1, d).expand(self.eval_num_envs, d)
         if self.cfg.hurl.enabled and self.cfg.hurl.heuristic == "prev_critic" \
                 and self._custom_heuristic is None and self.updates > 0:
             self._prev_critic.snapshot(self._frozen_value_fn())
@@ -775,7 +801,7 @@ class SACLearner:
         """Set targets without counting a configuration or touching HuRL state (resume)."""
         t = torch.as_tensor(targets, dtype=torch.float32)
         self._set_targets(self.env, t.clone())
-        self._set_targets(self.eval_env, t[:1].expand(self.eval_num_envs, 2).clone())
+        self._set_targets(self.eval_env, t[:1].expand(self.eval_num_envs, self.config_dim).clone())
         self.targets = t.clone()
 
     def save(self, path: str, include_buffer: bool = False) -> None:

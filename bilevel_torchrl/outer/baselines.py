@@ -1,8 +1,8 @@
 """Baseline configurators run by the same nested trainer as PPO.
 
 Each has the configurator interface: ``act(td, deterministic=False)`` writes
-``action`` ``[L, 2]`` into ``td`` (which holds ``observation``, ``target``
-``[L, 2]`` and ``step`` ``[L]``), ``update(batch)`` learns (a no-op here),
+``action`` ``[L, d]`` into ``td`` (which holds ``observation``, ``target``
+``[L, d]``, the realized configuration, and ``step`` ``[L]``), ``update(batch)`` learns (a no-op here),
 ``state_dict()`` / ``load_state_dict()``, and ``learns`` tells whether updates
 do anything.
 """
@@ -26,7 +26,7 @@ class FixedConfigurator:
     learns = False
 
     def act(self, td: TensorDictBase, deterministic: bool = False) -> TensorDictBase:
-        td.set("action", torch.zeros(*td.batch_size, 2))
+        td.set("action", torch.zeros_like(td.get("target"), dtype=torch.float32))
         return td
 
     def update(self, batch) -> dict:
@@ -40,14 +40,16 @@ class FixedConfigurator:
 
 
 class RandomConfigurator(FixedConfigurator):
-    """Shifts drawn uniformly from [-max_shift, max_shift]^2."""
+    """Shifts drawn uniformly from [-max_shift, max_shift]^d (``max_shift``: a number, or
+    one per dimension)."""
 
-    def __init__(self, max_shift: float, seed: int = 0):
-        self.max_shift = float(max_shift)
+    def __init__(self, max_shift, seed: int = 0):
+        self.max_shift = float(max_shift) if isinstance(max_shift, int | float) else \
+            torch.as_tensor(max_shift, dtype=torch.float32)
         self.gen = torch.Generator().manual_seed(int(seed))
 
     def act(self, td: TensorDictBase, deterministic: bool = False) -> TensorDictBase:
-        u = torch.rand(*td.batch_size, 2, generator=self.gen)
+        u = torch.rand(*td.batch_size, td.get("target").shape[-1], generator=self.gen)
         td.set("action", (2 * u - 1) * self.max_shift)
         return td
 
@@ -58,11 +60,12 @@ class RandomConfigurator(FixedConfigurator):
         self.gen.set_state(state["gen"])
 
 
-def shift_grid(max_shift: float, n: int = 3) -> Tensor:
-    """The ``n x n`` shifts spanning [-max_shift, max_shift]^2, ``[n*n, 2]`` (0 included for odd n)."""
+def shift_grid(max_shift: float, n: int = 3, dim: int = 2) -> Tensor:
+    """The ``n^dim`` shifts spanning [-max_shift, max_shift]^dim, ``[n^dim, dim]`` (0 included
+    for odd n), the first axis slowest (per-axis ``max_shift``: ``ConfigBox.shift_grid``)."""
     axis = torch.linspace(-max_shift, max_shift, n, dtype=torch.float64)
-    gx, gy = torch.meshgrid(axis, axis, indexing="ij")
-    return torch.stack([gx.reshape(-1), gy.reshape(-1)], -1)
+    mesh = torch.meshgrid(*([axis] * dim), indexing="ij")
+    return torch.stack([m.reshape(-1) for m in mesh], -1)
 
 
 class GridOracleConfigurator(FixedConfigurator):
@@ -79,31 +82,39 @@ class GridOracleConfigurator(FixedConfigurator):
     (the fixed configuration) under the same J, discounted the same way. The two bound
     the normalized score (:func:`normalized_score`); :meth:`values_at_reset` gives both
     at the upper MDP's reset configuration.
+
+    Any dimension d: ``points`` ``[m, d]`` and ``shifts`` ``[B, d]``; ``box`` (a
+    ``box.ConfigBox``), when given, supplies the step and the (weighted) cost in place of
+    ``max_shift`` and ``bounds``. The solution is exact for the discretized MDP; the
+    trainer uses it up to ``box.GRID_ORACLE_MAX_DIM`` dimensions (n^d grid points).
     """
 
-    def __init__(self, points: Tensor, shifts: Tensor, max_shift: float, bounds: float,
+    def __init__(self, points: Tensor, shifts: Tensor, max_shift: float | None, bounds: float | None,
                  lambda_cost: float, upper_discount: float, horizon: int,
-                 objective: str = "cooperative"):
+                 objective: str = "cooperative", box=None):
         self.points = torch.as_tensor(points, dtype=torch.float64)
         self.shifts = torch.as_tensor(shifts, dtype=torch.float64)
-        self.max_shift, self.bounds = float(max_shift), float(bounds)
+        self.dim = self.points.shape[-1]
+        self.box = box
+        self.max_shift = None if max_shift is None else float(max_shift)
+        self.bounds = None if bounds is None else float(bounds)
         self.lambda_cost, self.lam = float(lambda_cost), float(upper_discount)
         self.horizon, self.objective = int(horizon), objective
         # The deterministic upper kernel [m, B] and C(P, b) [m, B] of the discretized MDP.
         self.next_index, self.cost = grid_upper_mdp(self.points, self.shifts, self.lambda_cost,
-                                                    self.bounds, self.max_shift)
+                                                    self.bounds, self.max_shift, box=box)
         # The zero shift as a one-action MDP: where it leads (each point itself, for points
         # in the box) and its cost (0), by the same clipping and snapping as every shift.
         self.fixed_index, self.fixed_cost = grid_upper_mdp(
-            self.points, torch.zeros(1, 2, dtype=torch.float64), self.lambda_cost, self.bounds,
-            self.max_shift)
+            self.points, torch.zeros(1, self.dim, dtype=torch.float64), self.lambda_cost,
+            self.bounds, self.max_shift, box=box)
         self.J = None
         self.W_star = None
         self.W_fixed = None
         self.policies = None
 
     def snap(self, xy: Tensor) -> Tensor:
-        d = torch.cdist(xy.reshape(-1, 2).to(torch.float64), self.points)
+        d = torch.cdist(xy.reshape(-1, self.dim).to(torch.float64), self.points)
         return d.argmin(-1).reshape(xy.shape[:-1])
 
     def refresh(self, J: Tensor) -> Tensor:
@@ -139,7 +150,7 @@ class GridOracleConfigurator(FixedConfigurator):
         if reset_mode == "fixed":
             if start_target is None:
                 raise ValueError("start_target: needed with reset_mode='fixed', got None")
-            p = self.snap(torch.as_tensor(start_target, dtype=torch.float64).reshape(1, 2))
+            p = self.snap(torch.as_tensor(start_target, dtype=torch.float64).reshape(1, self.dim))
             return float(self.W_star[p].mean()), float(self.W_fixed[p].mean())
         if reset_mode == "uniform":
             return float(self.W_star.mean()), float(self.W_fixed.mean())
@@ -151,7 +162,7 @@ class GridOracleConfigurator(FixedConfigurator):
         if reset_mode == "fixed":
             if start_target is None:
                 raise ValueError("start_target: needed with reset_mode='fixed', got None")
-            return self.snap(torch.as_tensor(start_target, dtype=torch.float64).reshape(1, 2))
+            return self.snap(torch.as_tensor(start_target, dtype=torch.float64).reshape(1, self.dim))
         if reset_mode == "uniform":
             return torch.arange(self.points.shape[0])
         raise ValueError(f"reset_mode: must be one of ('fixed', 'uniform'), got {reset_mode!r}")
@@ -209,6 +220,121 @@ class GridOracleConfigurator(FixedConfigurator):
         its own point): then W* is the fixed configuration's W_fixed."""
         own = torch.arange(self.points.shape[0]).unsqueeze(-1)
         return bool((self.next_index != own).any())
+
+
+class SamplingOracle(FixedConfigurator):
+    """A reference for configuration spaces too large to grid (d > ``GRID_ORACLE_MAX_DIM``):
+    cross-entropy search over K-step shift plans on the same J. It is a reference, not an
+    optimum: its W* is the best plan found, a lower bound on the true optimum (over plans
+    of the upper MDP without realization noise) up to J's own noise.
+
+    Per start configuration (the reset one, or ``uniform_starts`` draws over the box for
+    uniform resets), each of ``iterations`` rounds samples ``population`` plans
+    ``[K, d]`` from a Gaussian (mean 0, std ``init_std`` x max_shift at first), always with
+    the zero plan and the current mean among them; rolls each out with the box's step
+    (clip the shift, then the box); asks J at every configuration visited (one batched
+    ``J_fn`` call a round); scores sum_k lambda^k (+/-J - C) as the grid oracle does; and
+    refits the Gaussian to the ``elites`` best. ``W_fixed`` is the zero plan's value, as the
+    grid oracle's. Acting, it plays the best plan of the start nearest each lane's reset
+    configuration, open loop, step by step.
+    """
+
+    learns = False
+
+    def __init__(self, box, lambda_cost: float, upper_discount: float, horizon: int,
+                 objective: str = "cooperative", starts: Tensor | None = None,
+                 population: int = 128, elites: int = 16, iterations: int = 20,
+                 init_std: float = 0.5, seed: int = 0):
+        self.box = box
+        self.lambda_cost, self.lam = float(lambda_cost), float(upper_discount)
+        self.horizon, self.objective = int(horizon), objective
+        self.population = v.integer("sampling_oracle.population", population, 2)
+        self.elites = v.integer("sampling_oracle.elites", elites, 1)
+        if self.elites > self.population:
+            raise ValueError(f"sampling_oracle.elites: must be <= population ({self.population}), "
+                             f"got {self.elites}")
+        self.iterations = v.integer("sampling_oracle.iterations", iterations, 1)
+        self.init_std = v.real("sampling_oracle.init_std", init_std, low=0.0, low_open=True)
+        self.starts = box.check(starts, "sampling_oracle.starts").reshape(-1, box.dim)
+        self.gen = torch.Generator().manual_seed(int(seed))
+        self.plans = None  # [S, K, d]: the best plan found from each start
+        self.W_star = self.W_fixed = None  # [S]
+        self.evaluations = 0  # J evaluations asked of J_fn (points)
+
+    def _rollout(self, plans: Tensor):
+        """Visited configurations ``[S, P, K, d]`` and costs ``[S, P, K]`` of plans ``[S, P, K, d]``."""
+        S, P, K, d = plans.shape
+        theta = self.starts[:, None, :].expand(S, P, d)
+        visited, costs = [], []
+        for k in range(K):
+            theta, applied = self.box.step(theta, plans[:, :, k])
+            visited.append(theta)
+            costs.append(self.box.cost(applied, self.lambda_cost))
+        return torch.stack(visited, 2), torch.stack(costs, 2)
+
+    def _values(self, plans: Tensor, J_fn) -> Tensor:
+        """sum_k lambda^k (+/-J - C) of each plan ``[S, P]``, J from ``J_fn``."""
+        visited, costs = self._rollout(plans)
+        S, P, K, d = visited.shape
+        J = torch.as_tensor(J_fn(visited.reshape(-1, d)), dtype=torch.float64).reshape(S, P, K)
+        self.evaluations += S * P * K
+        sign = 1.0 if self.objective == "cooperative" else -1.0
+        disc = self.lam ** torch.arange(K, dtype=torch.float64)
+        return ((sign * J - costs) * disc).sum(-1)
+
+    def solve(self, J_fn) -> Tensor:
+        """Search plans on ``J_fn(points [n, d]) -> J [n]``; returns ``W_star`` ``[S]`` (sets
+        ``W_fixed``, the zero plan's value, and ``plans``)."""
+        S, K, d = self.starts.shape[0], self.horizon, self.box.dim
+        scale = self.box.max_shift_vec
+        mean = torch.zeros(S, K, d, dtype=torch.float64)
+        std = (self.init_std * scale).expand(S, K, d).clone()
+        best_v = torch.full((S,), -math.inf, dtype=torch.float64)
+        best_p = torch.zeros(S, K, d, dtype=torch.float64)
+        for it in range(self.iterations):
+            noise = torch.randn(S, self.population - 2, K, d, generator=self.gen, dtype=torch.float64)
+            raw = torch.cat([torch.zeros(S, 1, K, d, dtype=torch.float64), mean[:, None],
+                             mean[:, None] + std[:, None] * noise], 1)
+            # The Gaussian is refitted to the raw samples, so that its mean can pass the shift
+            # bound and the clipped plans saturate it (moving as fast as allowed).
+            plans = self.box.clip_shift(raw)
+            vals = self._values(plans, J_fn)
+            if it == 0:
+                self.W_fixed = vals[:, 0].clone()  # the zero plan: staying put
+            top = vals.topk(self.elites, dim=1).indices
+            elite = torch.gather(raw, 1, top[:, :, None, None].expand(S, self.elites, K, d))
+            mean, std = elite.mean(1), elite.std(1, unbiased=False).clamp_min(1e-3 * float(scale.min()))
+            i = vals.argmax(1)
+            better = vals[torch.arange(S), i] > best_v
+            best_v = torch.where(better, vals[torch.arange(S), i], best_v)
+            best_p[better] = plans[torch.arange(S), i][better]
+        self.plans, self.W_star = best_p, best_v
+        return best_v
+
+    def plan_values(self, J_fn) -> Tensor:
+        """The best plans' values under another estimate of J (fresh episodes) ``[S]``."""
+        if self.plans is None:
+            raise RuntimeError("SamplingOracle.plan_values: call solve(J_fn) first")
+        return self._values(self.plans[:, None], J_fn)[:, 0]
+
+    def act(self, td: TensorDictBase, deterministic: bool = False) -> TensorDictBase:
+        if self.plans is None:
+            raise RuntimeError("SamplingOracle.act: call solve(J_fn) first")
+        t = td.get("target").to(torch.float64)
+        s = torch.cdist(t.reshape(-1, self.box.dim), self.starts).argmin(-1)
+        k = td.get("step").long().clamp(0, self.horizon - 1).reshape(-1)
+        td.set("action", self.plans[s, k].to(torch.float32).reshape(t.shape))
+        return td
+
+    def state_dict(self) -> dict:
+        return {"plans": self.plans, "W_star": self.W_star, "W_fixed": self.W_fixed,
+                "gen": self.gen.get_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.plans, self.W_star, self.W_fixed = state.get("plans"), state.get("W_star"), \
+            state.get("W_fixed")
+        if state.get("gen") is not None:
+            self.gen.set_state(state["gen"])
 
 
 def normalized_score(R: float, W_fixed: float, W_star: float) -> float:

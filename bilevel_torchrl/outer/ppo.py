@@ -35,33 +35,45 @@ class _LocScale(nn.Module):
 
 
 class PPOConfigurator:
-    """Upper-level learner: PPO (ClipPPOLoss + GAE) over shifts in [-max_shift, max_shift]^2.
+    """Upper-level learner: PPO (ClipPPOLoss + GAE) over shifts in [-max_shift, max_shift]^d.
 
     Args:
         obs_dim: size of the ``observation`` entry.
-        max_shift: bound of each shift component.
+        max_shift: bound of each shift component (a number, or ``act_dim`` of them).
         cfg: PPO hyper-parameters.
         upper_discount: the seed's upper discount lambda (GAE's gamma).
         device: torch device of the networks.
+        act_dim: d, the configuration's dimensions (2 on Reacher: (dx, dy)).
 
     A batch for :meth:`update` is a TensorDict ``[lanes, K]`` (time last) with
     ``observation``, ``action``, ``action_log_prob`` and ``next`` holding
     ``observation``, ``reward`` ``[..., 1]``, ``done`` and ``terminated``.
     """
 
-    def __init__(self, obs_dim: int, max_shift: float, cfg: PPOConfig | None = None,
-                 upper_discount: float = 0.9, device: str | torch.device = "cpu"):
+    def __init__(self, obs_dim: int, max_shift, cfg: PPOConfig | None = None,
+                 upper_discount: float = 0.9, device: str | torch.device = "cpu",
+                 act_dim: int = 2):
         self.cfg = cfg = cfg or PPOConfig()
         obs_dim = v.integer("obs_dim", obs_dim, 1)
-        self.max_shift = v.real("max_shift", max_shift, low=0.0, low_open=True)
+        self.act_dim = act_dim = v.integer("act_dim", act_dim, 1)
+        if isinstance(max_shift, int | float):
+            self.max_shift = v.real("max_shift", max_shift, low=0.0, low_open=True)
+            low, high = -self.max_shift, self.max_shift
+        else:  # one bound per dimension
+            ms = [v.real(f"max_shift[{i}]", x, low=0.0, low_open=True)
+                  for i, x in enumerate(torch.as_tensor(max_shift).reshape(-1).tolist())]
+            if len(ms) != act_dim:
+                raise ValueError(f"max_shift: needs {act_dim} entries (act_dim), got {len(ms)}")
+            self.max_shift = torch.tensor(ms, dtype=torch.float32, device=device)
+            low, high = -self.max_shift, self.max_shift
         self.upper_discount = v.real("upper_discount", upper_discount, low=0.0, high=1.0,
                                      high_open=True)
         self.device = torch.device(device)
-        body = TensorDictModule(_LocScale(obs_dim, 2, cfg.hidden, cfg.init_log_std),
+        body = TensorDictModule(_LocScale(obs_dim, act_dim, cfg.hidden, cfg.init_log_std),
                                 in_keys=["observation"], out_keys=["loc", "scale"])
         self.policy = ProbabilisticActor(
             body, in_keys=["loc", "scale"], out_keys=["action"], distribution_class=TanhNormal,
-            distribution_kwargs={"low": -self.max_shift, "high": self.max_shift},
+            distribution_kwargs={"low": low, "high": high},
             return_log_prob=True,
         ).to(self.device)
         self.value = ValueOperator(
@@ -94,7 +106,7 @@ class PPOConfigurator:
 
     @torch.no_grad()
     def shift(self, observation: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
-        """Shifts for a batch of observations ``[..., obs_dim]`` -> ``[..., 2]``."""
+        """Shifts for a batch of observations ``[..., obs_dim]`` -> ``[..., act_dim]``."""
         td = TensorDict({"observation": observation}, batch_size=observation.shape[:-1])
         return self.act(td, deterministic)["action"]
 

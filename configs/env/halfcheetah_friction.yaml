@@ -1,0 +1,15 @@
+# @package _global_
+# HalfCheetah-v5 with the ground friction configurable (every geom's sliding friction in
+# [0.1, 1.2], nominal 0.4): a 1-D configuration.
+#   python scripts/train_bilevel.py env=halfcheetah_friction
+env:
+  id: HalfCheetah-v5
+  space: halfcheetah_friction
+  config: null
+  max_episode_steps: 200     # of HalfCheetah-v5's 1000, for this CPU's budget
+upper:
+  low: [0.1]
+  high: [1.2]
+  max_shift: [0.11]          # the oracle's grid of 11 points
+  start_target: [0.4]        # the nominal friction
+  cost_weights: null

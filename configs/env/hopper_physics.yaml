@@ -1,0 +1,19 @@
+# @package _global_
+# Hopper-v5 with its torso mass (kg) and floor friction configurable
+# (bilevel_torchrl.envs.config_space.hopper_physics_space: mass in [1.5, 7.5], nominal 3.665;
+# the sliding friction of every geom in [0.3, 2.0]). For train_bilevel.py the upper section
+# below is the configurator's box; train_sac.py uses the env section only (env.config: a
+# fixed configuration, null = the model's own).
+#   python scripts/train_bilevel.py env=hopper_physics
+#   python scripts/train_sac.py env=hopper_physics env.config=[6.0,0.5]
+env:
+  id: Hopper-v5
+  space: hopper_physics
+  config: null
+  max_episode_steps: 200     # of Hopper-v5's 1000: episodes this CPU can afford in J's evaluations
+upper:
+  low: [1.5, 0.3]            # the box is the space's bounds
+  high: [7.5, 2.0]
+  max_shift: [1.0, 0.34]     # per outer step: 1 kg, 0.34 friction (the oracle's 7 x 6 grid spacing)
+  start_target: [3.5, 0.98]  # a grid point next to the nominal physics (3.665 kg, 0.9-1.0)
+  cost_weights: [0.34, 1.0]  # one mass step costs as much as one friction step
