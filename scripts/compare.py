@@ -179,6 +179,7 @@ def main(argv=None) -> int:
             rows.append({"method": m, "seed": s, "iteration": h["iteration"],
                          "outer_steps": h["outer_steps"], "inner_frames": h["inner_frames"],
                          "episode_return": h["episode_return"], "J_mean": h["J_mean"],
+                         "J_final": h.get("J_final"),
                          "cost_mean": h["cost_mean"],
                          # empty on iterations without a reference (trainer.oracle_every)
                          "oracle_W_star": h.get("oracle_W_star"),
@@ -187,7 +188,13 @@ def main(argv=None) -> int:
                          "normalized_score": h.get("normalized_score"),
                          "normalized_score_fresh": h.get("normalized_score_fresh"),
                          "J_grid_stderr": h.get("J_grid_stderr"),
-                         "J_grid_neighbour_diff": h.get("J_grid_neighbour_diff")})
+                         "J_grid_neighbour_diff": h.get("J_grid_neighbour_diff"),
+                         # the grid search's J range (the adversary's worst case is the min)
+                         "J_grid_min": h.get("J_grid_min"), "J_grid_max": h.get("J_grid_max"),
+                         # the mean final configuration over lanes, per parameter
+                         **{k: val for k, val in h.items()
+                            if k.startswith("config_final/") or k in ("target_x_final",
+                                                                       "target_y_final")}})
     print(f"grid of {len(jobs)} runs: {time.perf_counter() - t0:.0f} s ({a.executor})")
     csv_path = atomic_write_csv(rows, os.path.join(a.out, "comparison.csv"))
     scores = paired_scores(hists)
@@ -195,7 +202,8 @@ def main(argv=None) -> int:
         atomic_write_csv(scores, os.path.join(a.out, "comparison_scores.csv"))
         print_scores(scores)
     png = os.path.join(a.out, "comparison.png")
-    plot(rows, png, "Performance comparison of configurable Reacher")
+    env_id = (next(iter(jobs.values())).get("env") or {}).get("id") or "Reacher"
+    plot(rows, png, f"Performance comparison of configurable {env_id}")
     print(f"wrote {csv_path} and {png}")
     return 0
 

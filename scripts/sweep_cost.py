@@ -51,6 +51,7 @@ if ROOT not in sys.path:  # run as a script from anywhere
 
 from bilevel_torchrl.checkpoint import atomic_write_csv, atomic_write_json  # noqa: E402
 from bilevel_torchrl.config import compose  # noqa: E402
+from bilevel_torchrl.inner.experiment import pretrain_inner  # noqa: E402
 
 METHODS = ("ppo", "grid_oracle")
 LABELS = {"ppo": "PPO configurator", "grid_oracle": "grid oracle (bi-level VI)"}
@@ -161,36 +162,10 @@ def run_task(spec: dict) -> dict:
 
 
 # ------------------------------------------------------------------ the inner start
-def hydra_value(x) -> str:
-    if x is None:
-        return "null"
-    if isinstance(x, bool):
-        return str(x).lower()
-    if isinstance(x, list | tuple):
-        return "[" + ",".join(hydra_value(v) for v in x) + "]"
-    return repr(x) if isinstance(x, float) else str(x)
-
-
 def pretrain(cfg, folder: str, frames: int) -> str:
     """A SAC trained by scripts/train_sac.py on Reacher's random targets with the sweep's own
     SAC settings (so that inner_init fits); skipped when ``folder`` holds a finished one."""
-    ckpt = os.path.join(folder, "ckpt.pt")
-    if os.path.exists(os.path.join(folder, "final_eval.json")) and os.path.exists(ckpt):
-        return ckpt
-    skip = {"num_envs", "device", "seed", "hurl", "num_threads"}
-    sac = {k: v for k, v in cfg.sac.to_dict().items() if k not in skip}
-    args = [f"++sac.{k}={hydra_value(v)}" for k, v in sac.items()] + [
-        f"run_dir={folder}", f"train.total_frames={frames}", "train.resume=auto",
-        "train.progress=false", f"train.checkpoint_every={max(1000, frames // 10)}",
-        f"train.eval_every={max(1000, frames // 4)}", "sac.num_threads=1",
-        f"env.sparse={hydra_value(cfg.reacher.sparse)}",
-        f"env.max_episode_steps={cfg.reacher.max_episode_steps}"]
-    print(f"pretraining the inner SAC ({frames} frames) into {folder}", flush=True)
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [ROOT] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
-    subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "train_sac.py"), *args],
-                   check=True, cwd=ROOT, env=env)
-    return ckpt
+    return pretrain_inner(cfg, folder, frames, ROOT)
 
 
 # --------------------------------------------------------------------- figure, CSVs

@@ -300,3 +300,48 @@ def make_offline_data(path: str, policies: Sequence[str], env: dict, *,
     data = load_data(path)
     return {"path": path, "transitions": int(data["observation"].shape[0]),
             "mc_return_mean": float(data["mc_return"].float().mean())}
+
+
+# ------------------------------------------------------- a bi-level run's inner start
+def hydra_value(x) -> str:
+    """``x`` as a Hydra command-line value."""
+    if x is None:
+        return "null"
+    if isinstance(x, bool):
+        return str(x).lower()
+    if isinstance(x, list | tuple):
+        return "[" + ",".join(hydra_value(v) for v in x) + "]"
+    return repr(x) if isinstance(x, float) else str(x)
+
+
+def pretrain_inner(cfg, folder: str, frames: int, root: str, config=None) -> str:
+    """An inner SAC for a bi-level run's ``inner_init``, trained by scripts/train_sac.py
+    with the run's own SAC settings (so that the weights fit) on the run's env: Reacher's
+    random targets (env.id null), or the configurable env of ``env.space`` at ``config``
+    (null: the model's own values). Skipped when ``folder`` holds a finished one; resumes a
+    cut one. Returns the checkpoint's path."""
+    import subprocess
+    import sys
+
+    ckpt = os.path.join(folder, "ckpt.pt")
+    if os.path.exists(os.path.join(folder, "final_eval.json")) and os.path.exists(ckpt):
+        return ckpt
+    skip = {"num_envs", "device", "seed", "hurl", "num_threads"}
+    sac = {k: v for k, v in cfg.sac.to_dict().items() if k not in skip}
+    if cfg.env.id is None:
+        env = [f"env.sparse={hydra_value(cfg.reacher.sparse)}",
+               f"env.max_episode_steps={cfg.reacher.max_episode_steps}"]
+    else:
+        env = [f"env.id={cfg.env.id}", f"env.space={hydra_value(cfg.env.space)}",
+               f"env.max_episode_steps={hydra_value(cfg.env.max_episode_steps)}",
+               f"env.config={hydra_value(None if config is None else list(config))}"]
+    args = [f"++sac.{k}={hydra_value(v)}" for k, v in sac.items()] + [
+        f"run_dir={folder}", f"train.total_frames={frames}", "train.resume=auto",
+        "train.progress=false", f"train.checkpoint_every={max(1000, frames // 10)}",
+        f"train.eval_every={max(1000, frames // 4)}", "sac.num_threads=1", *env]
+    print(f"pretraining the inner SAC ({frames} frames) into {folder}", flush=True)
+    penv = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+    subprocess.run([sys.executable, os.path.join(root, "scripts", "train_sac.py"), *args],
+                   check=True, cwd=root, env=penv)
+    return ckpt
