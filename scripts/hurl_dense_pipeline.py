@@ -34,9 +34,11 @@ import os
 import sys
 import time
 
+from bilevel_torchrl.checkpoint import atomic_write_json
 from bilevel_torchrl.config import compose
 from bilevel_torchrl.inner.experiment import (
     final_summary,
+    final_table,
     is_done,
     make_offline_data,
     percentile_rows,
@@ -106,14 +108,9 @@ def report(run_dir: str, out: str, budget: dict, elapsed: float | None) -> dict:
                "run_wall_s": {m: sum(c.get("wall_s", 0.0) for c in cs)
                               for m, cs in curves.items()},
                "experiment_wall_s": elapsed}
-    with open(os.path.join(run_dir, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1)
+    atomic_write_json(summary, os.path.join(run_dir, "summary.json"), indent=1)
     print(f"wrote {out}.csv and {out}.png")
-    print("| method | seeds | iteration | frames | return p50 [p25, p75] |")
-    print("| --- | --- | --- | --- | --- |")
-    for m, r in final.items():
-        print(f"| {m} | {r['seeds']} | {r['iteration']} | {r['frames']} | "
-              f"{r['return_p50']:.1f} [{r['return_p25']:.1f}, {r['return_p75']:.1f}] |")
+    print(final_table(final, ("success_rate", "return")))
     return summary
 
 

@@ -22,9 +22,11 @@ import os
 import sys
 import time
 
+from bilevel_torchrl.checkpoint import atomic_write_json
 from bilevel_torchrl.config import compose
 from bilevel_torchrl.inner.experiment import (
     final_summary,
+    final_table,
     is_done,
     percentile_rows,
     plot_percentiles,
@@ -85,17 +87,9 @@ def report(run_dir: str, out: str, iterations: int | None, elapsed: float | None
         "run_wall_s": {m: sum(c.get("wall_s", 0.0) for c in cs) for m, cs in curves.items()},
         "experiment_wall_s": elapsed,
     }
-    with open(os.path.join(run_dir, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1)
+    atomic_write_json(summary, os.path.join(run_dir, "summary.json"), indent=1)
     print(f"wrote {out}.csv and {out}.png")
-    print("| method | seeds | iteration | frames | success p50 [p25, p75] | return p50 [p25, p75] |")
-    print("| --- | --- | --- | --- | --- | --- |")
-    for m, r in final.items():
-        print(f"| {m} | {r['seeds']} | {r['iteration']} | {r['frames']} | "
-              f"{r.get('success_rate_p50', float('nan')):.2f} "
-              f"[{r.get('success_rate_p25', float('nan')):.2f}, "
-              f"{r.get('success_rate_p75', float('nan')):.2f}] | "
-              f"{r['return_p50']:.1f} [{r['return_p25']:.1f}, {r['return_p75']:.1f}] |")
+    print(final_table(final, ("success_rate", "return")))
     return summary
 
 

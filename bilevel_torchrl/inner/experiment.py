@@ -268,6 +268,24 @@ def final_summary(rows: list[dict], metrics: Sequence[str] = METRICS) -> dict[st
     return out
 
 
+def final_table(final: dict[str, dict], metrics: Sequence[str] = METRICS) -> str:
+    """:func:`final_summary` as a Markdown table: per method its seeds, last iteration,
+    frames and each metric's median [25th, 75th percentile] (metrics it lacks are left out)."""
+    names = {"return": ("return", ".1f"), "success_rate": ("success", ".2f")}
+    shown = [m for m in metrics if any(f"{m}_p50" in r for r in final.values())]
+    head = "| method | seeds | iteration | frames | " + " | ".join(
+        f"{names.get(m, (m, ''))[0]} p50 [p25, p75]" for m in shown) + " |"
+    lines = [head, "| " + " | ".join(["---"] * (4 + len(shown))) + " |"]
+    for method, r in final.items():
+        cells = []
+        for m in shown:
+            f = names.get(m, (m, ".3g"))[1]
+            cells.append(f"{r[f'{m}_p50']:{f}} [{r[f'{m}_p25']:{f}}, {r[f'{m}_p75']:{f}}]")
+        lines.append(f"| {method} | {r['seeds']} | {r['iteration']} | {r['frames']} | "
+                     + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def make_offline_data(path: str, policies: Sequence[str], env: dict, *,
                       frames_per_policy: int, gamma: float, seed: int) -> dict:
     """Offline data of ``policies`` (``offline.collect``) written to ``path`` (atomic);
