@@ -236,9 +236,11 @@ def test_final_table_prints_the_medians_and_quartiles_it_has():
                      "success_rate_p25": 0.0, "success_rate_p75": 0.1, "return_p50": -500.0,
                      "return_p25": -500.0, "return_p75": -499.8}}
     lines = final_table(final, ("success_rate", "return")).splitlines()
-    assert lines[0] == "| method | seeds | iteration | frames | success p50 [p25, p75] | return p50 [p25, p75] |"
+    assert lines[0] == ("| method | seeds | iteration | frames | success p50 [p25, p75] | "
+                        "return p50 [p25, p75] |")
     assert lines[2] == "| SAC | 10 | 50 | 500000 | 0.00 [0.00, 0.10] | -500.0 [-500.0, -499.8] |"
     # a metric no method has (no success rate on Hopper) is left out
     hop = {"BC": {"seeds": 5, "iteration": 0, "frames": 0, "return_p50": 1.0, "return_p25": 0.5,
                   "return_p75": 2.0}}
-    assert final_table(hop, ("success_rate", "return")).splitlines()[2] == "| BC | 5 | 0 | 0 | 1.0 [0.5, 2.0] |"
+    row = final_table(hop, ("success_rate", "return")).splitlines()[2]
+    assert row == "| BC | 5 | 0 | 0 | 1.0 [0.5, 2.0] |"
