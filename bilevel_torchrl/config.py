@@ -236,6 +236,14 @@ def load_config(d: Mapping | None = None) -> BilevelConfig:
 CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
 
 
+def split_overrides(argv: list[str]) -> tuple[list[str], list[str]]:
+    """A script's own arguments and the Hydra overrides after ``--``."""
+    if "--" not in argv:
+        return list(argv), []
+    i = argv.index("--")
+    return list(argv[:i]), list(argv[i + 1:])
+
+
 def compose(config_name: str, overrides: list[str] | None = None,
             config_dir: str = CONFIG_DIR) -> dict:
     """A Hydra config of ``configs/`` with command-line ``overrides``, as a plain dict (what

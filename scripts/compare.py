@@ -34,7 +34,7 @@ import time
 import numpy as np
 
 from bilevel_torchrl.checkpoint import atomic_write_csv
-from bilevel_torchrl.config import compose
+from bilevel_torchrl.config import compose, split_overrides
 
 METHODS = ("ppo", "fixed", "random", "grid_oracle")
 LABELS = {"ppo": "PPO configurator", "fixed": "fixed configuration", "random": "random shifts",
@@ -132,8 +132,7 @@ def plot(rows: list[dict], path: str, title: str) -> None:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    overrides = argv[argv.index("--") + 1:] if "--" in argv else []
-    argv = argv[:argv.index("--")] if "--" in argv else argv
+    argv, overrides = split_overrides(argv)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--config-name", default="compare")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])

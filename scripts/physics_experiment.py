@@ -34,7 +34,7 @@ if ROOT not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, ROOT)
 
 from bilevel_torchrl.checkpoint import atomic_write_csv  # noqa: E402
-from bilevel_torchrl.config import compose, load_config  # noqa: E402
+from bilevel_torchrl.config import compose, load_config, split_overrides  # noqa: E402
 from bilevel_torchrl.inner.experiment import pretrain_inner  # noqa: E402
 
 OBJECTIVES = ("cooperative", "adversarial")
@@ -125,8 +125,7 @@ def report(rows: list[dict]) -> None:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    overrides = argv[argv.index("--") + 1:] if "--" in argv else []
-    argv = argv[:argv.index("--")] if "--" in argv else argv
+    argv, overrides = split_overrides(argv)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--config-name", default="hopper_flagship")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])

@@ -50,7 +50,7 @@ if ROOT not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, ROOT)
 
 from bilevel_torchrl.checkpoint import atomic_write_csv, atomic_write_json  # noqa: E402
-from bilevel_torchrl.config import compose  # noqa: E402
+from bilevel_torchrl.config import compose, split_overrides  # noqa: E402
 from bilevel_torchrl.inner.experiment import pretrain_inner  # noqa: E402
 
 METHODS = ("ppo", "grid_oracle")
@@ -253,8 +253,7 @@ def report(rows: list[dict], out: str) -> None:
 # ---------------------------------------------------------------------------- main
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    overrides = argv[argv.index("--") + 1:] if "--" in argv else []
-    argv = argv[:argv.index("--")] if "--" in argv else argv
+    argv, overrides = split_overrides(argv)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--config-name", default="sweep")
     ap.add_argument("--lambdas", type=float, nargs="+", default=list(LAMBDAS))
