@@ -2,10 +2,13 @@
 # and floor friction (configs/env/hopper_physics.yaml: a 7 x 6 grid of physics, shifts of
 # 1 kg and 0.34 friction, episodes of 200 frames) for a SAC agent pretrained at the start
 # physics (3.5 kg, 0.98), under the cooperative objective (the physics where the agent does
-# best, net of the cost) and the adversarial one (where it fails), beside the grid oracle
-# (exact bi-level VI on the grid: under the adversarial objective, the grid search's worst
-# case). Stationary upper MDP: every outer episode starts from the pretrained agent, which
-# adapts for N = 200 frames to each physics the configurator sets before J is measured.
+# best, net of the cost) and the adversarial one (where it fails, as RARL), beside the grid
+# oracle (exact bi-level VI on the grid: under the adversarial objective, the grid search's
+# worst case). Stationary upper MDP and N = 0: the agent is the pretrained one in every
+# outer step, so J is a fixed function of the physics and the grid oracle is exact up to
+# J's evaluation noise. With N > 0 the agent adapts to each physics first (the variant of
+# docs/bilevel.md: `-- upper.inner_frames=200 trainer.outer_iterations=25 trainer.lanes=2
+# trainer.oracle_every=5 trainer.figure_every=5`).
 defaults:
   - default
   - override env: hopper_physics
@@ -15,7 +18,7 @@ run_dir: runs/hopper_flagship
 
 upper:
   horizon: 3                # K
-  inner_frames: 200         # N: one episode's worth of adaptation per outer step
+  inner_frames: 0           # N: the pretrained agent as it is (200: an episode's worth of adaptation)
   lambda_cost: 25.0         # a mass or friction step costs 25 * 0.34 = 8.5 (J: a 200-frame return)
   inner_reset: per_episode  # J depends on the physics sequence only (seed 000's stationary case)
   features: [time]
@@ -25,11 +28,11 @@ sac:
   utd_ratio: 0.5
 
 trainer:
-  outer_iterations: 25
-  lanes: 2
+  outer_iterations: 40
+  lanes: 4
   eval_episodes: 2
   reference_episodes: 4     # per grid point (42 points)
-  oracle_every: 5
-  figure_every: 5
+  oracle_every: 13          # references before iterations 1, 14, 27 and 40 (the last one)
+  figure_every: 13
   keep_checkpoints: 1
   progress: false
