@@ -8,7 +8,7 @@
 # outer step, so J is a fixed function of the physics and the grid oracle is exact up to
 # J's evaluation noise. With N > 0 the agent adapts to each physics first (the variant of
 # docs/bilevel.md: `-- upper.inner_frames=200 trainer.outer_iterations=25 trainer.lanes=2
-# trainer.oracle_every=5 trainer.figure_every=5`).
+# trainer.oracle_every=5 trainer.figure_every=5 trainer.reward_scale=1.0`).
 defaults:
   - default
   - override env: hopper_physics
@@ -28,11 +28,12 @@ sac:
   utd_ratio: 0.5
 
 trainer:
-  outer_iterations: 40
+  outer_iterations: 81
   lanes: 4
+  reward_scale: 0.01        # R ~ 1300 per episode: PPO's critic learns values of about 13
   eval_episodes: 2
   reference_episodes: 4     # per grid point (42 points)
-  oracle_every: 13          # references before iterations 1, 14, 27 and 40 (the last one)
-  figure_every: 13
+  oracle_every: 20          # references before iterations 1, 21, 41, 61 and 81 (the last one)
+  figure_every: 20
   keep_checkpoints: 1
   progress: false
