@@ -253,8 +253,10 @@ def plot_percentiles(rows: list[dict], path: str, *, metrics: Sequence[str] = ME
         ax.set_ylabel(LABELS.get(m, m))
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=8)
-    if title:
-        fig.suptitle(title, fontsize=10)
+    if title:  # wrapped to the figure's width (about 60 characters a panel at this size)
+        import textwrap
+
+        fig.suptitle(textwrap.fill(title, 60 * len(metrics)), fontsize=10)
     fig.tight_layout()
     return save_figure(fig, path)
 
