@@ -212,7 +212,8 @@ class SACLanes:
         """J at each target ``[n, d]`` and its standard error over the episodes, ``([n], [n])``.
 
         Each of ``episodes`` (default ``eval_episodes``) deterministic episodes starts from
-        Reacher's start-state distribution mu0 and contributes its return (``j_estimator``
+        the start-state distribution mu0 and contributes its return up to its end (its first
+        termination, or the time limit) (``j_estimator``
         "undiscounted") or its discounted return under the learner's gamma ("discounted");
         J is their mean, the standard error their sample std / sqrt(episodes) (NaN for one
         episode). The targets are used exactly: the evaluation env has no realization noise
@@ -240,6 +241,10 @@ class SACLanes:
             with set_exploration_type(ExplorationType.DETERMINISTIC):
                 td = env.rollout(T, self.learner.actor, break_when_any_done=False)
             r = td.get(("next", "reward")).reshape(E, T).cpu().double()
+            # One episode each: an env that terminates (a fallen Hopper) is reset by the
+            # rollout and goes on, and the rewards after its first end are not this episode's.
+            done = td.get(("next", "done")).reshape(E, T).cpu()
+            r = r * ((done.long().cumsum(-1) - done.long()) == 0)
             if self.j_estimator == "discounted":
                 r = r * self.learner.cfg.gamma ** torch.arange(T, dtype=torch.float64)
             ret = r.sum(-1)

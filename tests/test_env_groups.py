@@ -102,3 +102,35 @@ def test_train_bilevel_on_hopper_physics_logs_both_levels(tmp_path):
         assert tag in otags, tag
     assert any(t.startswith("inner/") for t in itags)
     assert "outer/targets_over_J" in outer.Tags()["images"]  # the J heatmap over mass x friction
+
+
+def test_J_of_a_terminating_env_is_the_return_of_one_episode():
+    """A Hopper that falls ends its episode: J sums its rewards up to the fall, not the
+    rewards of the episode the rollout starts after it (checked against a gymnasium rollout
+    of the same policy, physics and seed)."""
+    import gymnasium as gym
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from bilevel_torchrl.envs.config_space import ConfigurableMujocoEnv
+
+    cfg = load_config(compose("smoke", ["env=hopper_physics", "env.max_episode_steps=200"]))
+    lanes = make_lanes(cfg, 0)
+    try:
+        J, _ = lanes.evaluate_at_stats(torch.tensor([[7.5, 0.3]]), episodes=1)
+        seed = lanes.seed + 104729 + 7919 * lanes.evaluations  # the evaluation's own seed
+        env = ConfigurableMujocoEnv(gym.make("Hopper-v5", max_episode_steps=200),
+                                    hopper_physics_space(), [7.5, 0.3])
+        obs, _ = env.reset(seed=seed)
+        total, steps, done = 0.0, 0, False
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            while not done:
+                td = TensorDict({"observation": torch.as_tensor(obs, dtype=torch.float32)[None]},
+                                batch_size=[1])
+                action = lanes.learner.actor(td)["action"][0].numpy()
+                obs, r, term, trunc, _ = env.step(action)
+                total, steps, done = total + r, steps + 1, term or trunc
+        assert steps < 200  # the untrained agent falls before the time limit
+        assert float(J[0]) == pytest.approx(total, rel=1e-4, abs=1e-3)
+    finally:
+        lanes.close()
