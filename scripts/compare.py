@@ -35,8 +35,9 @@ import numpy as np
 
 from bilevel_torchrl.checkpoint import atomic_write_csv
 from bilevel_torchrl.config import compose, split_overrides
+from bilevel_torchrl.trainer import CONFIGURATORS
 
-METHODS = ("ppo", "fixed", "random", "grid_oracle")
+METHODS = CONFIGURATORS  # the trainer's configurators, in their order
 LABELS = {"ppo": "PPO configurator", "fixed": "fixed configuration", "random": "random shifts",
           "grid_oracle": "grid oracle (bi-level VI)"}
 

@@ -35,7 +35,8 @@ if ROOT not in sys.path:  # run as a script from anywhere
 
 from bilevel_torchrl.checkpoint import atomic_write_csv  # noqa: E402
 from bilevel_torchrl.config import compose, load_config, split_overrides  # noqa: E402
-from bilevel_torchrl.inner.experiment import pretrain_inner  # noqa: E402
+from bilevel_torchrl.inner.experiment import resolve_inner_init  # noqa: E402
+from bilevel_torchrl.trainer import CONFIGURATORS  # noqa: E402
 
 OBJECTIVES = ("cooperative", "adversarial")
 
@@ -130,7 +131,7 @@ def main(argv=None) -> int:
     ap.add_argument("--config-name", default="hopper_flagship")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--objectives", nargs="+", default=list(OBJECTIVES), choices=OBJECTIVES)
-    ap.add_argument("--methods", nargs="+", default=["ppo", "grid_oracle"])
+    ap.add_argument("--methods", nargs="+", default=["ppo", "grid_oracle"], choices=CONFIGURATORS)
     ap.add_argument("--runs", default="runs/hopper_flagship")
     ap.add_argument("--out", default="docs/hopper_physics")
     ap.add_argument("--inner-init", default="auto",
@@ -141,12 +142,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if not a.plot_only:
         cfg = load_config(compose(a.config_name, overrides))  # every bad field, before any work
-        inner_init = None
-        if a.inner_init == "auto":
-            inner_init = pretrain_inner(cfg, os.path.join(a.runs, "inner_init"), a.pretrain_frames,
-                                        ROOT, config=cfg.upper.start_target)
-        elif a.inner_init != "none":
-            inner_init = a.inner_init
+        inner_init = resolve_inner_init(a.inner_init, cfg, a.runs, a.pretrain_frames, ROOT,
+                                        config=cfg.upper.start_target)
         if SCRIPTS not in sys.path:
             sys.path.insert(0, SCRIPTS)
         import compare  # scripts/compare.py, beside this file

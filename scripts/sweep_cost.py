@@ -51,7 +51,7 @@ if ROOT not in sys.path:  # run as a script from anywhere
 
 from bilevel_torchrl.checkpoint import atomic_write_csv, atomic_write_json  # noqa: E402
 from bilevel_torchrl.config import compose, split_overrides  # noqa: E402
-from bilevel_torchrl.inner.experiment import pretrain_inner  # noqa: E402
+from bilevel_torchrl.inner.experiment import resolve_inner_init  # noqa: E402
 
 METHODS = ("ppo", "grid_oracle")
 LABELS = {"ppo": "PPO configurator", "grid_oracle": "grid oracle (bi-level VI)"}
@@ -159,13 +159,6 @@ def run_task(spec: dict) -> dict:
         for sub in ("checkpoints", "groups"):
             shutil.rmtree(os.path.join(folder, sub), ignore_errors=True)
     return result
-
-
-# ------------------------------------------------------------------ the inner start
-def pretrain(cfg, folder: str, frames: int) -> str:
-    """A SAC trained by scripts/train_sac.py on Reacher's random targets with the sweep's own
-    SAC settings (so that inner_init fits); skipped when ``folder`` holds a finished one."""
-    return pretrain_inner(cfg, folder, frames, ROOT)
 
 
 # --------------------------------------------------------------------- figure, CSVs
@@ -281,18 +274,12 @@ def main(argv=None) -> int:
         except ConfigError as err:
             print(f"sweep_cost.py: {err}", file=sys.stderr)
             return 2
-        inner_init = None
-        if a.inner_init == "auto":
-            if cfg.inner.kind == "sac":
-                try:
-                    inner_init = pretrain(cfg, os.path.join(a.runs, "inner_init"),
-                                          a.pretrain_frames)
-                except subprocess.CalledProcessError as err:
-                    print(f"sweep_cost.py: pretraining the inner SAC failed (exit status "
-                          f"{err.returncode})", file=sys.stderr)
-                    return 2
-        elif a.inner_init != "none":
-            inner_init = a.inner_init
+        try:
+            inner_init = resolve_inner_init(a.inner_init, cfg, a.runs, a.pretrain_frames, ROOT)
+        except subprocess.CalledProcessError as err:
+            print(f"sweep_cost.py: pretraining the inner SAC failed (exit status "
+                  f"{err.returncode})", file=sys.stderr)
+            return 2
         specs = [{"folder": task_folder(a.runs, v, lam, m, s), "variant": v, "lambda_cost": lam,
                   "method": m, "seed": s, "config_name": a.config_name, "overrides": overrides,
                   "inner_init": inner_init and os.path.abspath(inner_init),

@@ -365,3 +365,14 @@ def pretrain_inner(cfg, folder: str, frames: int, root: str, config=None) -> str
     subprocess.run([sys.executable, os.path.join(root, "scripts", "train_sac.py"), *args],
                    check=True, cwd=root, env=penv)
     return ckpt
+
+
+def resolve_inner_init(choice: str, cfg, runs: str, frames: int, root: str, config=None) -> str | None:
+    """The ``--inner-init`` of the experiment scripts: "auto" pretrains once into
+    ``<runs>/inner_init`` (:func:`pretrain_inner`; a SAC lower level only, closed-form ones
+    have no weights), "none" is None, anything else the checkpoint path given."""
+    if choice == "auto":
+        if cfg.inner.kind != "sac":
+            return None
+        return pretrain_inner(cfg, os.path.join(runs, "inner_init"), frames, root, config=config)
+    return None if choice == "none" else choice
