@@ -56,9 +56,9 @@ def section(title: str, cls, prefix: str) -> str:
 
 
 def config_reference() -> str:
-    from .config import BilevelConfig
+    from .config import BilevelConfig, InnerConfig, RayConfig
     from .envs.config import ConfiguratorConfig, ReacherConfig
-    from .inner.config import HuRLConfig, InnerEnvConfig, SACConfig
+    from .inner.config import HuRLConfig, InnerEnvConfig, InnerTrainConfig, SACConfig
     from .outer.config import PPOConfig
     from .trainer import TrainerConfig
 
@@ -67,7 +67,13 @@ def config_reference() -> str:
         "Generated from the dataclasses (`python -m bilevel_torchrl._docs > docs/config.md`).\n"
         "Each section is one key of `configs/*.yaml`; override any field on the command line,\n"
         "e.g. `python scripts/train_bilevel.py upper.lambda_cost=0.2 trainer.lanes=8`.\n"
-        "A bad or unknown field stops the run before any work, with every bad field listed.\n\n"
+        "Each dataclass is its section's schema: OmegaConf merges the composed config into it\n"
+        "as a structured config (types checked and converted: a YAML list becomes the tuple\n"
+        "a field holds, Hydra's `1e5` an int where the field is an int), the dataclass checks\n"
+        "the values, and a bad or unknown field stops the run before any work, with every\n"
+        "bad field of every section listed (`bilevel_torchrl/_structured.py`).\n"
+        "`scripts/train_bilevel.py` reads the sections below but `train`;\n"
+        "`scripts/train_sac.py` reads `run_dir`, `env`, `sac` and `train`.\n\n"
         "Time units: an *inner frame* is one env step of one sub-env; an *inner phase* is the\n"
         "N = `upper.inner_frames` frames per lane after a configuration change; an *outer\n"
         "step* is one configuration change and its inner phase; an *outer episode* is K =\n"
@@ -79,6 +85,7 @@ def config_reference() -> str:
     )
     parts = [
         section("run", BilevelConfig, ""),
+        section("inner", InnerConfig, "inner."),
         section("reacher", ReacherConfig, "reacher."),
         section("upper", ConfiguratorConfig, "upper."),
         section("ppo", PPOConfig, "ppo."),
@@ -86,6 +93,8 @@ def config_reference() -> str:
         section("hurl", HuRLConfig, "sac.hurl."),
         section("env", InnerEnvConfig, "env."),
         section("trainer", TrainerConfig, "trainer."),
+        section("ray", RayConfig, "ray."),
+        section("train", InnerTrainConfig, "train."),
     ]
     return head + "\n".join(parts)
 

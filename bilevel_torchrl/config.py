@@ -13,8 +13,10 @@ by field where it is defined):
     trainer   trainer.TrainerConfig    the nested loop
     ray       RayConfig                where the lane groups run under ``executor: ray``
 
-:func:`load_config` builds it from a plain mapping (a Hydra config) and reports
-*every* bad or unknown field in one ``ConfigError`` before any work starts.
+:func:`load_config` builds it from a plain mapping (a Hydra config): OmegaConf merges each
+section into its dataclass as a structured config (``_structured``: types checked and
+converted), the dataclass checks its values, and one ``ConfigError`` reports *every* bad or
+unknown field before any work starts.
 :func:`check_resume` compares a checkpoint's config with a requested one, the
 same way, before a resume builds anything.
 """
@@ -26,22 +28,15 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
 
 from . import _validate as v
+from ._structured import ConfigError, build_sections
 from .envs.config import ConfiguratorConfig, ReacherConfig
-from .inner.config import HuRLConfig, InnerEnvConfig, SACConfig
+from .inner.config import InnerEnvConfig, SACConfig
 from .outer.config import PPOConfig
 from .trainer import TrainerConfig
 
 INNER_KINDS = ("sac", "analytic", "tabular")
 SHARING = ("shared", "per_lane")  # the former ``inner_sharing`` key, mapped to lane groups
 EXECUTORS = ("serial", "ray")
-
-
-class ConfigError(ValueError):
-    """A config with bad fields; ``errors`` lists one message per field."""
-
-    def __init__(self, errors: list[str], title: str = "invalid config"):
-        self.errors = errors
-        super().__init__(f"{title}:\n  - " + "\n  - ".join(errors))
 
 
 @dataclass
@@ -130,63 +125,6 @@ class BilevelConfig:
 SECTIONS = {"inner": InnerConfig, "env": InnerEnvConfig, "reacher": ReacherConfig,
             "upper": ConfiguratorConfig, "ppo": PPOConfig, "sac": SACConfig,
             "trainer": TrainerConfig, "ray": RayConfig}
-_TUPLE_FIELDS = {"hidden", "actor_hidden", "critic_hidden", "mc_hidden", "features",
-                 "start_target", "low", "high", "cost_weights", "max_shift", "config"}
-
-
-def _normalise(d: Mapping) -> dict:
-    """Lists from YAML become tuples where the dataclasses hold tuples."""
-    return {k: tuple(val) if k in _TUPLE_FIELDS and isinstance(val, list) else val
-            for k, val in d.items()}
-
-
-def _build(cls, section: str, d, errors: list[str]):
-    """Each field on its own first (so that every bad one is reported), then all together."""
-    if d is None:
-        d = {}
-    if not isinstance(d, Mapping):
-        errors.append(f"{section}: must be a mapping of fields, got {d!r}")
-        return None
-    d = _normalise(d)
-    known = {f.name for f in fields(cls)}
-    for k in sorted(set(d) - known):
-        errors.append(f"{section}.{k}: unknown field (known: {', '.join(sorted(known))})")
-    d = {k: val for k, val in d.items() if k in known}
-    before = len(errors)
-    # Fields that others are checked against (the upper box's low/high): checked together
-    # first, then passed along with each other field.
-    ctx = {k: d[k] for k in getattr(cls, "CONTEXT_FIELDS", ()) if k in d}
-    if ctx:
-        try:
-            cls(**ctx)
-        except (ValueError, TypeError) as err:
-            errors.append(f"{section}: {err}")
-            ctx = {}
-    for k, val in d.items():
-        if cls is SACConfig and k == "hurl":
-            _build(HuRLConfig, f"{section}.hurl", val, errors)
-            continue
-        if k in getattr(cls, "CONTEXT_FIELDS", ()):
-            continue
-        try:
-            cls(**{**ctx, k: val})
-        except (ValueError, TypeError) as err:
-            errors.append(f"{section}.{k}: {_strip(str(err))}")
-    if len(errors) > before:
-        return None
-    try:
-        if cls is SACConfig:
-            return SACConfig.from_dict(d)
-        return cls(**d)
-    except (ValueError, TypeError) as err:  # a check across fields
-        errors.append(f"{section}: {err}")
-        return None
-
-
-def _strip(msg: str) -> str:
-    # "PPOConfig.lr: must be > 0, got -1" -> "must be > 0, got -1" (the section names the field)
-    head, sep, tail = msg.partition(": ")
-    return tail if sep and " " not in head else msg
 
 
 def load_config(d: Mapping | None = None) -> BilevelConfig:
@@ -194,10 +132,8 @@ def load_config(d: Mapping | None = None) -> BilevelConfig:
     listing every bad or unknown field."""
     d = _fill_box(_migrate(dict(d or {})))
     errors: list[str] = []
-    known = {f.name for f in fields(BilevelConfig)}
-    for k in sorted(set(d) - known):
-        errors.append(f"{k}: unknown field (known: {', '.join(sorted(known))})")
-    parts = {name: _build(cls, name, d.get(name), errors) for name, cls in SECTIONS.items()}
+    top_fields = {f.name for f in fields(BilevelConfig)} - set(SECTIONS)
+    parts = build_sections(d, SECTIONS, errors, top=dict.fromkeys(top_fields))
     top = {}
     checks = {
         "executor": lambda x: v.choice("executor", x, EXECUTORS),

@@ -23,49 +23,25 @@ import sys
 import time
 
 import hydra
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from bilevel_torchrl._structured import ConfigError
 from bilevel_torchrl.checkpoint import CheckpointError
-from bilevel_torchrl.inner import SACConfig, SACLearner, atomic_save, behavior_clone
-from bilevel_torchrl.inner.config import InnerEnvConfig
+from bilevel_torchrl.inner import SACLearner, atomic_save, behavior_clone
+from bilevel_torchrl.inner.config import SACRunConfig, load_sac_config
 from bilevel_torchrl.inner.hurl import load_offline
 
 TRAIN_KEYS = ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy", "lam",
               "episode_return")
 
 
-def _int_field(tcfg, name: str, low: int = 0) -> int:
-    v = tcfg[name]
-    if isinstance(v, bool) or not isinstance(v, int) or v < low:
-        raise ValueError(f"train.{name}: must be an int >= {low}, got {v!r}")
-    return v
-
-
-def build(cfg: DictConfig) -> tuple[SACLearner, dict]:
-    """The learner and the validated ``train`` settings of a Hydra config."""
-    sac_cfg = SACConfig.from_dict(OmegaConf.to_container(cfg.sac, resolve=True))
-    # An env group (configs/env/) also sets the upper box of train_bilevel.py; only its env
-    # section is this script's.
-    env_cfg = InnerEnvConfig.from_dict(OmegaConf.to_container(cfg.env, resolve=True))
-    t = cfg.train
-    tcfg = {
-        "total_frames": _int_field(t, "total_frames", 1),
-        "eval_every": _int_field(t, "eval_every", 0),
-        "eval_episodes": _int_field(t, "eval_episodes", 1),
-        "log_every": _int_field(t, "log_every", 1),
-        "checkpoint_every": _int_field(t, "checkpoint_every", 0),
-        "policy_every": _int_field(t, "policy_every", 0),
-        "bc_epochs": _int_field(t, "bc_epochs", 1),
-        "save_buffer": bool(t.save_buffer),
-        "resume": t.resume,
-        "bc_path": t.bc_path,
-        "progress": bool(t.progress),
-    }
-    learner = SACLearner.from_env_config(sac_cfg, env_cfg)
-    tcfg["env_id"] = env_cfg.id
-    return learner, tcfg
+def build(cfg: DictConfig) -> tuple[SACLearner, SACRunConfig]:
+    """The learner and the validated run config of a Hydra config (every bad field of the
+    env, sac and train sections in one ConfigError, before any work)."""
+    run = load_sac_config(cfg)
+    return SACLearner.from_env_config(run.sac, run.env), run
 
 
 def _save_policy(learner: SACLearner, folder: str, env_id: str | None) -> None:
@@ -78,17 +54,17 @@ def _save_policy(learner: SACLearner, folder: str, env_id: str | None) -> None:
 def main(cfg: DictConfig) -> dict:
     try:
         return train(cfg)
-    except CheckpointError as err:  # train.resume, train.bc_path, sac.hurl.mc_path
-        print(f"train_sac.py: error: {err}", file=sys.stderr)
+    except (ConfigError, CheckpointError) as err:  # the config; train.resume, train.bc_path,
+        print(f"train_sac.py: error: {err}", file=sys.stderr)  # sac.hurl.mc_path
         sys.exit(2)
 
 
 def train(cfg: DictConfig) -> dict:
-    run_dir = str(cfg.run_dir)
-    learner, t = build(cfg)
+    learner, run = build(cfg)
+    run_dir, t, env_id = run.run_dir, run.train, run.env.id
     os.makedirs(run_dir, exist_ok=True)
     ckpt = os.path.join(run_dir, "ckpt.pt")
-    resume = t["resume"]
+    resume = t.resume
     if resume == "auto":
         resume = ckpt if os.path.exists(ckpt) else None
     if resume:
@@ -96,30 +72,30 @@ def train(cfg: DictConfig) -> dict:
             raise ValueError(f"train.resume: no checkpoint at {resume!r}")
         learner.load(str(resume))
         print(f"resumed from {resume} at {learner.frames} frames")
-    elif t["bc_path"]:
-        data = load_offline(str(t["bc_path"]))
+    elif t.bc_path:
+        data = load_offline(str(t.bc_path))
         sp = learner.action_spec.space
         losses = behavior_clone(learner.actor_net, data["observation"], data["action"],
                                 sp.low.reshape(-1, learner.act_dim)[0],
-                                sp.high.reshape(-1, learner.act_dim)[0], epochs=t["bc_epochs"])
+                                sp.high.reshape(-1, learner.act_dim)[0], epochs=t.bc_epochs)
         print(f"BC warm start: loss {losses[0]:.4f} -> {losses[-1]:.4f}")
     writer = SummaryWriter(log_dir=os.path.join(run_dir, "tb"))
     policy_dir = os.path.join(run_dir, "policies")
     evals_path = os.path.join(run_dir, "evals.jsonl")
     _drop_evals_after(evals_path, learner.frames)  # a resumed run redoes what followed
-    if t["policy_every"]:
+    if t.policy_every:
         os.makedirs(policy_dir, exist_ok=True)
-    total = t["total_frames"]
+    total = t.total_frames
     t0 = time.perf_counter()
     eval_s = 0.0
-    next_eval = _next(learner.frames, t["eval_every"])
-    next_ckpt = _next(learner.frames, t["checkpoint_every"])
-    next_pol = _next(learner.frames, t["policy_every"])
-    bar = tqdm(total=total, initial=min(learner.frames, total), disable=not t["progress"],
+    next_eval = _next(learner.frames, t.eval_every)
+    next_ckpt = _next(learner.frames, t.checkpoint_every)
+    next_pol = _next(learner.frames, t.policy_every)
+    bar = tqdm(total=total, initial=min(learner.frames, total), disable=not t.progress,
                unit="frame", dynamic_ncols=True)
     last = {}
     while learner.frames < total:
-        chunk = min(t["log_every"], total - learner.frames)
+        chunk = min(t.log_every, total - learner.frames)
         m = learner.train(chunk)
         step = learner.frames
         bar.update(min(step, total) - bar.n)
@@ -137,30 +113,30 @@ def train(cfg: DictConfig) -> dict:
             postfix["ep_ret"] = f"{m['episode_return']:.1f}"
         if next_eval is not None and step >= next_eval:
             te = time.perf_counter()
-            last = learner.evaluate(t["eval_episodes"])
+            last = learner.evaluate(t.eval_episodes)
             eval_s += time.perf_counter() - te
             _log_eval(writer, evals_path, learner, last, time.perf_counter() - t0)
             writer.add_scalar("time/train_s_excl_eval", time.perf_counter() - t0 - eval_s, step)
             postfix["eval"] = f"{last['return']:.2f}"
-            next_eval = _next(step, t["eval_every"])
+            next_eval = _next(step, t.eval_every)
         if next_ckpt is not None and step >= next_ckpt:
-            learner.save(ckpt, include_buffer=t["save_buffer"])
-            next_ckpt = _next(step, t["checkpoint_every"])
+            learner.save(ckpt, include_buffer=t.save_buffer)
+            next_ckpt = _next(step, t.checkpoint_every)
         if next_pol is not None and step >= next_pol:
-            _save_policy(learner, policy_dir, t["env_id"])
-            next_pol = _next(step, t["policy_every"])
+            _save_policy(learner, policy_dir, env_id)
+            next_pol = _next(step, t.policy_every)
         bar.set_postfix(postfix)
     bar.close()
     if last.get("frames") == learner.frames:  # evaluated at these frames already
         final = dict(last)
     else:
-        final = learner.evaluate(t["eval_episodes"])
+        final = learner.evaluate(t.eval_episodes)
         _log_eval(writer, evals_path, learner, final, time.perf_counter() - t0)
     writer.flush()
     writer.close()
-    learner.save(ckpt, include_buffer=t["save_buffer"])
-    if t["policy_every"]:
-        _save_policy(learner, policy_dir, t["env_id"])
+    learner.save(ckpt, include_buffer=t.save_buffer)
+    if t.policy_every:
+        _save_policy(learner, policy_dir, env_id)
     final = {**final, "frames": learner.frames, "updates": learner.updates,
              "wall_s": time.perf_counter() - t0}
     success = (f", success rate {final['success_rate']:.2f}" if "success_rate" in final

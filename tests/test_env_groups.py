@@ -33,7 +33,7 @@ def test_hopper_group_sets_the_env_and_the_upper_box():
 
 
 @pytest.mark.parametrize("overrides, match", [
-    (["env.id=Hopper-v5", "env.space=nope"], "env: env.space: must be one of"),
+    (["env.id=Hopper-v5", "env.space=nope"], r"\n  - env.space: must be one of"),
     (["env.space=hopper_physics"], "needs a gymnasium env.id"),
     (["env=hopper_physics", "env.id=Reacher-v5"], "torso"),  # Reacher has no body named torso
     (["env=hopper_physics", "upper.high=[9.0,2.0]"], r"upper.low/upper.high\[0\] \(torso_mass\)"),

@@ -62,7 +62,7 @@ def test_bad_hurl_values_name_field_and_value(kwargs, field, shown):
 def test_from_dict_rejects_unknown_keys_and_builds_nested():
     with pytest.raises(ValueError, match="unknown field"):
         SACConfig.from_dict({"gama": 0.9})
-    with pytest.raises(ValueError, match=r"hurl: unknown field\(s\) \['lam'\]"):
+    with pytest.raises(ValueError, match=r"sac.hurl.lam: unknown field"):
         SACConfig.from_dict({"hurl": {"lam": 0.5}})
     cfg = SACConfig.from_dict({"actor_hidden": [32, 32], "hurl": {"enabled": True, "lam0": 0.5}})
     assert cfg.actor_hidden == (32, 32)

@@ -7,6 +7,7 @@ naming the field and the value, before any env is built.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from .. import _validate as v
 from ..objective import OBJECTIVES
@@ -132,9 +133,10 @@ class ConfiguratorConfig:
     """The upper-level MDP (seed 000's M_U) over a box of configurations: Reacher's targets
     by default, any d-dimensional box with ``low`` / ``high``."""
 
-    max_shift: float | tuple[float, ...] = 0.05
+    max_shift: Any = 0.05
     """Bound of each component of the action (dx, dy), in m; a list gives one bound per
-    configuration dimension (in each dimension's units)."""
+    configuration dimension (in each dimension's units). A float or a list (typed ``Any``
+    for OmegaConf, which has no unions of a number and a list; checked here)."""
 
     horizon: int = 10
     """K: outer steps per outer episode."""
@@ -193,9 +195,6 @@ class ConfiguratorConfig:
     the continual, non-stationary case) or "per_episode" (each lane group reloads the state
     it had when built, a fresh learner or the ``inner_init`` one, so that J depends only on
     the configuration sequence, as in seed 000)."""
-
-    #: Checked first and passed along with each other field (config.load_config).
-    CONTEXT_FIELDS = ("low", "high")
 
     def __post_init__(self):
         o = "ConfiguratorConfig"

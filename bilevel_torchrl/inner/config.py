@@ -9,10 +9,11 @@ Every field is checked in ``__post_init__``: a bad value raises
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from .. import _validate as _v
+from .._structured import ConfigError, build_sections, load_section
 
 HEURISTICS = ("zero", "distance", "mc", "prev_critic")
 SCHEDULES = ("constant", "tanh", "linear", "exp")
@@ -253,27 +254,9 @@ class SACConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SACConfig:
-        """Build from a (possibly Hydra) mapping; unknown keys raise ValueError."""
-        d = dict(d)
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"sac: unknown field(s) {unknown}")
-        hurl = d.pop("hurl", {}) or {}
-        if not isinstance(hurl, HuRLConfig):
-            hurl = dict(hurl)
-            hknown = {f.name for f in fields(HuRLConfig)}
-            hunk = sorted(set(hurl) - hknown)
-            if hunk:
-                raise ValueError(f"hurl: unknown field(s) {hunk}")
-            for k in ("mc_hidden",):
-                if k in hurl and hurl[k] is not None:
-                    hurl[k] = tuple(hurl[k])
-            hurl = HuRLConfig(**hurl)
-        for k in ("actor_hidden", "critic_hidden"):
-            if k in d and d[k] is not None and not isinstance(d[k], str):
-                d[k] = tuple(d[k])
-        return cls(**d, hurl=hurl)
+        """Build from a (possibly Hydra) mapping through its OmegaConf schema; raises
+        ``ConfigError`` (a ValueError) listing every bad or unknown field."""
+        return load_section(cls, "sac", d)
 
 
 @dataclass
@@ -311,9 +294,6 @@ class InnerEnvConfig:
     """With ``space``: the configuration the envs run at (one value per parameter, in the
     space's order and units); null: the model's own (nominal) values. Stand-alone runs only
     (in a bi-level run the configurator sets the configuration)."""
-
-    #: Checked first and passed along with each other field (config.load_config).
-    CONTEXT_FIELDS = ("id", "space")
 
     def __post_init__(self) -> None:
         if self.id is not None:
@@ -368,9 +348,77 @@ class InnerEnvConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> InnerEnvConfig:
-        """Build from a (possibly Hydra) mapping; unknown keys raise ValueError."""
-        d = dict(d)
-        unknown = sorted(set(d) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ValueError(f"env: unknown field(s) {unknown}")
-        return cls(**d)
+        """Build from a (possibly Hydra) mapping through its OmegaConf schema; raises
+        ``ConfigError`` (a ValueError) listing every bad or unknown field."""
+        return load_section(cls, "env", d)
+
+
+@dataclass
+class InnerTrainConfig:
+    """The ``train`` section of ``scripts/train_sac.py``: a stand-alone inner run's budget,
+    evaluations, checkpoints and warm starts (all counts in inner frames)."""
+
+    total_frames: int = 30_000
+    """Inner frames of the run."""
+    eval_every: int = 5000
+    """Frames between deterministic evaluations; 0: only the final one."""
+    eval_episodes: int = 20
+    """Episodes of each evaluation."""
+    log_every: int = 1000
+    """Frames between ``train/`` and ``time/`` scalars (one ``learner.train`` call)."""
+    checkpoint_every: int = 10_000
+    """Frames between checkpoints (``ckpt.pt``, written atomically); 0: only at the end."""
+    save_buffer: bool = False
+    """Include the replay buffer in checkpoints (large)."""
+    policy_every: int = 0
+    """Frames between saved actor snapshots (``policies/``, for ``collect_offline.py``);
+    0: none."""
+    resume: str | None = None
+    """A checkpoint to resume from; ``auto``: ``run_dir/ckpt.pt`` when it exists."""
+    bc_path: str | None = None
+    """Offline data (``collect_offline.py``) for a behaviour-cloning warm start of the actor."""
+    bc_epochs: int = 10
+    """Epochs of that warm start."""
+    progress: bool = True
+    """A tqdm progress bar."""
+
+    def __post_init__(self) -> None:
+        for name, low in (("total_frames", 1), ("eval_every", 0), ("eval_episodes", 1),
+                          ("log_every", 1), ("checkpoint_every", 0), ("policy_every", 0),
+                          ("bc_epochs", 1)):
+            setattr(self, name, _int(f"train.{name}", getattr(self, name), low))
+
+
+@dataclass
+class SACRunConfig:
+    """A stand-alone inner run (``scripts/train_sac.py``): where it writes, its env, its
+    learner and its schedule."""
+
+    run_dir: str = "runs/sac"
+    """TensorBoard events, checkpoints, evaluations and the final evaluation."""
+    env: InnerEnvConfig = field(default_factory=InnerEnvConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    train: InnerTrainConfig = field(default_factory=InnerTrainConfig)
+
+
+#: The sections of configs/env/ that are the bi-level run's (train_sac.py leaves them).
+BILEVEL_ONLY = ("upper",)
+
+
+def load_sac_config(d: Any) -> SACRunConfig:
+    """A validated :class:`SACRunConfig` of a (Hydra) mapping, built section by section as
+    ``config.load_config`` builds a bi-level run's; raises ``ConfigError`` listing every
+    bad or unknown field."""
+    from omegaconf import DictConfig, OmegaConf
+
+    if isinstance(d, DictConfig):
+        d = OmegaConf.to_container(d, resolve=True)
+    errors: list[str] = []
+    parts = build_sections(d, {"env": InnerEnvConfig, "sac": SACConfig, "train": InnerTrainConfig},
+                           errors, top={"run_dir": str}, ignore=BILEVEL_ONLY)
+    run_dir = d.get("run_dir", SACRunConfig.run_dir)
+    if not isinstance(run_dir, str) or not run_dir:
+        errors.append(f"run_dir: must be a folder path, got {run_dir!r}")
+    if errors:
+        raise ConfigError(errors)
+    return SACRunConfig(run_dir=run_dir, **parts)
