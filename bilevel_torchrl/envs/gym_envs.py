@@ -4,7 +4,7 @@ as a batched TorchRL env, for the inner learner.
 ``make_gym_env`` returns ``TransformedEnv(GymBatchEnv, DoubleToFloat, StepCounter,
 InitTracker, RewardSum)``, the same keys as :func:`make_reacher_env`. ``GymBatchEnv``
 steps its ``gymnasium.make`` sub-envs one after the other in this process (as
-``ReacherBatchEnv`` does, for the reasons measured in docs/envs.md). ``terminated`` is
+``ReacherBatchEnv`` does: ``batch.SubEnvBatch``, for the reasons measured in docs/envs.md). ``terminated`` is
 the env's own (Hopper falls), ``truncated`` its time limit; TorchRL resets a finished
 sub-env at the next step.
 """
@@ -14,19 +14,9 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import (
-    Compose,
-    DoubleToFloat,
-    EnvBase,
-    InitTracker,
-    RewardSum,
-    StepCounter,
-    TransformedEnv,
-)
+from torchrl.envs import TransformedEnv
 
-from ..guards import NonFiniteError
+from .batch import SubEnvBatch, check_seed, wrap_batch
 
 __all__ = ["GymBatchEnv", "check_env_id", "make_gym_env", "set_env_config"]
 
@@ -53,7 +43,7 @@ def _box(space, what: str, env_id: str) -> gym.spaces.Box:
     return space
 
 
-class GymBatchEnv(EnvBase):
+class GymBatchEnv(SubEnvBatch):
     """``num_envs`` copies of a gymnasium env as one TorchRL env of batch size ``[num_envs]``.
 
     Args:
@@ -80,90 +70,27 @@ class GymBatchEnv(EnvBase):
         if max_episode_steps is None and spec.max_episode_steps is None:
             raise ValueError(f"env.max_episode_steps: {env_id!r} registers no time limit; "
                              f"set one")
-        super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        self.env_id = env_id
-        self.num_envs = num_envs
-        self.max_episode_steps = int(max_episode_steps or spec.max_episode_steps)
-        self.envs = [gym.make(env_id, max_episode_steps=self.max_episode_steps, **kwargs)
-                     for _ in range(num_envs)]
-        self.space = space
+        max_episode_steps = int(max_episode_steps or spec.max_episode_steps)
+        envs = [gym.make(env_id, max_episode_steps=max_episode_steps, **kwargs)
+                for _ in range(num_envs)]
         if space is not None:
             from .config_space import ConfigurableMujocoEnv
 
-            self.envs = [ConfigurableMujocoEnv(e, space) for e in self.envs]
-        obs_space = _box(self.envs[0].observation_space, "observation", env_id)
-        act_space = _box(self.envs[0].action_space, "action", env_id)
-        self.obs_dim = obs_space.shape[0]
-        self._obs = np.zeros((num_envs, self.obs_dim), dtype=np.float64)
-        self._pending_seeds: list[int] | None = None
-        n = num_envs
-        self.observation_spec = Composite(
-            observation=Unbounded((n, self.obs_dim), dtype=torch.float64, device=self.device),
-            shape=(n,), device=self.device)
-        low = torch.as_tensor(act_space.low, dtype=torch.float32).expand(n, -1)
-        high = torch.as_tensor(act_space.high, dtype=torch.float32).expand(n, -1)
-        self.action_spec = Bounded(low.clone(), high.clone(), (n, act_space.shape[0]),
-                                   dtype=torch.float32, device=self.device)
-        self.reward_spec = Unbounded((n, 1), dtype=torch.float64, device=self.device)
-        self.done_spec = Composite(
-            done=Categorical(2, (n, 1), dtype=torch.bool, device=self.device),
-            terminated=Categorical(2, (n, 1), dtype=torch.bool, device=self.device),
-            truncated=Categorical(2, (n, 1), dtype=torch.bool, device=self.device),
-            shape=(n,), device=self.device)
+            envs = [ConfigurableMujocoEnv(e, space) for e in envs]
+        obs_space = _box(envs[0].observation_space, "observation", env_id)
+        act_space = _box(envs[0].action_space, "action", env_id)
+        super().__init__(envs, obs_space.shape[0], act_space.low, act_space.high, device)
+        self.env_id = env_id
+        self.max_episode_steps = max_episode_steps
+        self.space = space
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        mask = None if tensordict is None else tensordict.get("_reset", None)
-        idx = range(self.num_envs) if mask is None else \
-            np.flatnonzero(mask.reshape(self.num_envs).cpu().numpy())
-        seeds = self._pending_seeds
-        self._obs = self._obs.copy()  # the last step returned a view of it
-        for i in idx:
-            seed = None if seeds is None else seeds[i]
-            self._obs[i] = self.envs[i].reset(seed=seed)[0]
-            if seeds is not None:
-                seeds[i] = None
-        if seeds is not None and all(s is None for s in seeds):
-            self._pending_seeds = None
-        false = torch.zeros(self.num_envs, 1, dtype=torch.bool)
-        return TensorDict(
-            {"observation": torch.from_numpy(self._obs), "done": false,
-             "terminated": false.clone(), "truncated": false.clone()},
-            batch_size=self.batch_size, device=self.device)
+    def _name(self) -> str:
+        return f"GymBatchEnv({self.env_id})"
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actions = tensordict.get("action").detach().cpu().numpy()
-        n = self.num_envs
-        obs = np.empty((n, self.obs_dim), dtype=np.float64)
-        reward = np.empty((n, 1), dtype=np.float64)
-        term = np.zeros((n, 1), dtype=bool)
-        trunc = np.zeros((n, 1), dtype=bool)
-        for i, env in enumerate(self.envs):
-            o, r, te, tr, _ = env.step(actions[i])
-            obs[i], reward[i, 0], term[i, 0], trunc[i, 0] = o, r, te, tr
-        if not (np.isfinite(obs).all() and np.isfinite(reward).all()):
-            bad = [i for i in range(n)
-                   if not (np.isfinite(obs[i]).all() and np.isfinite(reward[i]).all())]
-            raise NonFiniteError(f"GymBatchEnv({self.env_id}): non-finite observation or "
-                                 f"reward in sub-env(s) {bad}")
-        self._obs = obs
-        term_t, trunc_t = torch.from_numpy(term), torch.from_numpy(trunc & ~term)
-        return TensorDict(
-            {"observation": torch.from_numpy(obs), "reward": torch.from_numpy(reward),
-             "done": term_t | trunc_t, "terminated": term_t, "truncated": trunc_t},
-            batch_size=self.batch_size, device=self.device)
-
-    def _set_seed(self, seed: int | None) -> None:
-        # Sub-env i: seed + i at its next reset (its state stream) and now for its action
-        # space (and its configuration noise); later resets continue that stream, so a
-        # seeded run is reproducible.
-        if seed is None:
-            self._pending_seeds = None
-            return
-        self._pending_seeds = [int(seed) + i for i in range(self.num_envs)]
-        for env, s in zip(self.envs, self._pending_seeds, strict=True):
-            env.action_space.seed(s)
-            if self.space is not None:
-                env.seed_config(s)
+    def _seed_sub(self, env, seed: int) -> None:
+        env.action_space.seed(seed)
+        if self.space is not None:
+            env.seed_config(seed)
 
     # ------------------------------------------------------------ configuration
     def _need_space(self, what: str):
@@ -193,11 +120,6 @@ class GymBatchEnv(EnvBase):
         self._need_space("get_config")
         return torch.as_tensor(np.stack([env.config for env in self.envs]), dtype=torch.float32)
 
-    def close(self, *, raise_if_closed: bool = True):
-        for env in getattr(self, "envs", []):
-            env.close()
-        super().close(raise_if_closed=raise_if_closed)
-
 
 def make_gym_env(env_id: str, *, num_envs: int = 1, seed: int | None = None,
                  max_episode_steps: int | None = None, device="cpu", space=None,
@@ -209,17 +131,10 @@ def make_gym_env(env_id: str, *, num_envs: int = 1, seed: int | None = None,
     ``space`` (``config_space.ConfigSpace``) the sub-envs are configurable
     (:func:`set_env_config`), from ``config`` (``[d]`` or ``[num_envs, d]``) on when given.
     """
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
-        raise ValueError(f"seed: must be an int or None, got {seed!r}")
+    check_seed(seed)
     base = GymBatchEnv(env_id, num_envs=num_envs, max_episode_steps=max_episode_steps,
                        device=device, space=space)
-    env = TransformedEnv(base, Compose(DoubleToFloat(), StepCounter(), InitTracker(),
-                                       RewardSum()))
-    if seed is not None:
-        env.set_seed(seed)
-    if config is not None:  # after seeding: the realization noise is then reproducible
-        base.set_config(config)
-    return env
+    return wrap_batch(base, seed, None if config is None else lambda b: b.set_config(config))
 
 
 def set_env_config(env, values) -> torch.Tensor:

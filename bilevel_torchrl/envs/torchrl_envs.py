@@ -3,10 +3,7 @@
 ``make_reacher_env`` returns ``TransformedEnv(ReacherBatchEnv, DoubleToFloat,
 StepCounter, InitTracker, RewardSum)``. ``ReacherBatchEnv`` steps its gymnasium
 sub-envs one after the other in this process and writes their outputs into one
-batch. On a 2-core CPU this was faster than the alternatives measured (see
-docs/envs.md): a ``GymWrapper`` over a gymnasium ``SyncVectorEnv`` spends more
-time merging info dicts and converting outputs, and subprocess batches
-(``ParallelEnv``, ``AsyncVectorEnv``) pay inter-process latency on every step.
+batch (``batch.SubEnvBatch``, shared with ``GymBatchEnv``).
 
 The target of every sub-env can be changed in place with :func:`set_targets`:
 the collector that steps the env keeps running across configurations, and each
@@ -17,19 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import (
-    Compose,
-    DoubleToFloat,
-    EnvBase,
-    InitTracker,
-    RewardSum,
-    StepCounter,
-    TransformedEnv,
-)
+from torchrl.envs import TransformedEnv
 
-from ..guards import NonFiniteError
+from .batch import SubEnvBatch, check_seed, wrap_batch
 from .config import ReacherConfig
 from .reacher import ConfigurableReacher, check_xy
 
@@ -38,7 +25,7 @@ __all__ = ["ReacherBatchEnv", "get_targets", "make_reacher_env", "set_targets"]
 OBS_DIM = 10
 
 
-class ReacherBatchEnv(EnvBase):
+class ReacherBatchEnv(SubEnvBatch):
     """``num_envs`` ConfigurableReachers as one TorchRL env of batch size ``[num_envs]``.
 
     Each sub-env (a lane, when targets differ) runs Reacher's 50-step episodes
@@ -58,26 +45,12 @@ class ReacherBatchEnv(EnvBase):
             raise ValueError(f"cfg: must be a ReacherConfig, got {type(cfg).__name__}")
         n = cfg.num_envs
         targets = _check_targets(targets, n)  # before building anything
-        super().__init__(device=device or cfg.device, batch_size=torch.Size([n]))
+        super().__init__([ConfigurableReacher(**cfg.env_kwargs()) for _ in range(n)], OBS_DIM,
+                         -np.ones(2), np.ones(2), device or cfg.device)
         self.cfg = cfg
-        self.num_envs = n
-        self.envs = [ConfigurableReacher(**cfg.env_kwargs()) for _ in range(n)]
         self._t = np.zeros(n, dtype=np.int64)
-        self._pending_seeds: list[int] | None = None
-        self._obs = np.zeros((n, OBS_DIM), dtype=np.float64)
         if targets is not None:
             self.set_targets(targets)
-
-        self.observation_spec = Composite(
-            observation=Unbounded((n, OBS_DIM), dtype=torch.float64, device=self.device),
-            shape=(n,), device=self.device)
-        self.action_spec = Bounded(-1.0, 1.0, (n, 2), dtype=torch.float32, device=self.device)
-        self.reward_spec = Unbounded((n, 1), dtype=torch.float64, device=self.device)
-        self.done_spec = Composite(
-            done=Categorical(2, (n, 1), dtype=torch.bool, device=self.device),
-            terminated=Categorical(2, (n, 1), dtype=torch.bool, device=self.device),
-            truncated=Categorical(2, (n, 1), dtype=torch.bool, device=self.device),
-            shape=(n,), device=self.device)
 
     # ---------------------------------------------------------------- configuration
     def set_targets(self, targets) -> torch.Tensor:
@@ -94,79 +67,23 @@ class ReacherBatchEnv(EnvBase):
         out = np.stack([env.target for env in self.envs])
         return torch.as_tensor(out, dtype=torch.float32, device=self.device)
 
-    def mujoco_warnings(self) -> int:
-        """MuJoCo's instability warnings (bad accelerations, contact or constraint overflow,
-        ...) counted over all sub-envs since they were built."""
-        return int(sum(int(env.unwrapped.data.warning[i].number)
-                       for env in self.envs for i in range(len(env.unwrapped.data.warning))))
+    # ---------------------------------------------------------------- SubEnvBatch
+    def _on_reset(self, idx) -> None:
+        self._t[idx] = 0
 
-    # ---------------------------------------------------------------------- EnvBase
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        mask = None if tensordict is None else tensordict.get("_reset", None)
-        if mask is None:
-            idx = range(self.num_envs)
-        else:
-            idx = np.flatnonzero(mask.reshape(self.num_envs).cpu().numpy())
-        seeds = self._pending_seeds
-        # The last step returned a view of self._obs: write into a copy.
-        self._obs = self._obs.copy()
-        for i in idx:
-            seed = None if seeds is None else seeds[i]
-            self._obs[i] = self.envs[i].reset(seed=seed)[0]
-            self._t[i] = 0
-        if seeds is not None and mask is None:
-            self._pending_seeds = None
-        elif seeds is not None:
-            # Seeds not used by this partial reset wait for the sub-env's next reset.
-            for i in idx:
-                seeds[i] = None
-            if all(s is None for s in seeds):
-                self._pending_seeds = None
-        false = torch.zeros(self.num_envs, 1, dtype=torch.bool)
-        return TensorDict(
-            {"observation": torch.from_numpy(self._obs), "done": false,
-             "terminated": false.clone(), "truncated": false.clone()},
-            batch_size=self.batch_size, device=self.device)
-
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actions = tensordict.get("action").detach().cpu().numpy()
-        n = self.num_envs
-        obs = np.empty((n, OBS_DIM), dtype=np.float64)
-        reward = np.empty((n, 1), dtype=np.float64)
-        for i, env in enumerate(self.envs):
-            o, r, _, _, _ = env.step(actions[i])
-            obs[i] = o
-            reward[i, 0] = r
-        if not (np.isfinite(obs).all() and np.isfinite(reward).all()):
-            bad = [i for i in range(n) if not (np.isfinite(obs[i]).all() and np.isfinite(reward[i]).all())]
-            raise NonFiniteError(
-                f"ReacherBatchEnv: non-finite observation or reward in sub-env(s) {bad} "
-                f"(MuJoCo warnings so far: {self.mujoco_warnings()}; targets "
-                f"{self.get_targets()[bad].tolist()})")
-        self._obs = obs
+    def _ends(self, term, trunc):
+        # Reacher-v5 never terminates; its episode is cut at the time limit.
         self._t += 1
-        truncated = torch.from_numpy(self._t >= self.cfg.max_episode_steps).unsqueeze(-1)
-        return TensorDict(
-            {"observation": torch.from_numpy(obs), "reward": torch.from_numpy(reward),
-             "done": truncated.clone(), "terminated": torch.zeros_like(truncated),
-             "truncated": truncated},
-            batch_size=self.batch_size, device=self.device)
+        truncated = (self._t >= self.cfg.max_episode_steps)[:, None]
+        return np.zeros_like(truncated), truncated
 
-    def _set_seed(self, seed: int | None) -> None:
-        # Sub-env i gets seed + i (as a SerialEnv would seed it): its noise
-        # stream at once, so that targets set next are reproducible, and its
-        # arm's stream at its next reset.
-        if seed is None:
-            self._pending_seeds = None
-            return
-        self._pending_seeds = [int(seed) + i for i in range(self.num_envs)]
-        for env, s in zip(self.envs, self._pending_seeds, strict=True):
-            env.seed_config(s)
+    def _nonfinite_detail(self, bad: list[int]) -> str:
+        return (f" (MuJoCo warnings so far: {self.mujoco_warnings()}; targets "
+                f"{self.get_targets()[bad].tolist()})")
 
-    def close(self, *, raise_if_closed: bool = True):
-        for env in getattr(self, "envs", []):
-            env.close()
-        super().close(raise_if_closed=raise_if_closed)
+    def _seed_sub(self, env, seed: int) -> None:
+        # Its noise stream at once, so that targets set next are reproducible.
+        env.seed_config(seed)
 
 
 def _check_targets(targets, n: int) -> np.ndarray | None:
@@ -225,17 +142,10 @@ def make_reacher_env(cfg: ReacherConfig | None = None, *, target=None, seed: int
         if device is not None:
             kw["device"] = str(device)
         cfg = ReacherConfig(**kw)  # validates the overrides
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
-        raise ValueError(f"seed: must be an int or None, got {seed!r}")
+    check_seed(seed)
     target = _check_targets(target, cfg.num_envs)  # before building anything
-    base = ReacherBatchEnv(cfg)
-    env = TransformedEnv(base, Compose(DoubleToFloat(), StepCounter(), InitTracker(),
-                                       RewardSum()))
-    if seed is not None:
-        env.set_seed(seed)
-    if target is not None:  # after seeding: the configuration noise is then reproducible
-        base.set_targets(target)
-    return env
+    return wrap_batch(ReacherBatchEnv(cfg), seed,
+                      None if target is None else lambda b: b.set_targets(target))
 
 
 def set_targets(env, targets) -> torch.Tensor:
