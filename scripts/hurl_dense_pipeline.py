@@ -34,11 +34,10 @@ import os
 import sys
 import time
 
-from bilevel_torchrl.checkpoint import atomic_write_json
 from bilevel_torchrl.config import compose
 from bilevel_torchrl.inner.experiment import (
     final_summary,
-    final_table,
+    gather_curves,
     is_done,
     make_offline_data,
     percentile_rows,
@@ -47,6 +46,7 @@ from bilevel_torchrl.inner.experiment import (
     read_curve,
     run_curve,
     write_rows_csv,
+    write_summary,
 )
 
 METHODS = ("bc", "sac", "sac_bc", "hurl_zero", "hurl_mc")
@@ -82,17 +82,8 @@ def method_job(cfg: dict, run_dir: str, method: str, seed: int, iterations: int,
             "eval_before": True, "meta": {"method": method, "seed": seed}}
 
 
-def gather(run_dir: str) -> dict[str, list[dict]]:
-    out = {}
-    for method in METHODS:
-        folder = os.path.join(run_dir, method)
-        names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
-        out[method] = [c for n in names if (c := read_curve(os.path.join(folder, n)))]
-    return out
-
-
 def report(run_dir: str, out: str, budget: dict, elapsed: float | None) -> dict:
-    curves = gather(run_dir)
+    curves = gather_curves(run_dir, METHODS)
     rows = percentile_rows(curves, metrics=("return",), flat=("bc",))
     if not rows:
         raise SystemExit(f"hurl_dense_pipeline.py: no finished iteration under {run_dir}")
@@ -102,16 +93,9 @@ def report(run_dir: str, out: str, budget: dict, elapsed: float | None) -> dict:
         f"({budget.get('behavior_policies')} behaviour policies); 25/50/75th percentiles"))
     final = final_summary(rows, metrics=("return",))
     behavior = read_curve(os.path.join(run_dir, "behavior")) or {}
-    summary = {"budget": budget, "final": final,
-               "seeds": {m: len(cs) for m, cs in curves.items()},
-               "behavior_wall_s": behavior.get("wall_s"),
-               "run_wall_s": {m: sum(c.get("wall_s", 0.0) for c in cs)
-                              for m, cs in curves.items()},
-               "experiment_wall_s": elapsed}
-    atomic_write_json(summary, os.path.join(run_dir, "summary.json"), indent=1)
-    print(f"wrote {out}.csv and {out}.png")
-    print(final_table(final, ("success_rate", "return")))
-    return summary
+    return write_summary(run_dir, out, curves, final, elapsed, budget=budget,
+                         seeds={m: len(cs) for m, cs in curves.items()},
+                         behavior_wall_s=behavior.get("wall_s"))
 
 
 def main(argv=None) -> None:

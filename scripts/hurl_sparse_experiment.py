@@ -22,18 +22,17 @@ import os
 import sys
 import time
 
-from bilevel_torchrl.checkpoint import atomic_write_json
 from bilevel_torchrl.config import compose
 from bilevel_torchrl.inner.experiment import (
     final_summary,
-    final_table,
+    gather_curves,
     is_done,
     percentile_rows,
     plot_percentiles,
     ray_map,
-    read_curve,
     run_curve,
     write_rows_csv,
+    write_summary,
 )
 
 METHODS = ("sac", "hurl")
@@ -60,18 +59,8 @@ def jobs_for(cfg: dict, run_dir: str, seeds: list[int], iterations: int,
     return out
 
 
-def gather(run_dir: str, methods=METHODS) -> dict[str, list[dict]]:
-    """The curves found under ``run_dir`` (finished or not), by method."""
-    out: dict[str, list[dict]] = {}
-    for method in methods:
-        folder = os.path.join(run_dir, method)
-        names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
-        out[method] = [c for n in names if (c := read_curve(os.path.join(folder, n)))]
-    return out
-
-
 def report(run_dir: str, out: str, iterations: int | None, elapsed: float | None) -> dict:
-    curves = gather(run_dir)
+    curves = gather_curves(run_dir, METHODS)
     rows = percentile_rows(curves)
     if not rows:
         raise SystemExit(f"hurl_sparse_experiment.py: no finished iteration under {run_dir}")
@@ -82,15 +71,8 @@ def report(run_dir: str, out: str, iterations: int | None, elapsed: float | None
         f"Sparse Reacher (seed 001, Table 2): 25/50/75th percentiles over seeds "
         f"({frames} frames at the last iteration)"))
     final = final_summary(rows)
-    summary = {
-        "iterations": iterations, "seeds": seeds, "final": final,
-        "run_wall_s": {m: sum(c.get("wall_s", 0.0) for c in cs) for m, cs in curves.items()},
-        "experiment_wall_s": elapsed,
-    }
-    atomic_write_json(summary, os.path.join(run_dir, "summary.json"), indent=1)
-    print(f"wrote {out}.csv and {out}.png")
-    print(final_table(final, ("success_rate", "return")))
-    return summary
+    return write_summary(run_dir, out, curves, final, elapsed, iterations=iterations,
+                         seeds=seeds)
 
 
 def main(argv=None) -> None:

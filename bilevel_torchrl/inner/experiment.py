@@ -261,6 +261,30 @@ def plot_percentiles(rows: list[dict], path: str, *, metrics: Sequence[str] = ME
     return save_figure(fig, path)
 
 
+def gather_curves(run_dir: str, methods: Sequence[str]) -> dict[str, list[dict]]:
+    """The curves found under ``run_dir/METHOD/SEED`` (finished or not), by method."""
+    out: dict[str, list[dict]] = {}
+    for method in methods:
+        folder = os.path.join(run_dir, method)
+        names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
+        out[method] = [c for n in names if (c := read_curve(os.path.join(folder, n)))]
+    return out
+
+
+def write_summary(run_dir: str, out: str, curves: dict[str, list[dict]],
+                  final: dict[str, dict], elapsed: float | None, **fields) -> dict:
+    """``run_dir/summary.json`` (atomic): ``fields``, the final rows, each method's summed
+    run wall time and the experiment's; prints the final table."""
+    summary = {**fields, "final": final,
+               "run_wall_s": {m: sum(c.get("wall_s", 0.0) for c in cs)
+                              for m, cs in curves.items()},
+               "experiment_wall_s": elapsed}
+    atomic_write_json(summary, os.path.join(run_dir, "summary.json"), indent=1)
+    print(f"wrote {out}.csv and {out}.png")
+    print(final_table(final, ("success_rate", "return")))
+    return summary
+
+
 def final_summary(rows: list[dict], metrics: Sequence[str] = METRICS) -> dict[str, dict]:
     """Per method: the last iteration's row (median and quartiles of each metric)."""
     out: dict[str, dict] = {}
