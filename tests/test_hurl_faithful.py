@@ -189,6 +189,11 @@ def test_sparse_experiment_script_runs_seeds_as_ray_tasks_and_writes_figure_and_
     assert {r.split(",")[0] for r in rows[1:]} == {"sac", "hurl"}
     assert all(r.split(",")[3] == "2" for r in rows[1:])
     assert (tmp_path / "fig.png").stat().st_size > 1000
+    summary = json.loads((tmp_path / "runs" / "summary.json").read_text())
+    assert summary["iterations"] == 1 and set(summary["final"]) == {"sac", "hurl"}
+    walls = {m: sum(read_curve(str(tmp_path / "runs" / m / f"seed{s}"))["wall_s"]
+                    for s in (0, 1)) for m in ("sac", "hurl")}
+    assert summary["run_wall_s"] == pytest.approx(walls)
     for m in ("sac", "hurl"):
         for s in (0, 1):
             c = read_curve(str(tmp_path / "runs" / m / f"seed{s}"))
