@@ -73,6 +73,11 @@ def _first_line(err: Exception) -> str:
     return str(err).splitlines()[0] if str(err) else type(err).__name__
 
 
+def _in_section(section: str, msg: str) -> str:
+    # A dataclass message that names its field ("env.target: ...") is not prefixed again.
+    return msg if msg.startswith(f"{section}.") else f"{section}: {msg}"
+
+
 def _strip(msg: str) -> str:
     # "PPOConfig.lr: must be > 0, got -1" -> "must be > 0, got -1" (the caller names the field)
     head, sep, tail = msg.partition(": ")
@@ -131,7 +136,7 @@ def build(cls: type, section: str, d: Any, errors: list[str]):
     try:
         make(cls, {**good, **nested})
     except (ValueError, TypeError, OmegaConfBaseException) as err:  # among the good ones
-        errors.append(f"{section}: {_first_line(err)}")
+        errors.append(_in_section(section, _first_line(err)))
         return None
     for k in bad:
         try:
@@ -139,7 +144,7 @@ def build(cls: type, section: str, d: Any, errors: list[str]):
         except (ValueError, TypeError, OmegaConfBaseException) as err:
             errors.append(f"{section}.{k}: {_strip(_first_line(err))}")
     if len(errors) == before and whole is not None:  # fine one by one, not together
-        errors.append(f"{section}: {whole}")
+        errors.append(_in_section(section, whole))
     return None
 
 

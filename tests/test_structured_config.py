@@ -86,6 +86,10 @@ def test_train_sac_config_lists_every_bad_field_of_its_sections():
                                      "extra": 1})
     assert sorted(e.split(":")[0] for e in errs) == sorted(
         ["extra", "run_dir", "env.id", "sac.tau", "train.eval_every", "train.x"]), errs
+    # A check across fields names its field once: sac_smoke's fixed Reacher target on Hopper.
+    assert _errors(load_sac_config, compose("sac_smoke", ["env=hopper_physics"])) == [
+        "env.target: applies to the ConfigurableReacher only (env.id=null), not to "
+        "env.id='Hopper-v5', got (0.1, 0.1)"]
 
 
 def test_train_sac_script_reports_every_bad_field_before_any_work(tmp_path):
