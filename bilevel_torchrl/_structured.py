@@ -14,6 +14,7 @@ field is merged and built on its own first (the other fields at their defaults),
 from __future__ import annotations
 
 import functools
+import itertools
 import types
 import typing
 from collections.abc import Mapping
@@ -49,18 +50,28 @@ def _dataclass_field(cls: type, name: str) -> type | None:
     return t if isinstance(t, type) and is_dataclass(t) else None
 
 
-def _is_int(cls: type, name: str) -> bool:
-    """An ``int`` or ``int | None`` field."""
+def _scalar_types(cls: type, name: str) -> set:
+    """The scalar types a field takes (``int | None`` -> {int}); empty for containers."""
     t = _hints(cls).get(name)
-    if typing.get_origin(t) in (typing.Union, types.UnionType):
-        return set(typing.get_args(t)) == {int, type(None)}
-    return t is int
+    args = typing.get_args(t) if typing.get_origin(t) in (typing.Union, types.UnionType) else (t,)
+    return {a for a in args if a in (int, float, bool, str)}
 
 
-def _integral(cls: type, name: str, value: Any) -> Any:
-    # Hydra reads ``1e5`` as a float; an int field takes an integral float as that int.
-    if isinstance(value, float) and value.is_integer() and _is_int(cls, name):
+def _coerce(cls: type, name: str, value: Any) -> Any:
+    """What OmegaConf would not convert as the dataclass means it, or would convert too
+    freely: Hydra reads ``1e5`` as a float (an int field takes it as that int) and ``-3`` as
+    an int (a ``float | str`` field takes it as -3.0); a bool field takes only true or
+    false, a string field only a string (OmegaConf would make 1 or "yes" a bool, 0 "0")."""
+    kinds = _scalar_types(cls, name)
+    if isinstance(value, float) and value.is_integer() and kinds == {int}:
         return int(value)
+    if isinstance(value, int) and not isinstance(value, bool) and float in kinds \
+            and int not in kinds:
+        return float(value)
+    if value is not None and kinds == {bool} and not isinstance(value, bool):
+        raise ValueError(f"must be true or false, got {value!r}")
+    if value is not None and kinds == {str} and not isinstance(value, str):
+        raise ValueError(f"must be a string, got {value!r}")
     return value
 
 
@@ -76,12 +87,6 @@ def _first_line(err: Exception) -> str:
 def _in_section(section: str, msg: str) -> str:
     # A dataclass message that names its field ("env.target: ...") is not prefixed again.
     return msg if msg.startswith(f"{section}.") else f"{section}: {msg}"
-
-
-def _strip(msg: str) -> str:
-    # "PPOConfig.lr: must be > 0, got -1" -> "must be > 0, got -1" (the caller names the field)
-    head, sep, tail = msg.partition(": ")
-    return tail if sep and " " not in head else msg
 
 
 def build(cls: type, section: str, d: Any, errors: list[str]):
@@ -108,12 +113,15 @@ def build(cls: type, section: str, d: Any, errors: list[str]):
         if sub is not None and not isinstance(val, sub):
             nested[k] = build(sub, f"{section}.{k}", val, errors)
             continue
-        val = _integral(cls, k, val)
         try:  # its type, alone
+            val = _coerce(cls, k, val)
             OmegaConf.merge(schema(cls), {k: val})
-        except OmegaConfBaseException as err:
+        except OmegaConfBaseException as err:  # (its ValidationError is a ValueError too)
             key = getattr(err, "full_key", None) or k
             errors.append(f"{section}.{key}: {_first_line(err)}")
+            continue
+        except ValueError as err:
+            errors.append(f"{section}.{k}: {err}")
             continue
         values[k] = val
     nested = {k: obj for k, obj in nested.items() if obj is not None}
@@ -123,29 +131,71 @@ def build(cls: type, section: str, d: Any, errors: list[str]):
             return make(cls, {**values, **nested})
         except (ValueError, TypeError, OmegaConfBaseException) as err:
             whole = _first_line(err)
-    # Which values: each field on its own (the others at their defaults); a field that fails
-    # alone only for want of another's given value (``env.config`` needs ``env.space``, a
-    # batch a multiple of ``num_envs``) is retried among the fields that passed.
-    bad = []
-    for k, val in values.items():
+    _diagnose(cls, section, values, nested, errors, whole)
+    return None
+
+
+def _diagnose(cls, section: str, values: dict, nested: dict, errors: list[str],
+              whole: str | None) -> None:
+    """Which of a section's values are bad. A set of good ones grows from the defaults: a
+    field joins it when the dataclass accepts it beside the fields already there, alone or
+    with one other pending field (``upper.low`` and ``upper.high`` come as a pair), the
+    dataclass's ``CONTEXT_FIELDS`` first (the box that ``max_shift`` and ``start_target``
+    are checked against, the env that ``env.config`` is). What cannot join is reported,
+    each with the error it gives beside the good fields."""
+    good: dict = {}
+
+    def error(extra: dict) -> str | None:
         try:
-            make(cls, {k: val})
-        except (ValueError, TypeError, OmegaConfBaseException):
-            bad.append(k)
-    good = {k: val for k, val in values.items() if k not in bad}
-    try:
-        make(cls, {**good, **nested})
-    except (ValueError, TypeError, OmegaConfBaseException) as err:  # among the good ones
-        errors.append(_in_section(section, _first_line(err)))
-        return None
-    for k in bad:
-        try:
-            make(cls, {**good, **nested, k: values[k]})
+            make(cls, {**good, **nested, **extra})
         except (ValueError, TypeError, OmegaConfBaseException) as err:
-            errors.append(f"{section}.{k}: {_strip(_first_line(err))}")
+            return _first_line(err)
+        return None
+
+    base = error({})
+    if base is not None:  # the defaults with the nested sections: nothing to grow from
+        errors.append(_in_section(section, base))
+        return
+    pending = dict(values)
+
+    def grow(keys) -> None:
+        grew = True
+        while grew:
+            grew = False
+            for k in [k for k in keys if k in pending]:
+                if error({k: pending[k]}) is None:
+                    good[k] = pending.pop(k)
+                    grew = True
+            if not grew:
+                for a, b in itertools.combinations([k for k in keys if k in pending], 2):
+                    if a in pending and b in pending and \
+                            error({a: pending[a], b: pending[b]}) is None:
+                        good[a], good[b] = pending.pop(a), pending.pop(b)
+                        grew = True
+
+    # The fields others are checked against first, so that a value that only fits the
+    # defaults (weights for the default 2-D box) cannot crowd out the box it belongs to.
+    grow(getattr(cls, "CONTEXT_FIELDS", ()))
+    grow(list(values))
+    before = len(errors)
+    ctx = {k: pending.pop(k) for k in getattr(cls, "CONTEXT_FIELDS", ()) if k in pending}
+    if len(ctx) > 1:  # bad together (high below low): one error, from the dataclass
+        errors.append(_named(section, next(iter(ctx)), error(ctx) or "rejected together"))
+    else:
+        pending.update(ctx)
+    for k, val in pending.items():
+        errors.append(_named(section, k, error({k: val}) or "rejected with the others"))
     if len(errors) == before and whole is not None:  # fine one by one, not together
         errors.append(_in_section(section, whole))
-    return None
+
+
+def _named(section: str, field: str, msg: str) -> str:
+    """``section.field: msg``, or the field the dataclass's message names
+    ("frames_per_batch: must be a multiple of num_envs=20, got 50" is frames_per_batch's)."""
+    head, sep, tail = msg.partition(": ")
+    if sep and " " not in head and "/" not in head:
+        return f"{section}.{head.rsplit('.', 1)[-1]}: {tail}"
+    return f"{section}.{field}: {msg}"
 
 
 def load_section(cls: type, section: str, d: Any):

@@ -62,10 +62,10 @@ def test_upper_config_box_fields_are_checked_together_and_name_the_field():
     with pytest.raises(ConfigError) as e:
         load_config(base)
     text = str(e.value)
-    assert "upper.start_target: must be <= 7.5, got 9.0" in text
+    assert "upper.start_target[0]: must be <= 7.5, got 9.0" in text
     assert "upper.cost_weights" in text and "must have 2 entries" in text
     assert len(e.value.errors) == 2  # exactly the two bad fields, nothing about low/high
-    with pytest.raises(ConfigError, match="upper: ConfiguratorConfig.high"):
+    with pytest.raises(ConfigError, match=r"\n  - upper.high\[0\]: must be > low\[0\] = 1.0, got 0.5"):
         load_config({"upper": {"low": [1.0], "high": [0.5], "start_target": [0.7]}})
     with pytest.raises(ConfigError, match="needs env.space .* or inner.kind=analytic"):
         load_config({"upper": {"low": [0.0, 0.0], "high": [1.0, 1.0], "start_target": [0.5, 0.5]}})

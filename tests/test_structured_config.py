@@ -105,3 +105,30 @@ def test_train_sac_script_reports_every_bad_field_before_any_work(tmp_path):
 
 def test_the_train_sections_defaults_are_configs_sac_yaml():
     assert load_sac_config(compose("sac")).train == InnerTrainConfig()
+
+
+@pytest.mark.parametrize("over, expected", [
+    # a value that only fits the default 2-D box cannot crowd out the 1-D box it belongs to
+    (["env=halfcheetah_friction", "upper.cost_weights=[1,1]"],
+     ["upper.cost_weights: must have 1 entries (one per configuration dimension), got 2: "
+      "[1.0, 1.0]"]),
+    (["env=hopper_physics", "upper.start_target=[9.0,0.5]"],
+     ["upper.start_target[0]: must be <= 7.5, got 9.0"]),       # Hopper's bound, not Reacher's
+    (["env=hopper_physics", "+env.config=[100.0,0.5]"],
+     ["env.config: torso_mass must lie in [1.5, 7.5], got [100.0, 0.5]"]),
+])
+def test_fields_checked_against_the_box_or_the_space_get_their_own_error(over, expected):
+    assert _errors(load_config, compose("default", over)) == expected
+
+
+def test_scalars_keep_their_meaning():
+    assert SACConfig.from_dict({"target_entropy": -3}).target_entropy == -3.0  # Hydra's int
+    errs = _errors(load_config, {"reacher": {"device": 0, "sparse": "on"}, "ray": {"address": 5},
+                                 "sac": {"fixed_alpha": 1}})
+    assert sorted(errs) == ["ray.address: must be a string, got 5",
+                            "reacher.device: must be a string, got 0",
+                            "reacher.sparse: must be true or false, got 'on'",
+                            "sac.fixed_alpha: must be true or false, got 1"]
+    # a cross-field message is filed under the field it names
+    assert _errors(SACConfig.from_dict, {"num_envs": 3}) == [
+        "sac.frames_per_batch: must be a multiple of num_envs=3, got 50"]

@@ -196,6 +196,10 @@ class ConfiguratorConfig:
     it had when built, a fresh learner or the ``inner_init`` one, so that J depends only on
     the configuration sequence, as in seed 000)."""
 
+    #: What the other fields are checked against: judged first when a config has bad
+    #: fields (``_structured.build``).
+    CONTEXT_FIELDS = ("low", "high")
+
     def __post_init__(self):
         o = "ConfiguratorConfig"
         self.horizon = _int(o, "horizon", self.horizon, 1)

@@ -295,6 +295,10 @@ class InnerEnvConfig:
     space's order and units); null: the model's own (nominal) values. Stand-alone runs only
     (in a bi-level run the configurator sets the configuration)."""
 
+    #: What the other fields are checked against: judged first when a config has bad
+    #: fields (``_structured.build``).
+    CONTEXT_FIELDS = ("id", "space")
+
     def __post_init__(self) -> None:
         if self.id is not None:
             from ..envs.gym_envs import check_env_id
