@@ -208,13 +208,13 @@ def load_section(cls: type, section: str, d: Any):
 
 
 def build_sections(d: Mapping, sections: Mapping[str, type], errors: list[str],
-                   top: Mapping[str, type] | None = None,
+                   top: tuple[str, ...] = (),
                    ignore: tuple[str, ...] = ()) -> dict[str, Any]:
     """Every section of a whole config: ``{name: dataclass instance or None}``, with every
     bad field of every section, and every unknown top-level key, appended to ``errors``.
     ``top`` names the top-level keys that are not sections (checked by the caller);
     ``ignore`` the sections of another script that shares the same config files."""
-    known = set(sections) | set(top or {}) | set(ignore)
+    known = set(sections) | set(top) | set(ignore)
     for k in sorted(set(d) - known, key=str):
         errors.append(f"{k}: unknown field (known: {', '.join(sorted(known - set(ignore)))})")
     return {name: build(cls, name, d.get(name), errors) for name, cls in sections.items()}

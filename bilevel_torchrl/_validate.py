@@ -38,6 +38,16 @@ def integer(name: str, value: Any, low: int | None = None) -> int:
     return value
 
 
+def path(name: str, value: Any, *, what: str = "a path", optional: bool = True) -> str | None:
+    """A path string: None or any string (empty: none given) when ``optional``, else a
+    non-empty string."""
+    if optional and (value is None or isinstance(value, str)):
+        return value
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"{name}: must be {what}, got {value!r}")
+    return value
+
+
 def boolean(name: str, value: Any) -> bool:
     if not isinstance(value, bool):
         raise ValueError(f"{name}: must be true or false, got {value!r}")

@@ -133,15 +133,14 @@ def load_config(d: Mapping | None = None) -> BilevelConfig:
     d = _fill_box(_migrate(dict(d or {})))
     errors: list[str] = []
     top_fields = {f.name for f in fields(BilevelConfig)} - set(SECTIONS)
-    parts = build_sections(d, SECTIONS, errors, top=dict.fromkeys(top_fields))
+    parts = build_sections(d, SECTIONS, errors, top=tuple(top_fields))
     top = {}
     checks = {
         "executor": lambda x: v.choice("executor", x, EXECUTORS),
         "device": lambda x: (v.device("device", x), x)[1],  # kept as given; resolved when built
-        "run_dir": lambda x: x if isinstance(x, str) and x else _bad("run_dir", x, "a folder path"),
-        "resume": lambda x: x if x is None or isinstance(x, str) else _bad("resume", x, "a path"),
-        "inner_init": lambda x: x if x is None or isinstance(x, str) else _bad("inner_init", x,
-                                                                                 "a path"),
+        "run_dir": lambda x: v.path("run_dir", x, what="a folder path", optional=False),
+        "resume": lambda x: v.path("resume", x),
+        "inner_init": lambda x: v.path("inner_init", x),
     }
     for k, check in checks.items():
         if k in d:
@@ -275,10 +274,6 @@ def _check_box(up, inn, env, errors: list[str]) -> None:
         if lo < p.low or hi > p.high:
             errors.append(f"upper.low/upper.high[{i}] ({p.name}): [{lo:g}, {hi:g}] must lie within "
                           f"the space's bounds [{p.low:g}, {p.high:g}]")
-
-
-def _bad(name, value, what):
-    raise ValueError(f"{name}: must be {what}, got {value!r}")
 
 
 # ---------------------------------------------------------------- resume compatibility

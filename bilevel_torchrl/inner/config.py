@@ -419,10 +419,12 @@ def load_sac_config(d: Any) -> SACRunConfig:
         d = OmegaConf.to_container(d, resolve=True)
     errors: list[str] = []
     parts = build_sections(d, {"env": InnerEnvConfig, "sac": SACConfig, "train": InnerTrainConfig},
-                           errors, top={"run_dir": str}, ignore=BILEVEL_ONLY)
+                           errors, top=("run_dir",), ignore=BILEVEL_ONLY)
     run_dir = d.get("run_dir", SACRunConfig.run_dir)
-    if not isinstance(run_dir, str) or not run_dir:
-        errors.append(f"run_dir: must be a folder path, got {run_dir!r}")
+    try:
+        _v.path("run_dir", run_dir, what="a folder path", optional=False)
+    except ValueError as err:
+        errors.append(str(err))
     if errors:
         raise ConfigError(errors)
     return SACRunConfig(run_dir=run_dir, **parts)
