@@ -7,6 +7,8 @@ PY     := $(VENV)/bin/python
 TORCH       ?= torch==2.13.0
 TORCH_FLAGS ?=
 PYTEST_ARGS ?=
+# Test workers (pytest-xdist): "auto" is one per core.
+PYTEST_WORKERS ?= auto
 TRAIN_ARGS  ?=
 
 STAMP := $(VENV)/.installed
@@ -27,7 +29,7 @@ demo: $(STAMP)
 	$(PY) scripts/bilevel_vi.py
 
 test: $(STAMP)
-	$(PY) -m pytest -q $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n $(PYTEST_WORKERS) $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(PY) scripts/bench_tabular.py
@@ -39,6 +41,7 @@ bench-inner: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check bilevel_torchrl scripts tests
+	$(VENV)/bin/lint-imports
 
 clean-venv:
 	rm -rf $(VENV)

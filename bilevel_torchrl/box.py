@@ -25,7 +25,7 @@ from torch import Tensor
 from . import _validate as v
 from .objective import change_cost, next_target
 
-__all__ = ["ConfigBox", "GRID_ORACLE_MAX_DIM"]
+__all__ = ["ConfigBox", "GRID_ORACLE_MAX_DIM", "nearest"]
 
 #: Up to this many dimensions the grid oracle solves the discretized upper MDP exactly
 #: (a grid of n^d configurations and 3^d shifts); above it the trainer's reference is the
@@ -216,3 +216,10 @@ class ConfigBox:
             axes = [torch.linspace(-self.max_shift, self.max_shift, n, dtype=torch.float64)] * self.dim
         mesh = torch.meshgrid(*axes, indexing="ij")
         return torch.stack([m.reshape(-1) for m in mesh], -1)
+
+
+def nearest(points: Tensor, theta: Tensor) -> Tensor:
+    """Index of the point of ``points`` ``[m, d]`` nearest each ``theta`` ``[..., d]``
+    (lowest index on ties): the grid cell a configuration snaps to."""
+    dist = torch.cdist(theta.reshape(-1, points.shape[-1]).to(points.dtype), points)
+    return dist.argmin(-1).reshape(theta.shape[:-1])

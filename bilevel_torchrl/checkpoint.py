@@ -90,7 +90,7 @@ def atomic_write(path: str, write, binary: bool = True) -> str:
     return path
 
 
-def atomic_torch_save(obj, path: str) -> str:
+def save_data(obj, path: str) -> str:
     """``torch.save(obj)`` to ``path`` atomically (plain format, for data files read with
     ``load_data``); returns ``path``."""
     return atomic_write(path, lambda f: torch.save(obj, f))
@@ -210,14 +210,14 @@ def load_data(path: str, map_location="cpu"):
 
 
 # ------------------------------------------------------------------ checkpoints
-def save_atomic(state: dict, path: str) -> str:
+def save_checkpoint(state: dict, path: str) -> str:
     """Write ``state`` to ``path`` atomically as a verified checkpoint; returns ``path``."""
     buf = io.BytesIO()
     torch.save(encode(state), buf)
     payload = buf.getvalue()
     record = {"format_version": FORMAT_VERSION, "sha256": hashlib.sha256(payload).hexdigest(),
               "payload": payload}
-    return atomic_torch_save(record, path)
+    return save_data(record, path)
 
 
 def _is_record(obj) -> bool:
@@ -281,7 +281,7 @@ def save_run_checkpoint(state: dict, run_dir: str, iteration: int, keep: int = 3
                         partial: bool = False) -> str:
     """Write ``ckpt_<iteration>.pt`` (``...p.pt`` when ``partial``) under ``run_dir/checkpoints``
     and keep the last ``keep``."""
-    path = save_atomic(state, checkpoint_path(run_dir, iteration, partial))
+    path = save_checkpoint(state, checkpoint_path(run_dir, iteration, partial))
     for old in list_checkpoints(run_dir)[:-keep] if keep > 0 else []:
         try:
             os.unlink(old)

@@ -4,14 +4,14 @@
 by field where it is defined):
 
     inner     InnerConfig              the lower level's kind and its lane groups
-    env       inner.InnerEnvConfig     the lower level's env: Reacher (id null) or a gymnasium
+    env       envs.InnerEnvConfig      the lower level's env: Reacher (id null) or a gymnasium
                                        MuJoCo env made configurable by a named space
     reacher   envs.ReacherConfig       the configurable Reacher (lower level, env.id null)
-    upper     envs.ConfiguratorConfig  the upper MDP: shifts, K, lambda_cost, N, reset
+    upper     upper.UpperConfig        the upper MDP: shifts, K, lambda_cost, N, reset
     ppo       outer.PPOConfig          the PPO configurator
     sac       inner.SACConfig          the SAC inner learner (with its HuRL options)
     trainer   trainer.TrainerConfig    the nested loop
-    ray       RayConfig                where the lane groups run under ``executor: ray``
+    ray       lower.RayConfig          where the lane groups run under ``executor: ray``
 
 :func:`load_config` builds it from a plain mapping (a Hydra config): OmegaConf merges each
 section into its dataclass as a structured config (``_structured``: types checked and
@@ -29,10 +29,13 @@ from dataclasses import asdict, dataclass, field, fields
 
 from . import _validate as v
 from ._structured import ConfigError, build_sections
-from .envs.config import ConfiguratorConfig, ReacherConfig
-from .inner.config import InnerEnvConfig, SACConfig
-from .outer.config import PPOConfig
+from .envs import SPACES, ReacherConfig
+from .envs.env_config import InnerEnvConfig
+from .inner import SACConfig
+from .lower import RayConfig
+from .outer import PPOConfig
 from .trainer import TrainerConfig
+from .upper import UpperConfig
 
 INNER_KINDS = ("sac", "analytic", "tabular")
 SHARING = ("shared", "per_lane")  # the former ``inner_sharing`` key, mapped to lane groups
@@ -63,32 +66,6 @@ class InnerConfig:
 
 
 @dataclass
-class RayConfig:
-    """Where the lane groups run under ``executor: ray`` (one actor per group)."""
-
-    address: str | None = None
-    """null: start a local Ray in this process; "auto": join the cluster that ``ray start``
-    runs on this machine; "HOST:PORT": join that cluster's head. Checked before any work."""
-
-    num_cpus: int = 0
-    """CPUs of a local Ray started by the run (0: all of this machine's); unused when joining."""
-
-    cpus_per_actor: float = 1.0
-    """CPUs Ray reserves for each group's actor (its scheduling unit)."""
-
-    threads_per_actor: int = 1
-    """torch threads inside each group's actor (overrides ``sac.num_threads`` there; 0 keeps
-    ``sac.num_threads``)."""
-
-    def __post_init__(self):
-        if self.address is not None and (not isinstance(self.address, str) or not self.address):
-            raise ValueError(f"ray.address: must be null, \"auto\" or HOST:PORT, got {self.address!r}")
-        self.num_cpus = v.integer("ray.num_cpus", self.num_cpus, 0)
-        self.cpus_per_actor = v.real("ray.cpus_per_actor", self.cpus_per_actor, low=0.0)
-        self.threads_per_actor = v.integer("ray.threads_per_actor", self.threads_per_actor, 0)
-
-
-@dataclass
 class BilevelConfig:
     """A bi-level run: which inner learner, where it writes, and every part's config."""
 
@@ -112,7 +89,7 @@ class BilevelConfig:
     env: InnerEnvConfig = field(default_factory=InnerEnvConfig)
 
     reacher: ReacherConfig = field(default_factory=ReacherConfig)
-    upper: ConfiguratorConfig = field(default_factory=ConfiguratorConfig)
+    upper: UpperConfig = field(default_factory=UpperConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
@@ -123,7 +100,7 @@ class BilevelConfig:
 
 
 SECTIONS = {"inner": InnerConfig, "env": InnerEnvConfig, "reacher": ReacherConfig,
-            "upper": ConfiguratorConfig, "ppo": PPOConfig, "sac": SACConfig,
+            "upper": UpperConfig, "ppo": PPOConfig, "sac": SACConfig,
             "trainer": TrainerConfig, "ray": RayConfig}
 
 
@@ -229,8 +206,6 @@ def _fill_box(d: dict) -> dict:
     env, up = d.get("env"), d.get("upper")
     if not isinstance(env, Mapping) or not env.get("space") or not isinstance(up or {}, Mapping):
         return d
-    from .envs.config_space import SPACES
-
     if not isinstance(env["space"], str) or env["space"] not in SPACES:
         return d  # reported by the env section
     up = dict(up or {})
@@ -263,8 +238,6 @@ def _check_box(up, inn, env, errors: list[str]) -> None:
     if env.config is not None:
         errors.append("env.config: a bi-level run's configuration is the configurator's "
                       "(upper.start_target); leave env.config null")
-    from .envs.config_space import SPACES
-
     space = SPACES[env.space][0]()
     if up.low is None or len(up.low) != space.dim:
         errors.append(f"upper.low: env.space={env.space!r} has {space.dim} parameters "

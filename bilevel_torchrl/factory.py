@@ -1,40 +1,38 @@
-"""Builds a NestedTrainer from a validated BilevelConfig: small ``make_*`` factories."""
+"""Builds a NestedTrainer from a validated BilevelConfig: small ``make_*`` factories.
+
+The only module (with ``config``) that sees the whole run config: every part below gets
+its own section or the parts already built. The lower-level runtime gets a picklable
+build function (:func:`build_lanes` over the config's dict), so it never reads the config.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 
-import torch
-
-from .config import BilevelConfig
-from .envs.oracles import AnalyticOracle, TabularOracle
-from .executors import make_executor
-from .lanes import PerLane, SACLanes
-from .outer import PPOConfigurator
-from .outer.baselines import FixedConfigurator, RandomConfigurator
+from .checkpoint import CheckpointError, load_checkpoint
+from .config import BilevelConfig, check_resume, load_config
+from .device import resolve_device
+from .envs import SPACES, AnalyticOracle, ConfigSpace, TabularOracle, make_gym_env, make_space
+from .envs import set_env_config as _set_env_config
+from .inner import sac_from_env_config
+from .lower import PerLane, RayExecutor, SACLanes, SerialExecutor
+from .outer import FixedConfigurator, PPOConfigurator, RandomConfigurator
 from .seeding import seed_everything
-from .trainer import NestedTrainer
+from .trainer import NestedTrainer, read_checkpoint
 from .upper import default_box, observation_dim
-
-
-def resolve_device(name: str) -> str:
-    if name == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    return name
 
 
 def make_sac_learner(cfg: BilevelConfig, num_envs: int, seed: int):
     """A SAC learner with ``num_envs`` sub-envs on the run's env (ConfigurableReacher, or the
     gymnasium env of ``env.id`` configurable through ``env.space``), by the builder that
     scripts/train_sac.py uses too (``SACLearner.from_env_config``)."""
-    from .inner import SACLearner
-
-    device = resolve_device(cfg.device)
+    device = str(resolve_device(cfg.device))
     sac = dataclasses.replace(cfg.sac, num_envs=num_envs, seed=seed, device=device,
                               frames_per_batch=_round_up(cfg.sac.frames_per_batch, num_envs))
     rc = dataclasses.replace(cfg.reacher, num_envs=num_envs, device=device)
-    learner = SACLearner.from_env_config(sac, cfg.env, reacher_cfg=rc)
+    learner = sac_from_env_config(sac, cfg.env, reacher_cfg=rc)
     if cfg.inner_init:
         load_inner_weights(learner, cfg.inner_init)
     return learner, rc
@@ -43,9 +41,6 @@ def make_sac_learner(cfg: BilevelConfig, num_envs: int, seed: int):
 def _space_eval_env(cfg: BilevelConfig, device: str):
     """``(make_eval_env(num_envs), set_env_config)`` of a configurable gymnasium env: the
     evaluation env behind J (the space's realization noise off)."""
-    from .envs import make_gym_env, set_env_config
-    from .envs.config_space import ConfigSpace, make_space
-
     space = make_space(cfg.env.space, cfg.env.id)
     exact = ConfigSpace([dataclasses.replace(p, noise=0.0) for p in space.params])
 
@@ -53,7 +48,7 @@ def _space_eval_env(cfg: BilevelConfig, device: str):
         return make_gym_env(cfg.env.id, num_envs=num_envs, max_episode_steps=cfg.env.max_episode_steps,
                             device=device, space=exact)
 
-    return make_eval_env, set_env_config
+    return make_eval_env, _set_env_config
 
 
 def _round_up(x: int, k: int) -> int:
@@ -63,8 +58,6 @@ def _round_up(x: int, k: int) -> int:
 def load_inner_weights(learner, path: str) -> None:
     """Warm start from a scripts/train_sac.py checkpoint: actor, critics, temperature and
     optimizers; the random warm-up is skipped since the policy is already trained."""
-    from .checkpoint import CheckpointError, load_checkpoint
-
     if not os.path.exists(path):
         raise FileNotFoundError(f"inner_init: no such file {path!r}")
     state = load_checkpoint(path, map_location=learner.device)
@@ -117,8 +110,6 @@ def make_box(cfg: BilevelConfig):
     parameters when there is one."""
     names = None
     if cfg.env.space is not None:
-        from .envs.config_space import SPACES
-
         names = SPACES[cfg.env.space][0]().names
     return default_box(cfg.upper, names)
 
@@ -130,7 +121,7 @@ def make_configurator(cfg: BilevelConfig, obs_dim: int, box=None):
     if kind == "ppo":
         return PPOConfigurator(obs_dim, box.max_shift, cfg.ppo,
                                upper_discount=cfg.upper.upper_discount,
-                               device=resolve_device(cfg.device), act_dim=box.dim)
+                               device=str(resolve_device(cfg.device)), act_dim=box.dim)
     if kind == "fixed":
         return FixedConfigurator()
     if kind == "random":
@@ -138,15 +129,53 @@ def make_configurator(cfg: BilevelConfig, obs_dim: int, box=None):
     return None  # grid_oracle: the trainer's own reference
 
 
-def make_trainer(cfg: BilevelConfig) -> NestedTrainer:
-    """Everything of a run, wired: oracle (inner level), configurator (outer level), trainer.
+def group_seeds(cfg: BilevelConfig) -> list[int]:
+    """Each lane group's seed, ``trainer.seed + 1000 * g`` (the same in any process)."""
+    return [cfg.trainer.seed + 1000 * g for g in range(cfg.inner.lane_groups)]
+
+
+def build_lanes(config: dict, index: int, threads: int = 0):
+    """The lanes of group ``index`` of the run whose config (a plain dict) is ``config``: the
+    picklable build function a Ray actor is sent (``threads`` overrides ``sac.num_threads``
+    there)."""
+    cfg = load_config(config)
+    if threads:
+        cfg = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, num_threads=threads))
+    return make_lanes(cfg, index)
+
+
+def make_executor(cfg: BilevelConfig):
+    """The executor of ``cfg.executor`` with ``cfg.inner.lane_groups`` lane groups."""
+    seeds, reset = group_seeds(cfg), cfg.upper.inner_reset
+    if cfg.executor == "ray":
+        build = functools.partial(build_lanes, cfg.to_dict(), threads=cfg.ray.threads_per_actor)
+        return RayExecutor(build, seeds, cfg.trainer.lanes // cfg.inner.lane_groups, cfg.ray,
+                           inner_reset=reset)
+    return SerialExecutor.build(functools.partial(make_lanes, cfg), seeds, inner_reset=reset)
+
+
+def make_trainer(cfg: BilevelConfig, resume: str | None = None) -> NestedTrainer:
+    """Everything of a run, wired: the executor of the lane groups (lower level), the
+    configurator (upper level), the trainer; with ``resume`` (a run folder or a checkpoint
+    file), continued from it, its config checked against ``cfg`` before anything is built.
 
     Seeds Python, NumPy and torch from ``trainer.seed`` first: this is the one place for
-    the driver's streams; each lane group seeds and keeps its own (``executors``).
+    the driver's streams; each lane group seeds and keeps its own (``lower.group``).
     """
+    point = None
+    if resume:
+        point = read_checkpoint(resume)
+        check_resume(point.state.get("config") or {}, cfg, point.path)
     seed_everything(cfg.trainer.seed)
     executor = make_executor(cfg)
     box = make_box(cfg)
     configurator = make_configurator(cfg, observation_dim(cfg.upper, box.dim), box)
-    return NestedTrainer(cfg.trainer, cfg.upper, executor, configurator, run_dir=cfg.run_dir,
-                         resolved_config=cfg.to_dict(), box=box)
+    trainer = NestedTrainer(cfg.trainer, cfg.upper, executor, configurator, run_dir=cfg.run_dir,
+                            resolved_config=cfg.to_dict(), box=box)
+    if point is not None:
+        try:
+            trainer.resume(point)
+        except BaseException:
+            trainer.close()
+            raise
+    return trainer

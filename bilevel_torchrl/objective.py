@@ -1,7 +1,8 @@
 """The cross-level reward and the configuration step, as pure functions (seed 000).
 
-Both levels' code (the configurator env, the nested trainer, the baselines)
-call these, so the upper MDP is defined in one place.
+The upper MDP (``upper.UpperMDP``, and through it ``trainer.ConfiguratorEnv`` and the
+nested trainer), the box and the grid references call these, so the cross-level reward is
+defined in one place.
 """
 
 from __future__ import annotations
@@ -18,17 +19,17 @@ def change_cost(delta: Tensor, lambda_cost: float) -> Tensor:
     return lambda_cost * torch.linalg.vector_norm(delta, dim=-1)
 
 
-def configurator_reward(J: Tensor, delta: Tensor, lambda_cost: float,
-                        objective: str = "cooperative") -> Tensor:
-    """Upper reward R = J - lambda_cost ||delta||_2 (cooperative) or
-    R = -J - lambda_cost ||delta||_2 (adversarial: the configurator hurts the agent).
+def configurator_reward(J: Tensor, cost: Tensor, objective: str = "cooperative") -> Tensor:
+    """Seed 000's upper reward, the one definition: R = J - C (cooperative) or R = -J - C
+    (adversarial: the configurator hurts the agent), with C the change cost of the applied
+    shift (:func:`change_cost`, or a box's weighted ``box.ConfigBox.cost``).
 
-    ``J`` is ``[...]``, ``delta`` is ``[..., d]`` (the applied shift).
+    ``J`` and ``cost`` are ``[...]`` (one entry per lane).
     """
     if objective not in OBJECTIVES:
         raise ValueError(f"objective: must be one of {OBJECTIVES}, got {objective!r}")
     sign = 1.0 if objective == "cooperative" else -1.0
-    return sign * J - change_cost(delta, lambda_cost)
+    return sign * J - cost
 
 
 def next_target(target: Tensor, shift: Tensor, max_shift: float, bounds: float) -> tuple[Tensor, Tensor]:

@@ -75,10 +75,10 @@ def seg_ours_throughput(backend: str, warm: int, frames: int, threads: int) -> d
     if "learner" not in _STATE:
         _set_threads(threads)
         from bilevel_torchrl.envs import ReacherConfig
-        from bilevel_torchrl.inner import SACConfig, SACLearner
+        from bilevel_torchrl.inner import SACConfig, sac_for_reacher
 
         cfg = SACConfig(backend=backend, init_random_frames=warm, num_threads=threads)
-        _STATE["learner"] = SACLearner.for_reacher(cfg, ReacherConfig())
+        _STATE["learner"] = sac_for_reacher(cfg, ReacherConfig())
         _STATE["learner"].train(warm)
     L = _STATE["learner"]
     t = time.perf_counter()
@@ -113,10 +113,10 @@ def job_ours_solve(kw: dict, solve_at: float, eval_every: int, max_frames: int,
                    threads: int, seed: int) -> dict:
     _set_threads(threads)
     from bilevel_torchrl.envs import ReacherConfig
-    from bilevel_torchrl.inner import SACConfig, SACLearner
+    from bilevel_torchrl.inner import SACConfig, sac_for_reacher
 
     cfg = SACConfig(**{**kw, "num_threads": threads, "seed": seed})
-    L = SACLearner.for_reacher(cfg, ReacherConfig())
+    L = sac_for_reacher(cfg, ReacherConfig())
     t0 = time.perf_counter()
     eval_s, curve, solved = 0.0, [], None
     while L.frames < max_frames:
@@ -174,11 +174,11 @@ def job_sb3_solve(solve_at: float, eval_every: int, max_frames: int, threads: in
 def job_sparse(hurl: bool, frames: int, seed: int, threads: int) -> dict:
     _set_threads(threads)
     from bilevel_torchrl.envs import ReacherConfig
-    from bilevel_torchrl.inner import HuRLConfig, SACConfig, SACLearner
+    from bilevel_torchrl.inner import HuRLConfig, SACConfig, sac_for_reacher
 
     h = HuRLConfig(enabled=hurl, heuristic="distance", lam0=0.5, schedule="constant")
     kw = {**FAST, "seed": seed, "num_threads": threads, "hurl": h}
-    L = SACLearner.for_reacher(SACConfig(**kw), ReacherConfig(sparse=True))
+    L = sac_for_reacher(SACConfig(**kw), ReacherConfig(sparse=True))
     t = time.perf_counter()
     L.train(frames)
     dt = time.perf_counter() - t

@@ -31,8 +31,8 @@ import time
 import torch
 
 from bilevel_torchrl.config import compose, load_config
-from bilevel_torchrl.executors import InnerResult
 from bilevel_torchrl.factory import make_trainer
+from bilevel_torchrl.upper import InnerResult
 
 QUIET = ["trainer.tensorboard=false", "trainer.progress=false", "trainer.figure_every=0"]
 

@@ -21,9 +21,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from bilevel_torchrl.checkpoint import CheckpointError
+from bilevel_torchrl.checkpoint import CheckpointError, save_data
 from bilevel_torchrl.envs import ReacherConfig, check_env_id, make_gym_env, make_reacher_env
-from bilevel_torchrl.inner import atomic_save
 from bilevel_torchrl.inner.offline import collect, policy_files
 
 
@@ -64,7 +63,7 @@ def main(argv=None) -> None:
     except CheckpointError as err:
         print(f"collect_offline.py: error: {err}", file=sys.stderr)
         sys.exit(2)
-    atomic_save(data, a.out)
+    save_data(data, a.out)
     n = data["observation"].shape[0]
     print(f"wrote {n} transitions from {int(data['policy_index'].max()) + 1} policies to {a.out}; "
           f"mean MC return {data['mc_return'].mean():.3f}")

@@ -163,7 +163,7 @@ def main(argv=None) -> int:
 
     if a.executor == "ray":
         from bilevel_torchrl.config import RayConfig
-        from bilevel_torchrl.executors import run_tasks
+        from bilevel_torchrl.lower import run_tasks
 
         key_of = {id(raw): key for key, raw in jobs.items()}
         run_tasks(run_one, [{"raw": raw} for raw in jobs.values()], RayConfig(address=a.ray_address),

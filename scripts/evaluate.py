@@ -34,7 +34,7 @@ import torch
 from bilevel_torchrl.checkpoint import CheckpointError, load_latest
 from bilevel_torchrl.config import ConfigError, load_config
 from bilevel_torchrl.factory import make_trainer
-from bilevel_torchrl.outer.baselines import normalized_score
+from bilevel_torchrl.outer import normalized_score
 from bilevel_torchrl.plotting import save_figure
 
 

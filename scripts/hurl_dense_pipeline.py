@@ -35,19 +35,18 @@ import sys
 import time
 
 from bilevel_torchrl.config import compose
-from bilevel_torchrl.inner.experiment import (
+from bilevel_torchrl.experiments.curves import (
     final_summary,
     gather_curves,
     is_done,
-    make_offline_data,
     percentile_rows,
     plot_percentiles,
-    ray_map,
     read_curve,
     run_curve,
     write_rows_csv,
     write_summary,
 )
+from bilevel_torchrl.experiments.inner_init import make_offline_data, ray_map
 
 METHODS = ("bc", "sac", "sac_bc", "hurl_zero", "hurl_mc")
 LABELS = {"bc": "BC", "sac": "SAC", "sac_bc": "SAC w/ BC", "hurl_zero": "HuRL-zero",
@@ -118,7 +117,8 @@ def main(argv=None) -> None:
         if getattr(a, name) < 1:
             ap.error(f"--{name.replace('_', '-')}: must be >= 1, got {getattr(a, name)}")
     cfg = compose(a.config_name, a.override)
-    from bilevel_torchrl.inner.config import InnerEnvConfig, SACConfig
+    from bilevel_torchrl.envs import InnerEnvConfig
+    from bilevel_torchrl.inner import SACConfig
 
     env_cfg = InnerEnvConfig.from_dict(cfg["env"])  # a bad env.id stops here
     SACConfig.from_dict(cfg["sac"])

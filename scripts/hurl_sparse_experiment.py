@@ -23,17 +23,17 @@ import sys
 import time
 
 from bilevel_torchrl.config import compose
-from bilevel_torchrl.inner.experiment import (
+from bilevel_torchrl.experiments.curves import (
     final_summary,
     gather_curves,
     is_done,
     percentile_rows,
     plot_percentiles,
-    ray_map,
     run_curve,
     write_rows_csv,
     write_summary,
 )
+from bilevel_torchrl.experiments.inner_init import ray_map
 
 METHODS = ("sac", "hurl")
 LABELS = {"sac": "SAC", "hurl": "HuRL (distance heuristic, lam0 0.5)"}
@@ -101,7 +101,8 @@ def main(argv=None) -> None:
         return
     jobs = jobs_for(cfg, a.run_dir, list(range(a.seeds)), iterations)
     # Every config is checked here, before any task starts.
-    from bilevel_torchrl.inner.config import InnerEnvConfig, SACConfig
+    from bilevel_torchrl.envs import InnerEnvConfig
+    from bilevel_torchrl.inner import SACConfig
 
     for j in jobs:
         SACConfig.from_dict(j["sac"])

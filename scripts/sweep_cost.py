@@ -51,7 +51,7 @@ if ROOT not in sys.path:  # run as a script from anywhere
 
 from bilevel_torchrl.checkpoint import atomic_write_csv, atomic_write_json  # noqa: E402
 from bilevel_torchrl.config import compose, split_overrides  # noqa: E402
-from bilevel_torchrl.inner.experiment import resolve_inner_init  # noqa: E402
+from bilevel_torchrl.experiments.inner_init import resolve_inner_init  # noqa: E402
 
 METHODS = ("ppo", "grid_oracle")
 LABELS = {"ppo": "PPO configurator", "grid_oracle": "grid oracle (bi-level VI)"}
@@ -79,7 +79,7 @@ def write_json(obj, path: str) -> None:
 def final_evaluation(trainer) -> dict:
     """The trained configurator on the final inner learner: the grid reference (W*, W*_fresh,
     W_fixed and the grid oracle's own plan), then one deterministic outer episode per lane."""
-    from bilevel_torchrl.outer.baselines import normalized_score
+    from bilevel_torchrl.outer import normalized_score
 
     up = trainer.upper
     ref = trainer.reference()
@@ -293,7 +293,7 @@ def main(argv=None) -> int:
             done = (_run_logged(s) for s in todo)
             failed = sum(r is None for r in done)
         else:  # concurrent Ray tasks of one CPU each, on a private local Ray
-            from bilevel_torchrl.inner.experiment import ray_map
+            from bilevel_torchrl.experiments.inner_init import ray_map
 
             done = ray_map(_run_logged, [{"spec": s} for s in todo], num_cpus=a.jobs)
             failed = sum(r is None for r in done)

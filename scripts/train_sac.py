@@ -28,10 +28,10 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from bilevel_torchrl._structured import ConfigError
-from bilevel_torchrl.checkpoint import CheckpointError
-from bilevel_torchrl.inner import SACLearner, atomic_save, behavior_clone
-from bilevel_torchrl.inner.config import SACRunConfig, load_sac_config
+from bilevel_torchrl.checkpoint import CheckpointError, save_data
+from bilevel_torchrl.inner import SACLearner, behavior_clone, sac_from_env_config
 from bilevel_torchrl.inner.hurl import load_offline
+from bilevel_torchrl.inner.run_config import SACRunConfig, load_sac_config
 
 TRAIN_KEYS = ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy", "lam",
               "episode_return")
@@ -41,11 +41,11 @@ def build(cfg: DictConfig) -> tuple[SACLearner, SACRunConfig]:
     """The learner and the validated run config of a Hydra config (every bad field of the
     env, sac and train sections in one ConfigError, before any work)."""
     run = load_sac_config(cfg)
-    return SACLearner.from_env_config(run.sac, run.env), run
+    return sac_from_env_config(run.sac, run.env), run
 
 
 def _save_policy(learner: SACLearner, folder: str, env_id: str | None) -> None:
-    atomic_save({"config": learner.cfg.to_dict(), "actor": learner.actor_net.state_dict(),
+    save_data({"config": learner.cfg.to_dict(), "actor": learner.actor_net.state_dict(),
                  "frames": learner.frames, "env_id": env_id},
                 os.path.join(folder, f"actor_{learner.frames:09d}.pt"))
 

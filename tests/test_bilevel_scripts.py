@@ -11,7 +11,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from bilevel_torchrl.checkpoint import load_latest
 from bilevel_torchrl.config import ConfigError, load_config
-from bilevel_torchrl.executors import read_group_states
+from bilevel_torchrl.lower import read_group_states
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -217,7 +217,8 @@ def test_per_lane_sharing_and_inner_init_warm_start(tmp_path):
 
 
 def test_config_reference_is_up_to_date():
-    from bilevel_torchrl._docs import config_reference
+    from bilevel_torchrl.config_docs import config_reference
 
     with open(os.path.join(ROOT, "docs", "config.md")) as f:
-        assert f.read() == config_reference(), "regenerate: python -m bilevel_torchrl._docs > docs/config.md"
+        assert f.read() == config_reference(), \
+            "regenerate: python -m bilevel_torchrl.config_docs > docs/config.md"

@@ -10,14 +10,14 @@ from bilevel_torchrl.checkpoint import (
     list_checkpoints,
     load_checkpoint,
     load_latest,
-    save_atomic,
+    save_checkpoint,
     save_run_checkpoint,
 )
 
 
 def test_round_trip_and_no_temporary_files_left(tmp_path):
     state = {"w": torch.arange(5.0), "n": 3, "nested": {"s": "x"}}
-    p = save_atomic(state, str(tmp_path / "a.pt"))
+    p = save_checkpoint(state, str(tmp_path / "a.pt"))
     got = load_checkpoint(p)
     assert torch.equal(got["w"], state["w"]) and got["n"] == 3 and got["nested"] == {"s": "x"}
     assert os.listdir(tmp_path) == ["a.pt"]
@@ -67,14 +67,14 @@ def test_wrong_format_and_missing(tmp_path):
 
 def test_a_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
     p = str(tmp_path / "c.pt")
-    save_atomic({"v": 1}, p)
+    save_checkpoint({"v": 1}, p)
 
     def boom(*a, **k):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", boom)
     with pytest.raises(OSError, match="disk full"):
-        save_atomic({"v": 2}, p)
+        save_checkpoint({"v": 2}, p)
     monkeypatch.undo()
     assert load_checkpoint(p) == {"v": 1}
     assert sorted(os.listdir(tmp_path)) == ["c.pt"]

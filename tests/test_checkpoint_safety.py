@@ -21,7 +21,7 @@ from bilevel_torchrl.checkpoint import (
     load_checkpoint,
     load_data,
     load_latest,
-    save_atomic,
+    save_checkpoint,
     save_run_checkpoint,
 )
 
@@ -49,7 +49,7 @@ class _Exec:
 
 
 def record(state, version=1) -> dict:
-    """A record as save_atomic lays it out, around any ``torch.save``-able state."""
+    """A record as save_checkpoint lays it out, around any ``torch.save``-able state."""
     buf = io.BytesIO()
     torch.save(state, buf)
     payload = buf.getvalue()
@@ -131,7 +131,7 @@ def test_the_state_a_run_needs_round_trips_as_plain_data(tmp_path):
              "history": [{"J": 1.5, "n": np.float64(2.0)}],
              "partial": {"steps": [TensorDict({"a": torch.ones(2, 1)}, [2])], "k": 1},
              "module": bn, "empty": np.zeros((0, 3), np.float32)}
-    path = save_atomic(state, str(tmp_path / "s.pt"))
+    path = save_checkpoint(state, str(tmp_path / "s.pt"))
     raw = torch.load(path, weights_only=True)  # the record itself is plain
     assert raw["format_version"] == FORMAT_VERSION
     # ... and so is the payload: no NumPy global is needed to read it
@@ -199,7 +199,7 @@ def test_a_crafted_lane_group_file_is_refused_on_resume(tmp_path):
     group = run / state["groups"][0]["file"]
     craft(group, marker)
     state["groups"][0]["sha256"] = file_sha256(str(group))
-    save_atomic(state, path)
+    save_checkpoint(state, path)
     out = script("train_bilevel.py", *fast, f"resume={run}", "trainer.outer_iterations=2")
     assert out.returncode == 2, out.stderr
     assert "refused to load posix.system" in out.stderr and "group000_" in out.stderr

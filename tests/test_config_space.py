@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import bilevel_torchrl.envs  # noqa: F401  (registers the ConfigurableReacher ids)
-from bilevel_torchrl.envs.config_space import (
+from bilevel_torchrl.envs import (
     REACHER_RESET_NOISE,
     ConfigSpace,
     ConfigurableMujocoEnv,

@@ -12,15 +12,14 @@ from torchrl.envs.utils import check_env_specs
 
 from bilevel_torchrl.envs import (
     AnalyticOracle,
-    ConfiguratorConfig,
-    ConfiguratorEnv,
     InnerOracle,
     TabularOracle,
     grid_points,
-    grid_upper_mdp,
     reacher_grid_mdp,
 )
 from bilevel_torchrl.tabular import policy_iteration, upper_level_vi, upper_reward
+from bilevel_torchrl.trainer import ConfiguratorEnv
+from bilevel_torchrl.upper import UpperConfig, grid_upper_mdp
 
 
 @functools.cache
@@ -40,9 +39,9 @@ def step(env, td, action):
 
 
 @pytest.mark.parametrize("cfg", [
-    ConfiguratorConfig(),
-    ConfiguratorConfig(reset_mode="uniform", features=("time", "return"), horizon=3),
-    ConfiguratorConfig(objective="adversarial", features=("return",))])
+    UpperConfig(),
+    UpperConfig(reset_mode="uniform", features=("time", "return"), horizon=3),
+    UpperConfig(objective="adversarial", features=("return",))])
 @pytest.mark.parametrize("tabular", [False, True])
 def test_check_env_specs(cfg, tabular):
     oracle = grid_oracle(5) if tabular else AnalyticOracle()
@@ -57,7 +56,7 @@ def test_oracles_satisfy_protocol():
 @pytest.mark.parametrize("objective, sign", [("cooperative", 1.0), ("adversarial", -1.0)])
 def test_reward_equals_formula_under_analytic_oracle(objective, sign):
     lam, s, b = 0.3, 0.05, 0.25
-    cfg = ConfiguratorConfig(max_shift=s, horizon=6, lambda_cost=lam, start_target=(0.2, 0.1),
+    cfg = UpperConfig(max_shift=s, horizon=6, lambda_cost=lam, start_target=(0.2, 0.1),
                              objective=objective, features=("time", "return"))
     env = ConfiguratorEnv(cfg, AnalyticOracle(bounds=b))
     td = env.reset()
@@ -84,7 +83,7 @@ def test_reward_equals_formula_under_analytic_oracle(objective, sign):
 
 def test_horizon_and_inner_frames():
     oracle = AnalyticOracle()
-    env = ConfiguratorEnv(ConfiguratorConfig(horizon=4, inner_frames=250), oracle, seed=0)
+    env = ConfiguratorEnv(UpperConfig(horizon=4, inner_frames=250), oracle, seed=0)
     td = env.rollout(100)  # stops at the first done
     assert td.shape == (4,)
     assert td["next", "done"][:, 0].tolist() == [False, False, False, True]
@@ -94,7 +93,7 @@ def test_horizon_and_inner_frames():
 def test_lanes_in_a_serial_env():
     from torchrl.envs import SerialEnv
 
-    cfg = ConfiguratorConfig(reset_mode="uniform", horizon=3)
+    cfg = UpperConfig(reset_mode="uniform", horizon=3)
     env = SerialEnv(2, [lambda: ConfiguratorEnv(cfg, AnalyticOracle(), seed=0),
                         lambda: ConfiguratorEnv(cfg, AnalyticOracle(), seed=1)])
     td = env.rollout(3)
@@ -109,7 +108,7 @@ def test_lanes_in_a_serial_env():
 
 
 def test_uniform_reset_is_seeded_and_in_box():
-    cfg = ConfiguratorConfig(reset_mode="uniform", bounds=0.2)
+    cfg = UpperConfig(reset_mode="uniform", bounds=0.2)
 
     def starts(seed):
         env = ConfiguratorEnv(cfg, AnalyticOracle(bounds=0.2), seed=seed)
@@ -123,11 +122,11 @@ def test_uniform_reset_is_seeded_and_in_box():
 
 
 def test_fixed_reset_and_set_seed_repeat_rollouts():
-    cfg = ConfiguratorConfig(start_target=(-0.1, 0.05))
+    cfg = UpperConfig(start_target=(-0.1, 0.05))
     env = ConfiguratorEnv(cfg, AnalyticOracle(config_noise=0.01, seed=3))
     torch.testing.assert_close(env.reset()["target"], torch.tensor([-0.1, 0.05]), atol=0.05,
                                rtol=0)
-    env2 = ConfiguratorEnv(ConfiguratorConfig(reset_mode="uniform"), AnalyticOracle(), seed=0)
+    env2 = ConfiguratorEnv(UpperConfig(reset_mode="uniform"), AnalyticOracle(), seed=0)
     env2.set_seed(5)
     torch.manual_seed(0)
     r1 = env2.rollout(10)
@@ -179,7 +178,7 @@ def test_env_rewards_equal_upper_reward(objective):
     J = oracle.returns if objective == "cooperative" else -oracle.returns
     R = upper_reward(Q, J, cost)
     for i in range(points.shape[0]):
-        cfg = ConfiguratorConfig(max_shift=h, lambda_cost=lam_c, bounds=b, horizon=1,
+        cfg = UpperConfig(max_shift=h, lambda_cost=lam_c, bounds=b, horizon=1,
                                  start_target=tuple(points[i].tolist()), objective=objective)
         env = ConfiguratorEnv(cfg, oracle)
         for k in range(shifts.shape[0]):
@@ -198,7 +197,7 @@ def test_best_env_return_equals_bilevel_value_iteration():
     Q, cost = grid_upper_mdp(points, shifts, lam_c, b)
     W = upper_level_vi(Q, oracle.returns, disc, iters=K, cost=cost).values
     for start in (0, 5, 10):
-        cfg = ConfiguratorConfig(max_shift=h, lambda_cost=lam_c, bounds=b, horizon=K,
+        cfg = UpperConfig(max_shift=h, lambda_cost=lam_c, bounds=b, horizon=K,
                                  start_target=tuple(points[start].tolist()))
         env = ConfiguratorEnv(cfg, oracle)
         best = -math.inf
@@ -213,7 +212,7 @@ def test_best_env_return_equals_bilevel_value_iteration():
 
 # -------------------------------------------------------------------- bad inputs
 def test_bad_action_raises():
-    env = ConfiguratorEnv(ConfiguratorConfig(), AnalyticOracle())
+    env = ConfiguratorEnv(UpperConfig(), AnalyticOracle())
     td = env.reset()
     with pytest.raises(ValueError, match="action: must be a finite"):
         step(env, td, (float("nan"), 0.0))
@@ -229,8 +228,8 @@ class _NoTrain:
 
 def test_bad_oracle_and_config_objects():
     with pytest.raises(ValueError, match=r"oracle: .*lacks \['train'\]"):
-        ConfiguratorEnv(ConfiguratorConfig(), _NoTrain())
-    with pytest.raises(ValueError, match="cfg: must be a ConfiguratorConfig"):
+        ConfiguratorEnv(UpperConfig(), _NoTrain())
+    with pytest.raises(ValueError, match="cfg: must be a UpperConfig"):
         ConfiguratorEnv({"horizon": 3}, AnalyticOracle())
 
     class BadJ(AnalyticOracle):
@@ -239,24 +238,24 @@ def test_bad_oracle_and_config_objects():
 
     from bilevel_torchrl.guards import NonFiniteError
 
-    env = ConfiguratorEnv(ConfiguratorConfig(), BadJ())
+    env = ConfiguratorEnv(UpperConfig(), BadJ())
     with pytest.raises(NonFiniteError, match=r"oracle.evaluate\): non-finite J=\[nan\]"):
         step(env, env.reset(), (0.0, 0.0))
 
 
 @pytest.mark.parametrize("kwargs, msg", [
-    ({"max_shift": 0.0}, "ConfiguratorConfig.max_shift: must be > 0.0, got 0.0"),
-    ({"horizon": 0}, "ConfiguratorConfig.horizon: must be >= 1, got 0"),
-    ({"lambda_cost": -1}, "ConfiguratorConfig.lambda_cost: must be >= 0.0, got -1.0"),
-    ({"reset_mode": "random"}, "ConfiguratorConfig.reset_mode: must be one of"),
-    ({"objective": "selfish"}, "ConfiguratorConfig.objective"),
-    ({"start_target": (0.3, 0.0)}, r"ConfiguratorConfig.start_target\[0\]: must be <= 0.25"),
+    ({"max_shift": 0.0}, "UpperConfig.max_shift: must be > 0.0, got 0.0"),
+    ({"horizon": 0}, "UpperConfig.horizon: must be >= 1, got 0"),
+    ({"lambda_cost": -1}, "UpperConfig.lambda_cost: must be >= 0.0, got -1.0"),
+    ({"reset_mode": "random"}, "UpperConfig.reset_mode: must be one of"),
+    ({"objective": "selfish"}, "UpperConfig.objective"),
+    ({"start_target": (0.3, 0.0)}, r"UpperConfig.start_target\[0\]: must be <= 0.25"),
     ({"start_target": (float("nan"), 0.0)}, r"start_target\[0\]: must be finite, got nan"),
-    ({"features": ("speed",)}, "ConfiguratorConfig.features"),
-    ({"inner_frames": -5}, "ConfiguratorConfig.inner_frames: must be >= 0, got -5")])
+    ({"features": ("speed",)}, "UpperConfig.features"),
+    ({"inner_frames": -5}, "UpperConfig.inner_frames: must be >= 0, got -5")])
 def test_configurator_config_validation(kwargs, msg):
     with pytest.raises(ValueError, match=msg):
-        ConfiguratorConfig(**kwargs)
+        UpperConfig(**kwargs)
 
 
 def test_tabular_oracle_bad_inputs():
@@ -269,6 +268,6 @@ def test_tabular_oracle_bad_inputs():
 
 
 def test_step_td_type():
-    env = ConfiguratorEnv(ConfiguratorConfig(), AnalyticOracle())
+    env = ConfiguratorEnv(UpperConfig(), AnalyticOracle())
     out = env.rand_step(env.reset())
     assert isinstance(out, TensorDict)

@@ -11,14 +11,13 @@ import torch
 
 from bilevel_torchrl.box import GRID_ORACLE_MAX_DIM, ConfigBox
 from bilevel_torchrl.config import ConfigError, load_config
-from bilevel_torchrl.envs.config import ConfiguratorConfig
-from bilevel_torchrl.envs.oracles import AnalyticOracle
+from bilevel_torchrl.envs.standins import AnalyticOracle
 from bilevel_torchrl.factory import make_trainer
-from bilevel_torchrl.lanes import PerLane
-from bilevel_torchrl.outer import PPOConfigurator
-from bilevel_torchrl.outer.baselines import GridOracleConfigurator, SamplingOracle
+from bilevel_torchrl.lower import PerLane
+from bilevel_torchrl.outer import GridOracleConfigurator, PPOConfigurator, SamplingOracle
 from bilevel_torchrl.outer.config import PPOConfig
 from bilevel_torchrl.trainer import NestedTrainer, TrainerConfig
+from bilevel_torchrl.upper import UpperConfig
 
 
 # ------------------------------------------------------------------------- the box
@@ -53,7 +52,7 @@ def test_box_errors_name_the_field(kwargs, match):
 
 
 def test_upper_config_box_fields_are_checked_together_and_name_the_field():
-    ok = ConfiguratorConfig(low=(1.5, 0.3, 0.0), high=(7.5, 2.0, 1.0), max_shift=(1.0, 0.25, 0.1),
+    ok = UpperConfig(low=(1.5, 0.3, 0.0), high=(7.5, 2.0, 1.0), max_shift=(1.0, 0.25, 0.1),
                             start_target=(3.0, 1.0, 0.5), cost_weights=(0.2, 1.0, 1.0))
     assert ok.max_shift == (1.0, 0.25, 0.1) and ok.start_target == (3.0, 1.0, 0.5)
     base = {"inner": {"kind": "analytic"},
@@ -160,7 +159,7 @@ class Lanes(PerLane):
 def _trainer(d, configurator, box, j_fn, **up):
     tr = TrainerConfig(outer_iterations=2, lanes=2, configurator=configurator, progress=False,
                        tensorboard=False, figure_every=0)
-    cfg = ConfiguratorConfig(low=tuple(box.low.tolist()), high=tuple(box.high.tolist()),
+    cfg = UpperConfig(low=tuple(box.low.tolist()), high=tuple(box.high.tolist()),
                              max_shift=tuple(box.max_shift_vec.tolist()), horizon=3,
                              inner_frames=0, start_target=tuple([0.0] * d), **up)
     lanes = Lanes(box, 2, j_fn)
@@ -169,11 +168,11 @@ def _trainer(d, configurator, box, j_fn, **up):
         conf = PPOConfigurator(d + len(cfg.features), box.max_shift, PPOConfig(epochs=1, minibatch_size=2),
                                act_dim=d)
     elif configurator == "fixed":
-        from bilevel_torchrl.outer.baselines import FixedConfigurator
+        from bilevel_torchrl.outer import FixedConfigurator
 
         conf = FixedConfigurator()
     elif configurator == "random":
-        from bilevel_torchrl.outer.baselines import RandomConfigurator
+        from bilevel_torchrl.outer import RandomConfigurator
 
         conf = RandomConfigurator(box.max_shift, seed=0)
     return NestedTrainer(tr, cfg, lanes, conf, box=box)
@@ -240,9 +239,9 @@ def test_config_route_builds_a_box_run_with_ppo():
 def test_configurator_env_is_a_torchrl_env_over_a_three_dimensional_box():
     from torchrl.envs.utils import check_env_specs
 
-    from bilevel_torchrl.envs import ConfiguratorEnv
+    from bilevel_torchrl.trainer import ConfiguratorEnv
 
-    cfg = ConfiguratorConfig(low=(1.5, 0.3, 0.0), high=(7.5, 2.0, 1.0), max_shift=(1.0, 0.25, 0.1),
+    cfg = UpperConfig(low=(1.5, 0.3, 0.0), high=(7.5, 2.0, 1.0), max_shift=(1.0, 0.25, 0.1),
                              horizon=3, inner_frames=0, lambda_cost=0.5, cost_weights=(0.2, 1.0, 1.0),
                              features=("time",))
     box = ConfigBox(cfg.low, cfg.high, cfg.max_shift, cfg.cost_weights)

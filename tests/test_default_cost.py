@@ -9,14 +9,14 @@ import torch
 import yaml
 
 from bilevel_torchrl.config import load_config
-from bilevel_torchrl.envs.oracles import (
+from bilevel_torchrl.envs.standins import (
     FINGERTIP_START,
     TabularOracle,
     grid_points,
     reacher_episode_oracle,
     reacher_grid_mdp,
 )
-from bilevel_torchrl.outer.baselines import GridOracleConfigurator, shift_grid
+from bilevel_torchrl.outer import GridOracleConfigurator, shift_grid
 from bilevel_torchrl.trainer import oracle_grid_size
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

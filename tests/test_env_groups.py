@@ -11,8 +11,7 @@ import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from bilevel_torchrl.config import ConfigError, compose, load_config
-from bilevel_torchrl.envs import make_gym_env, set_env_config
-from bilevel_torchrl.envs.config_space import hopper_physics_space
+from bilevel_torchrl.envs import hopper_physics_space, make_gym_env, set_env_config
 from bilevel_torchrl.factory import make_box, make_lanes
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -112,7 +111,7 @@ def test_J_of_a_terminating_env_is_the_return_of_one_episode():
     from tensordict import TensorDict
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from bilevel_torchrl.envs.config_space import ConfigurableMujocoEnv
+    from bilevel_torchrl.envs import ConfigurableMujocoEnv
 
     cfg = load_config(compose("smoke", ["env=hopper_physics", "env.max_episode_steps=200"]))
     lanes = make_lanes(cfg, 0)

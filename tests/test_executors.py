@@ -5,12 +5,10 @@ import pytest
 import torch
 
 from bilevel_torchrl.config import ConfigError, load_config
-from bilevel_torchrl.envs.config import ConfiguratorConfig
-from bilevel_torchrl.envs.oracles import AnalyticOracle
-from bilevel_torchrl.executors import InnerResult, LaneGroup, SerialExecutor
-from bilevel_torchrl.lanes import PerLane
+from bilevel_torchrl.envs.standins import AnalyticOracle
+from bilevel_torchrl.lower import LaneGroup, PerLane, SerialExecutor
 from bilevel_torchrl.seeding import seed_everything
-from bilevel_torchrl.upper import UpperMDP, UpperState
+from bilevel_torchrl.upper import InnerResult, UpperConfig, UpperMDP, UpperState
 
 
 # ------------------------------------------------------------------- config
@@ -119,7 +117,7 @@ class FixedJ:
 
 
 def test_the_upper_mdp_on_its_own():
-    cfg = ConfiguratorConfig(max_shift=0.05, horizon=2, lambda_cost=2.0, bounds=0.25,
+    cfg = UpperConfig(max_shift=0.05, horizon=2, lambda_cost=2.0, bounds=0.25,
                              start_target=(0.2, -0.1), inner_frames=9,
                              features=("time", "return"))
     lower = FixedJ()
@@ -138,7 +136,7 @@ def test_the_upper_mdp_on_its_own():
     torch.testing.assert_close(mdp.observation(step2.state)[:, 2], torch.ones(2))
     with pytest.raises(ValueError, match="action: must be a finite"):
         mdp.step(s, torch.tensor([[float("nan"), 0.0], [0.0, 0.0]]))
-    cfg_u = ConfiguratorConfig(reset_mode="uniform", bounds=0.2)
+    cfg_u = UpperConfig(reset_mode="uniform", bounds=0.2)
     a = UpperMDP(cfg_u, FixedJ(), generator=torch.Generator().manual_seed(3)).start_targets()
     b = UpperMDP(cfg_u, FixedJ(), generator=torch.Generator().manual_seed(3)).start_targets()
     assert torch.equal(a, b) and a.abs().max() <= 0.2

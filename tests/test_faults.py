@@ -103,7 +103,7 @@ def test_sigint_inside_a_sac_inner_phase_stops_after_the_current_update(tmp_path
     done = state["partial"]["frames_done"]
     assert 0 < done < 100000
     # the learner stopped at a collector-batch boundary; its frame count is the trainer's
-    from bilevel_torchrl.executors import read_group_states
+    from bilevel_torchrl.lower import read_group_states
 
     learner = read_group_states(str(run), state)[0]["lanes"]["learner"]
     assert learner["counters"]["frames"] == 2 * done

@@ -6,9 +6,8 @@ import math
 import pytest
 import torch
 
-from bilevel_torchrl.envs.oracles import AnalyticOracle, grid_points
-from bilevel_torchrl.outer import normalized_score
-from bilevel_torchrl.outer.baselines import FixedConfigurator, GridOracleConfigurator, shift_grid
+from bilevel_torchrl.envs.standins import AnalyticOracle, grid_points
+from bilevel_torchrl.outer import FixedConfigurator, GridOracleConfigurator, normalized_score, shift_grid
 
 N, BOUNDS, MAX_SHIFT, K, LAM, COST = 4, 0.25, 0.2, 3, 0.9, 0.3
 
@@ -116,12 +115,12 @@ def test_normalized_score_is_invariant_to_a_constant_added_to_J(landscape, objec
 
 def test_trainer_reference_w_star_is_values_at_reset():
     """The trainer's outer/oracle_W_star equals values_at_reset's W*, fixed and uniform."""
-    from bilevel_torchrl.envs.config import ConfiguratorConfig
-    from bilevel_torchrl.lanes import PerLane
+    from bilevel_torchrl.lower import PerLane
     from bilevel_torchrl.trainer import NestedTrainer, TrainerConfig
+    from bilevel_torchrl.upper import UpperConfig
 
     for mode in ("fixed", "uniform"):
-        up = ConfiguratorConfig(max_shift=0.125, horizon=3, lambda_cost=0.2, reset_mode=mode,
+        up = UpperConfig(max_shift=0.125, horizon=3, lambda_cost=0.2, reset_mode=mode,
                                 start_target=(-0.25, -0.125), inner_frames=0)
         lanes = PerLane([AnalyticOracle(bounds=up.bounds, seed=i) for i in range(2)])
         tr = NestedTrainer(TrainerConfig(lanes=2, progress=False, tensorboard=False), up, lanes,

@@ -12,18 +12,18 @@ from hypothesis import strategies as st
 from bilevel_torchrl.checkpoint import load_latest
 from bilevel_torchrl.config import SECTIONS, ConfigError, load_config
 from bilevel_torchrl.envs import ConfigurableReacher, ReacherConfig, make_reacher_env
-from bilevel_torchrl.envs.config import ConfiguratorConfig
 from bilevel_torchrl.guards import NonFiniteError
-from bilevel_torchrl.inner import SACConfig, SACLearner
-from bilevel_torchrl.outer.baselines import FixedConfigurator
+from bilevel_torchrl.inner import SACConfig, sac_for_reacher
+from bilevel_torchrl.outer import FixedConfigurator
 from bilevel_torchrl.trainer import NestedTrainer, TrainerConfig
+from bilevel_torchrl.upper import UpperConfig
 
 
 # ------------------------------------------------------------------ SAC updates
 def tiny_learner(nonfinite, backend):
     cfg = SACConfig(actor_hidden=(16,), critic_hidden=(16,), batch_size=16, init_random_frames=50,
                     frames_per_batch=50, eval_episodes=1, nonfinite=nonfinite, backend=backend)
-    learner = SACLearner.for_reacher(cfg, ReacherConfig(), target=(0.1, 0.1))
+    learner = sac_for_reacher(cfg, ReacherConfig(), target=(0.1, 0.1))
     learner.train(50)
     return learner
 
@@ -86,7 +86,7 @@ class NaNOracle:
 
 
 def test_nonfinite_J_stops_the_trainer_and_keeps_the_last_good_checkpoint(tmp_path):
-    up = ConfiguratorConfig(horizon=3, inner_frames=0, start_target=(0.0, 0.0))
+    up = UpperConfig(horizon=3, inner_frames=0, start_target=(0.0, 0.0))
     tr = NestedTrainer(TrainerConfig(outer_iterations=5, lanes=2, progress=False, oracle_every=0),
                        up, NaNOracle(), FixedConfigurator(), run_dir=str(tmp_path))
     with pytest.raises(NonFiniteError, match="outer iteration 2, outer step 0: non-finite J"):

@@ -10,9 +10,8 @@ import pytest
 import torch
 
 from bilevel_torchrl.checkpoint import load_any, load_checkpoint
-from bilevel_torchrl.envs import make_gym_env
-from bilevel_torchrl.inner import HuRLConfig, SACConfig, SACLearner
-from bilevel_torchrl.inner.config import InnerEnvConfig
+from bilevel_torchrl.envs import InnerEnvConfig, make_gym_env
+from bilevel_torchrl.inner import HuRLConfig, SACConfig, sac_for_gym
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -95,8 +94,8 @@ def test_reacher_only_options_and_the_distance_heuristic_are_refused_on_other_en
     cfg = SACConfig(actor_hidden=(16,), critic_hidden=(16,),
                     hurl=HuRLConfig(enabled=True, heuristic="distance"))
     with pytest.raises(ValueError, match=r"hurl.heuristic: 'distance' reads the Reacher"):
-        SACLearner.for_gym(cfg, "Hopper-v5")
-    L = SACLearner.for_gym(SACConfig(actor_hidden=(16,), critic_hidden=(16,)), "Hopper-v5")
+        sac_for_gym(cfg, "Hopper-v5")
+    L = sac_for_gym(SACConfig(actor_hidden=(16,), critic_hidden=(16,)), "Hopper-v5")
     try:
         with pytest.raises(ValueError, match=r"configure: Hopper-v5 has no target"):
             L.configure([0.1, 0.1])

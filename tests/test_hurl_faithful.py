@@ -10,9 +10,9 @@ import pytest
 import torch
 
 from bilevel_torchrl.config import compose
-from bilevel_torchrl.inner import HuRLConfig, SACConfig, SACLearner, lam_schedule
-from bilevel_torchrl.inner.config import InnerEnvConfig
-from bilevel_torchrl.inner.experiment import percentile_rows, read_curve, run_curve
+from bilevel_torchrl.envs import InnerEnvConfig
+from bilevel_torchrl.experiments.curves import percentile_rows, read_curve, run_curve
+from bilevel_torchrl.inner import HuRLConfig, SACConfig, lam_schedule, sac_for_reacher, sac_from_env_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -61,7 +61,7 @@ def test_faithful_config_equals_table_2_field_by_field():
 
 def test_faithful_learner_has_the_table_2_nets_and_episodes():
     _, sac, env = _faithful()
-    L = SACLearner.from_env_config(sac, env)
+    L = sac_from_env_config(sac, env)
     try:
         assert L.max_episode_steps == 500 and L.obs_dim == 10 and L.act_dim == 2
         widths = [m.out_features for m in L.actor_net.modules()
@@ -81,7 +81,7 @@ def test_updates_per_batch_replaces_the_ratio_and_lam_is_that_of_the_batchs_iter
     cfg = SACConfig(actor_hidden=(16,), critic_hidden=(16,), batch_size=16,
                     init_random_frames=100, frames_per_batch=100, updates_per_batch=7,
                     utd_ratio=5.0, eval_episodes=1, hurl=hurl)
-    L = SACLearner.for_reacher(cfg)
+    L = sac_for_reacher(cfg)
     try:
         m = L.train(100)
         assert (m["updates"], m["frames"]) == (7, 100)
@@ -235,7 +235,7 @@ def test_dense_config_and_methods_follow_table_3_hopper():
 
 
 def test_final_table_prints_the_medians_and_quartiles_it_has():
-    from bilevel_torchrl.inner.experiment import final_table
+    from bilevel_torchrl.experiments.curves import final_table
 
     final = {"SAC": {"seeds": 10, "iteration": 50, "frames": 500000, "success_rate_p50": 0.0,
                      "success_rate_p25": 0.0, "success_rate_p75": 0.1, "return_p50": -500.0,

@@ -14,6 +14,7 @@ from bilevel_torchrl.inner import (
     lam_schedule,
     make_distance_heuristic,
     reshape_batch,
+    sac_for_reacher,
 )
 from bilevel_torchrl.inner.hurl import lam_at_frames
 
@@ -188,16 +189,16 @@ def test_mc_heuristic_checks_the_files_gamma_against_sac_gamma(tmp_path):
 
 def test_sac_learner_refuses_an_mc_file_of_another_gamma_before_training(tmp_path):
     from bilevel_torchrl.envs import ReacherConfig
-    from bilevel_torchrl.inner import SACConfig, SACLearner
+    from bilevel_torchrl.inner import SACConfig
 
     path = _offline_file(tmp_path / "offline.pt", 0.9)
     hurl = HuRLConfig(enabled=True, heuristic="mc", mc_path=path, mc_epochs=1, mc_hidden=(8,))
     cfg = SACConfig(gamma=0.99, hurl=hurl, actor_hidden=(8,), critic_hidden=(8,))
     with pytest.raises(ValueError, match=r"gamma=0\.9, but sac\.gamma=0\.99"):
-        SACLearner.for_reacher(cfg, ReacherConfig(), target=[0.1, 0.1])
+        sac_for_reacher(cfg, ReacherConfig(), target=[0.1, 0.1])
     # Disabled HuRL ignores mc_path: the learner builds (and fits nothing).
     off = SACConfig(gamma=0.99, hurl=HuRLConfig(enabled=False, heuristic="mc", mc_path=path),
                     actor_hidden=(8,), critic_hidden=(8,))
-    learner = SACLearner.for_reacher(off, ReacherConfig(), target=[0.1, 0.1])
+    learner = sac_for_reacher(off, ReacherConfig(), target=[0.1, 0.1])
     assert learner.frames == 0
     learner.close()

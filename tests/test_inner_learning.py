@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from bilevel_torchrl.envs import ReacherConfig, make_reacher_env
-from bilevel_torchrl.inner import SACConfig, SACLearner
+from bilevel_torchrl.inner import SACConfig, sac_for_reacher
 
 
 def _random_policy_return(episodes: int, seed: int) -> float:
@@ -36,7 +36,7 @@ def test_short_seeded_run_beats_random_policy_on_dense_reacher():
         eval_episodes=10,
         num_threads=1,
     )
-    learner = SACLearner.for_reacher(cfg, ReacherConfig())  # random target at each reset
+    learner = sac_for_reacher(cfg, ReacherConfig())  # random target at each reset
     before = learner.evaluate(10)["return"]
     learner.train(2000)
     after = learner.evaluate(10)["return"]

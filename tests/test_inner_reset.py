@@ -11,13 +11,12 @@ import torch
 
 from bilevel_torchrl.checkpoint import load_checkpoint
 from bilevel_torchrl.config import ConfigError, compose, load_config
-from bilevel_torchrl.envs.config import ConfiguratorConfig
-from bilevel_torchrl.envs.oracles import AnalyticOracle
-from bilevel_torchrl.executors import LaneGroup, SerialExecutor
+from bilevel_torchrl.envs.standins import AnalyticOracle
 from bilevel_torchrl.factory import make_trainer
-from bilevel_torchrl.lanes import PerLane
-from bilevel_torchrl.outer.baselines import FixedConfigurator
+from bilevel_torchrl.lower import LaneGroup, PerLane, SerialExecutor
+from bilevel_torchrl.outer import FixedConfigurator
 from bilevel_torchrl.trainer import NestedTrainer, TrainerConfig
+from bilevel_torchrl.upper import UpperConfig
 
 
 def smoke(tmp_path, *overrides):
@@ -124,7 +123,7 @@ def test_inner_frames_feature_counts_the_learners_frames():
     # K N = 20 frames per lane per outer episode; before the second episode a continual
     # learner has trained on 20 per lane
     for mode, at_reset in (("none", math.log1p(20 / 20)), ("per_episode", 0.0)):
-        cfg = ConfiguratorConfig(**up, inner_reset=mode)
+        cfg = UpperConfig(**up, inner_reset=mode)
         tr = NestedTrainer(TrainerConfig(outer_iterations=2, lanes=2, progress=False,
                                          oracle_every=0), cfg,
                            PerLane([AnalyticOracle() for _ in range(2)]), FixedConfigurator())
@@ -138,7 +137,7 @@ def test_inner_frames_feature_counts_the_learners_frames():
 
 def test_a_lower_level_built_for_another_inner_reset_is_refused():
     ex = SerialExecutor([LaneGroup(PerLane([AnalyticOracle()]), inner_reset="none")])
-    up = ConfiguratorConfig(inner_reset="per_episode")
+    up = UpperConfig(inner_reset="per_episode")
     with pytest.raises(ValueError, match="another inner_reset"):
         NestedTrainer(TrainerConfig(lanes=1, progress=False), up, ex, FixedConfigurator())
 
@@ -155,4 +154,4 @@ def test_new_fields_are_validated_and_fixed_on_resume():
     for field in ("upper.inner_reset", "upper.j_estimator", "upper.features",
                   "trainer.reference_episodes"):
         assert resume_rule(field) == "fixed"
-    assert dataclasses.fields(ConfiguratorConfig)
+    assert dataclasses.fields(UpperConfig)

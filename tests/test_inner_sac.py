@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from bilevel_torchrl.envs import ReacherConfig, get_targets
-from bilevel_torchrl.inner import FusedBackend, HuRLConfig, SACConfig, SACLearner, behavior_clone
+from bilevel_torchrl.inner import FusedBackend, HuRLConfig, SACConfig, behavior_clone, sac_for_reacher
 from bilevel_torchrl.inner.bc import squashed_mean
 
 SMALL = dict(
@@ -22,7 +22,7 @@ SMALL = dict(
 
 def _learner(backend="fused", target=(0.1, 0.1), **kw):
     cfg = SACConfig(backend=backend, **{**SMALL, **kw})
-    return SACLearner.for_reacher(cfg, ReacherConfig(), target=list(target))
+    return sac_for_reacher(cfg, ReacherConfig(), target=list(target))
 
 
 @pytest.fixture(scope="module")

@@ -8,14 +8,13 @@ import torch
 
 from bilevel_torchrl.config import compose, load_config
 from bilevel_torchrl.envs import get_targets
-from bilevel_torchrl.envs.config import ConfiguratorConfig
-from bilevel_torchrl.envs.oracles import AnalyticOracle
-from bilevel_torchrl.executors import InnerResult, LaneGroup, SerialExecutor, combine_stats
+from bilevel_torchrl.envs.standins import AnalyticOracle
 from bilevel_torchrl.factory import make_lanes
-from bilevel_torchrl.lanes import PerLane
-from bilevel_torchrl.outer.baselines import FixedConfigurator, GridOracleConfigurator
+from bilevel_torchrl.lower import LaneGroup, PerLane, SerialExecutor, combine_stats
+from bilevel_torchrl.outer import FixedConfigurator, GridOracleConfigurator
 from bilevel_torchrl.seeding import seed_everything
 from bilevel_torchrl.trainer import NestedTrainer, TrainerConfig, neighbour_diff
+from bilevel_torchrl.upper import InnerResult, UpperConfig
 
 
 def smoke_lanes(*overrides):
@@ -98,9 +97,9 @@ def test_the_discounted_estimator_weights_rewards_by_the_inner_gamma(noisy):
 
 
 def test_j_estimator_is_a_validated_upper_field():
-    assert ConfiguratorConfig().j_estimator == "undiscounted"
+    assert UpperConfig().j_estimator == "undiscounted"
     with pytest.raises(ValueError, match="j_estimator: must be one of"):
-        ConfiguratorConfig(j_estimator="mc")
+        UpperConfig(j_estimator="mc")
     lanes, _ = smoke_lanes("upper.j_estimator=discounted")
     try:
         assert lanes.j_estimator == "discounted"
@@ -174,7 +173,7 @@ class NoisyLanes:
 
 
 def reference_trainer(lanes, **kw):
-    up = ConfiguratorConfig(max_shift=0.05, horizon=4, lambda_cost=1.0, reset_mode="fixed",
+    up = UpperConfig(max_shift=0.05, horizon=4, lambda_cost=1.0, reset_mode="fixed",
                             start_target=(-0.2, -0.2), inner_frames=0)
     cfg = TrainerConfig(outer_iterations=1, lanes=2, progress=False, oracle_every=1, **kw)
     return NestedTrainer(cfg, up, lanes, FixedConfigurator())

@@ -12,11 +12,11 @@ import pytest
 import ray
 import torch
 
-from bilevel_torchrl.callbacks import Callback
 from bilevel_torchrl.checkpoint import load_latest
 from bilevel_torchrl.config import compose, load_config
-from bilevel_torchrl.executors import RayExecutor, read_group_states
 from bilevel_torchrl.factory import make_trainer
+from bilevel_torchrl.lower import RayExecutor, read_group_states
+from bilevel_torchrl.trainer import Callback
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAIN = os.path.join(ROOT, "scripts", "train_bilevel.py")
@@ -115,7 +115,7 @@ def test_a_killed_actor_is_replaced_and_the_run_ends_as_an_uninterrupted_one(tmp
 def test_a_group_that_keeps_dying_stops_the_run(tmp_path):
     cfg = smoke(tmp_path / "ray", "inner.lane_groups=2", "trainer.outer_iterations=2",
                 "trainer.max_group_restarts=0", "executor=ray")
-    from bilevel_torchrl.executors import GroupFailure
+    from bilevel_torchrl.lower import GroupFailure
 
     with pytest.raises(GroupFailure, match=r"lane group\(s\) \[1\] failed"):
         run(cfg, [KillGroup(at=(0, 0))])

@@ -133,9 +133,9 @@ def test_a_resume_that_changes_only_allowed_fields_runs(sac_run, tmp_path):
 
 
 def test_a_train_sac_checkpoint_is_not_a_resume(tmp_path):
-    from bilevel_torchrl.checkpoint import save_atomic
+    from bilevel_torchrl.checkpoint import save_checkpoint
 
-    p = save_atomic({"config": {}, "actor": {}, "backend": {}}, str(tmp_path / "ckpt.pt"))
+    p = save_checkpoint({"config": {}, "actor": {}, "backend": {}}, str(tmp_path / "ckpt.pt"))
     r = script("train_bilevel.py", "--config-name", "smoke", f"run_dir={tmp_path / 'r'}",
                f"resume={p}", "inner=analytic")
     assert r.returncode == 2 and f"{p}: not a train_bilevel.py checkpoint" in r.stderr

@@ -10,7 +10,9 @@ from omegaconf import OmegaConf
 
 from bilevel_torchrl._structured import ConfigError, build
 from bilevel_torchrl.config import compose, load_config
-from bilevel_torchrl.inner.config import InnerEnvConfig, InnerTrainConfig, SACConfig, load_sac_config
+from bilevel_torchrl.envs import InnerEnvConfig
+from bilevel_torchrl.inner import SACConfig
+from bilevel_torchrl.inner.run_config import InnerTrainConfig, load_sac_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

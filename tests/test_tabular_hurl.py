@@ -121,7 +121,7 @@ def test_previous_configurations_value_is_no_improvable_heuristic():
     """What the prev_critic heuristic does, exactly: h = V* of the previous configuration's
     MDP, used in the next one. Prop. 4.5's condition fails, h is not improvable, it
     overestimates the new MDP's optimal value, and Prop. 4.4's conclusion V~* >= h fails."""
-    from bilevel_torchrl.envs.oracles import reacher_grid_mdp
+    from bilevel_torchrl.envs.standins import reacher_grid_mdp
 
     gamma, lam = 0.9, 0.5
     kernels, r, _, points = reacher_grid_mdp(n=5, bounds=0.25, gamma=gamma)

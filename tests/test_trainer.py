@@ -3,19 +3,20 @@
 import pytest
 import torch
 
-from bilevel_torchrl.envs.config import ConfiguratorConfig
-from bilevel_torchrl.envs.oracles import AnalyticOracle, TabularOracle
-from bilevel_torchrl.lanes import PerLane
-from bilevel_torchrl.outer import PPOConfig, PPOConfigurator
-from bilevel_torchrl.outer.baselines import (
+from bilevel_torchrl.envs.standins import AnalyticOracle, TabularOracle
+from bilevel_torchrl.lower import PerLane
+from bilevel_torchrl.outer import (
     FixedConfigurator,
     GridOracleConfigurator,
+    PPOConfig,
+    PPOConfigurator,
     RandomConfigurator,
     shift_grid,
 )
 from bilevel_torchrl.seeding import seed_everything
 from bilevel_torchrl.tabular import upper_level_vi
 from bilevel_torchrl.trainer import NestedTrainer, TrainerConfig
+from bilevel_torchrl.upper import UpperConfig
 
 
 # ------------------------------------------------------------------- fakes
@@ -68,7 +69,7 @@ def upper(**kw):
     base = dict(max_shift=0.05, horizon=3, lambda_cost=0.5, reset_mode="fixed",
                 start_target=(-0.1, 0.1), inner_frames=7, features=("time",))
     base.update(kw)
-    return ConfiguratorConfig(**base)
+    return UpperConfig(**base)
 
 
 def tcfg(**kw):

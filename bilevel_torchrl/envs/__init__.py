@@ -1,4 +1,5 @@
-"""Environments: the configurable Reacher (lower level) and the configurator (upper level).
+"""The lower level's environments: the configurable Reacher, configuration spaces over
+MuJoCo fields, the batched TorchRL envs, and closed-form stand-ins of a lane.
 
 - :class:`ConfigurableReacher`: gymnasium's Reacher-v5 whose target is a
   persistent configuration (dense, or seed 001's sparse reward).
@@ -10,8 +11,9 @@
   configurations of MuJoCo model parameters (masses, frictions, gravity, gears,
   positions, held joints) for any gymnasium MuJoCo env; Reacher's target is
   :func:`reacher_target_space`.
-- :class:`ConfiguratorEnv`: seed 000's upper-level MDP as a TorchRL env, with
-  a pluggable :class:`InnerOracle` (:class:`AnalyticOracle`, :class:`TabularOracle`).
+- :class:`AnalyticOracle`, :class:`TabularOracle`: a lane whose J is closed form (no
+  learning), for exact tests of the upper level. (The upper MDP as a TorchRL env is
+  ``trainer.ConfiguratorEnv``.)
 
 Importing this package registers ``bilevel_torchrl/ConfigurableReacher-v0`` and
 ``bilevel_torchrl/SparseConfigurableReacher-v0`` with gymnasium (50-step episodes).
@@ -19,28 +21,28 @@ Importing this package registers ``bilevel_torchrl/ConfigurableReacher-v0`` and
 
 import gymnasium as _gym
 
-from .config import ConfiguratorConfig, ReacherConfig
-from .config_space import (
-    REACHER_RESET_NOISE,
-    ConfigSpace,
-    ConfigurableMujocoEnv,
-    Param,
+from .config import ReacherConfig
+from .config_space import ConfigSpace
+from .env_config import InnerEnvConfig
+from .gym_envs import GymBatchEnv, check_env_id, make_gym_env, set_env_config
+from .mujoco_env import REACHER_RESET_NOISE, ConfigurableMujocoEnv
+from .params import Param
+from .reacher import ConfigurableReacher, sparse_reacher_heuristic
+from .spaces import (
+    SPACES,
     halfcheetah_friction_space,
     hopper_physics_space,
+    make_space,
     reacher_target_space,
 )
-from .configurator import ConfiguratorEnv
-from .gym_envs import GymBatchEnv, check_env_id, make_gym_env, set_env_config
-from .oracles import (
+from .standins import (
     AnalyticOracle,
     InnerOracle,
     TabularOracle,
     grid_points,
-    grid_upper_mdp,
     reacher_episode_oracle,
     reacher_grid_mdp,
 )
-from .reacher import ConfigurableReacher, sparse_reacher_heuristic
 from .torchrl_envs import ReacherBatchEnv, get_targets, make_reacher_env, set_targets
 
 DENSE_ID = "bilevel_torchrl/ConfigurableReacher-v0"
@@ -59,14 +61,14 @@ _register()
 __all__ = [
     "DENSE_ID",
     "REACHER_RESET_NOISE",
+    "SPACES",
     "SPARSE_ID",
     "AnalyticOracle",
     "ConfigSpace",
     "ConfigurableMujocoEnv",
     "ConfigurableReacher",
-    "ConfiguratorConfig",
-    "ConfiguratorEnv",
     "GymBatchEnv",
+    "InnerEnvConfig",
     "InnerOracle",
     "Param",
     "ReacherBatchEnv",
@@ -75,10 +77,10 @@ __all__ = [
     "check_env_id",
     "get_targets",
     "grid_points",
-    "grid_upper_mdp",
     "halfcheetah_friction_space",
     "hopper_physics_space",
     "make_gym_env",
+    "make_space",
     "set_env_config",
     "make_reacher_env",
     "reacher_episode_oracle",

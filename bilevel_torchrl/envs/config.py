@@ -1,4 +1,4 @@
-"""Typed, validated configs of the configurable Reacher and of the configurator env.
+"""The typed, validated config of the configurable Reacher (the lower level's env).
 
 Every field is checked in ``__post_init__``; a bad value raises ``ValueError``
 naming the field and the value, before any env is built.
@@ -7,21 +7,13 @@ naming the field and the value, before any env is built.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 from .. import _validate as v
-from ..objective import OBJECTIVES
 
 #: Range of Reacher's target slide joints in ``reacher.xml``: a target outside
 #: it would be pushed back by the joint limit, so no box may extend past it.
 TARGET_JOINT_LIMIT = 0.27
 
-#: What an evaluation episode contributes to J (``ConfiguratorConfig.j_estimator``).
-J_ESTIMATORS = ("undiscounted", "discounted")
-#: What the lower level does at an upper reset (``ConfiguratorConfig.inner_reset``).
-INNER_RESETS = ("none", "per_episode")
-#: Observation features after the target (``ConfiguratorConfig.features``).
-FEATURES = ("time", "return", "inner_frames")
 
 
 # Thin wrappers that name the field "<Owner>.<field>" (the shared validators do the work).
@@ -35,37 +27,6 @@ def _int(owner: str, name: str, value, low: int) -> int:
 
 def _choice(owner: str, name: str, value, choices: tuple[str, ...]) -> str:
     return v.choice(f"{owner}.{name}", value, choices)
-
-
-def _vector(owner: str, name: str, value, low=None, high=None, size: int | None = None,
-            positive: bool = False) -> tuple[float, ...]:
-    """A tuple of finite floats, each in ``[low[i], high[i]]`` when given (``size`` entries)."""
-    where = f"{owner}.{name}"
-    if isinstance(value, str) or not hasattr(value, "__len__"):
-        raise ValueError(f"{where}: must be a list of numbers, got {value!r}")
-    if size is not None and len(value) != size:
-        raise ValueError(f"{where}: must have {size} entries (one per configuration dimension), "
-                         f"got {len(value)}: {list(value)!r}")
-    if len(value) == 0:
-        raise ValueError(f"{where}: needs at least one entry, got {list(value)!r}")
-    out = []
-    for i, x in enumerate(value):
-        kw = {} if low is None else {"low": low[i], "high": high[i]}
-        if positive:
-            kw = {"low": 0.0, "low_open": True}
-        out.append(_real(owner, f"{name}[{i}]", x, **kw))
-    return tuple(out)
-
-
-def _point(owner: str, name: str, value, bound: float) -> tuple[float, float]:
-    where = f"{owner}.{name}"
-    try:
-        x, y = value
-    except (TypeError, ValueError):
-        raise ValueError(f"{where}: must be a pair (x, y), got {value!r}") from None
-    x = _real(owner, f"{name}[0]", x, low=-bound, high=bound)
-    y = _real(owner, f"{name}[1]", y, low=-bound, high=bound)
-    return (x, y)
 
 
 @dataclass
@@ -126,123 +87,3 @@ class ReacherConfig:
         return dict(bounds=self.bounds, sparse=self.sparse, success_radius=self.success_radius,
                     config_noise=self.config_noise, reward_dist_weight=self.reward_dist_weight,
                     reward_control_weight=self.reward_control_weight)
-
-
-@dataclass
-class ConfiguratorConfig:
-    """The upper-level MDP (seed 000's M_U) over a box of configurations: Reacher's targets
-    by default, any d-dimensional box with ``low`` / ``high``."""
-
-    max_shift: Any = 0.05
-    """Bound of each component of the action (dx, dy), in m; a list gives one bound per
-    configuration dimension (in each dimension's units). A float or a list (typed ``Any``
-    for OmegaConf, which has no unions of a number and a list; checked here)."""
-
-    horizon: int = 10
-    """K: outer steps per outer episode."""
-
-    lambda_cost: float = 0.1
-    """Weight of the change cost C = lambda_cost * ||(dx, dy)||_2."""
-
-    reset_mode: str = "fixed"
-    """Reset configuration: "fixed" (``start_target``) or "uniform" over the box."""
-
-    start_target: tuple[float, ...] | None = None
-    """Reset configuration for ``reset_mode="fixed"`` (d numbers); must lie in the box.
-    null: the box's center ((0, 0) on Reacher's target box)."""
-
-    bounds: float = 0.25
-    """Targets live in [-bounds, bounds]^2 (seed 000: 0.25), unless ``low`` / ``high`` give
-    another box."""
-
-    low: tuple[float, ...] | None = None
-    """Lower bounds of a d-dimensional configuration box (with ``high``); null: Reacher's
-    target box [-bounds, bounds]^2."""
-
-    high: tuple[float, ...] | None = None
-    """Upper bounds of the configuration box (d numbers, each above its ``low``)."""
-
-    cost_weights: tuple[float, ...] | None = None
-    """Per-dimension weights w of the change cost lambda_cost * ||w * delta||_2 (d numbers
-    >= 0), putting the dimensions' units on one scale; null: w = 1."""
-
-    objective: str = "cooperative"
-    """"cooperative": R = J - C; "adversarial": R = -J - C (the configurator hurts the agent)."""
-
-    upper_discount: float = 0.9
-    """The seed's upper-level discount lambda: the weight of later outer steps in the
-    configurator's return sum_k lambda^k R_k (GAE's gamma in PPO; not GAE's lambda)."""
-
-    inner_frames: int = 1000
-    """Inner frames the oracle trains for after each configuration change."""
-
-    features: tuple[str, ...] = ()
-    """Extra observation features after the target: "time" (fraction of the K steps
-    done), "return" (J of the current configuration) and/or "inner_frames" (the learner's
-    state in the continual case: log(1 + F / (K N)) for the F inner frames per lane it has
-    trained on since the run's start, or since the episode's start with ``inner_reset:
-    per_episode``; K N is one outer episode's inner frames)."""
-
-    j_estimator: str = "undiscounted"
-    """What an inner evaluation episode contributes to J: "undiscounted" (its return, the
-    sum of its rewards) or "discounted" (sum_t gamma^t r_t with the inner ``sac.gamma``:
-    seed 000's J = mu0^T V, the discounted value from the start-state distribution,
-    estimated by the episodes). Closed-form oracles (inner kind analytic, tabular) keep
-    their own J."""
-
-    inner_reset: str = "none"
-    """What the lower level does at each upper reset: "none" (the inner learner carries on:
-    the continual, non-stationary case) or "per_episode" (each lane group reloads the state
-    it had when built, a fresh learner or the ``inner_init`` one, so that J depends only on
-    the configuration sequence, as in seed 000)."""
-
-    #: What the other fields are checked against: judged first when a config has bad
-    #: fields (``_structured.build``).
-    CONTEXT_FIELDS = ("low", "high")
-
-    def __post_init__(self):
-        o = "ConfiguratorConfig"
-        self.horizon = _int(o, "horizon", self.horizon, 1)
-        self.lambda_cost = _real(o, "lambda_cost", self.lambda_cost, low=0.0)
-        self.reset_mode = _choice(o, "reset_mode", self.reset_mode, ("fixed", "uniform"))
-        self.bounds = _real(o, "bounds", self.bounds, low=0.0, low_open=True)
-        if (self.low is None) != (self.high is None):
-            raise ValueError(f"{o}.low, {o}.high: give both or neither, got low={self.low!r}, "
-                             f"high={self.high!r}")
-        if self.low is None:
-            d = 2
-            if self.start_target is None:
-                self.start_target = (0.0, 0.0)
-            self.start_target = _point(o, "start_target", self.start_target, self.bounds)
-        else:
-            self.low = _vector(o, "low", self.low)
-            d = len(self.low)
-            self.high = _vector(o, "high", self.high, size=d)
-            for i, (a, b) in enumerate(zip(self.low, self.high, strict=True)):
-                if not a < b:
-                    raise ValueError(f"{o}.high[{i}]: must be > low[{i}] = {a}, got {b}")
-            if self.start_target is None:
-                self.start_target = tuple((a + b) / 2 for a, b in zip(self.low, self.high, strict=True))
-            self.start_target = _vector(o, "start_target", self.start_target, self.low,
-                                        self.high, size=d)
-        if isinstance(self.max_shift, int | float) and not isinstance(self.max_shift, bool):
-            self.max_shift = _real(o, "max_shift", self.max_shift, low=0.0, low_open=True)
-        else:
-            self.max_shift = _vector(o, "max_shift", self.max_shift, size=d, positive=True)
-        if self.cost_weights is not None:
-            self.cost_weights = _vector(o, "cost_weights", self.cost_weights, [0.0] * d,
-                                        [float("inf")] * d, size=d)
-        self.objective = _choice(o, "objective", self.objective, OBJECTIVES)
-        self.upper_discount = _real(o, "upper_discount", self.upper_discount, low=0.0, high=1.0,
-                                    high_open=True)
-        self.inner_frames = _int(o, "inner_frames", self.inner_frames, 0)
-        if isinstance(self.features, str):
-            raise ValueError(f"{o}.features: must be a tuple of names, got {self.features!r}")
-        feats = tuple(self.features)
-        for f in feats:
-            _choice(o, "features", f, FEATURES)
-        if len(set(feats)) != len(feats):
-            raise ValueError(f"{o}.features: names must not repeat, got {feats!r}")
-        self.features = feats
-        self.j_estimator = _choice(o, "j_estimator", self.j_estimator, J_ESTIMATORS)
-        self.inner_reset = _choice(o, "inner_reset", self.inner_reset, INNER_RESETS)

@@ -74,7 +74,7 @@ class GymBatchEnv(SubEnvBatch):
         envs = [gym.make(env_id, max_episode_steps=max_episode_steps, **kwargs)
                 for _ in range(num_envs)]
         if space is not None:
-            from .config_space import ConfigurableMujocoEnv
+            from .mujoco_env import ConfigurableMujocoEnv
 
             envs = [ConfigurableMujocoEnv(e, space) for e in envs]
         obs_space = _box(envs[0].observation_space, "observation", env_id)

@@ -4,26 +4,31 @@
 - :class:`SACLearner`: ``train(frames)``, ``evaluate(episodes)``,
   ``configure(target)`` (in place; buffer and weights persist),
   ``state_dict()`` / ``load_state_dict()`` / ``save`` / ``load``.
+- ``build``: the learner on this project's envs (:func:`sac_from_env_config`,
+  :func:`sac_for_reacher`, :func:`sac_for_gym`).
+- ``backends``: the two update paths (TorchRL's ``SACLoss``, or the fused one).
 - ``hurl``: reshaping ``r + (1 - lam) gamma h(s')`` with discount ``lam gamma``,
   lam schedules, heuristics (zero, sparse-Reacher distance, Monte-Carlo
   regression, the previous configuration's critic).
 - ``bc``: behaviour-cloning warm start of the actor.
 """
 
-from ..checkpoint import atomic_torch_save as atomic_save
+from .backends import FusedBackend, TorchRLBackend
 from .bc import behavior_clone
+from .build import reacher_env_factory, sac_for_gym, sac_for_reacher, sac_from_env_config
 from .config import HuRLConfig, SACConfig
 from .hurl import (
     MCHeuristic,
     PrevCriticHeuristic,
     discounted_returns,
     lam_schedule,
+    load_offline,
     make_distance_heuristic,
     reshape_batch,
     reshape_reward,
     zero_heuristic,
 )
-from .sac import FusedBackend, SACLearner, TorchRLBackend, reacher_env_factory
+from .sac import SACLearner
 
 __all__ = [
     "FusedBackend",
@@ -33,13 +38,16 @@ __all__ = [
     "SACConfig",
     "SACLearner",
     "TorchRLBackend",
-    "atomic_save",
     "behavior_clone",
     "discounted_returns",
     "lam_schedule",
+    "load_offline",
     "make_distance_heuristic",
     "reacher_env_factory",
     "reshape_batch",
     "reshape_reward",
+    "sac_for_gym",
+    "sac_for_reacher",
+    "sac_from_env_config",
     "zero_heuristic",
 ]

@@ -314,3 +314,38 @@ def frozen_copy(module: nn.Module) -> nn.Module:
     m = copy.deepcopy(module)
     m.requires_grad_(False)
     return m
+
+
+def make_heuristic(cfg, success_radius: float, obs_dim: int, device, prev_critic) -> Heuristic:
+    """The heuristic ``cfg.hurl.heuristic`` names for a ``SACConfig`` ``cfg``: zero, the
+    sparse-Reacher distance, a Monte-Carlo fit of ``hurl.mc_path`` (zero while HuRL is off:
+    nothing to fit), or ``prev_critic`` (the :class:`PrevCriticHeuristic` given)."""
+    h = cfg.hurl
+    if h.heuristic == "zero":
+        return zero_heuristic
+    if h.heuristic == "distance":
+        return make_distance_heuristic(success_radius, h.distance_scale)
+    if h.heuristic == "mc":
+        if not h.mc_path or not h.enabled:
+            return zero_heuristic
+        return fit_mc_heuristic(h, obs_dim, device, cfg.seed, gamma=cfg.gamma)
+    return prev_critic
+
+
+def frozen_policy_value(actor_net, backend, action_spec, device) -> Heuristic:
+    """V(s) = min_i Q_i(s, mu(s)) of frozen copies of the actor and the critics (the
+    ``prev_critic`` snapshot taken at a configuration change); ``mu`` is the mean action."""
+    actor_net = frozen_copy(actor_net)
+    act_dim = action_spec.shape[-1]
+    low = action_spec.space.low.reshape(-1, act_dim)[0].to(device)
+    high = action_spec.space.high.reshape(-1, act_dim)[0].to(device)
+    q = backend.frozen_q()
+
+    def v(obs: Tensor) -> Tensor:
+        shape = obs.shape[:-1]
+        o = obs.reshape(-1, obs.shape[-1])
+        loc, _ = actor_net(o)
+        a = (high + low) / 2 + (high - low) / 2 * torch.tanh(loc)
+        return q(o, a).min(0)[0].reshape(shape)
+
+    return v

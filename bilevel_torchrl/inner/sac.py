@@ -3,14 +3,8 @@
 ``SACLearner`` owns a training env (a ``torchrl.collectors.Collector`` over
 it), an evaluation env, a ``TensorDictReplayBuffer`` on a
 ``LazyTensorStorage``, a TanhNormal actor and two critics with target copies.
-Its update path is chosen by ``SACConfig.backend``:
-
-* ``torchrl``: TorchRL's ``SACLoss`` (TD(0) value estimator) + ``SoftUpdate``,
-  three Adam optimizers. The reference.
-* ``fused``: the same losses written out on both critics in one batched
-  weight tensor (``BatchedQ``, ``baddbmm``), one fused Adam over all
-  parameters and a ``torch._foreach_lerp_`` Polyak step. Same math, same
-  random stream; ``tests/test_inner_sac.py`` checks losses and gradients agree.
+Its update path is chosen by ``SACConfig.backend`` (``backends``: TorchRL's ``SACLoss``,
+or the same losses fused). It is built on this project's envs by ``build``.
 
 ``configure(target)`` moves the target of both envs in place; replay buffer
 and weights persist, which is the point of warm starting across configurations.
@@ -19,8 +13,6 @@ HuRL (``SACConfig.hurl``) reshapes each sampled batch, never the buffer.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -29,261 +21,23 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.data.replay_buffers.samplers import RandomSampler
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
-from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
-from ..checkpoint import load_checkpoint, save_atomic
-from ..guards import NonFiniteError
+from ..checkpoint import load_checkpoint, save_checkpoint
+from ..device import resolve_device
 from ..seeding import rng_state, seed_everything, set_rng_state
 from . import hurl as hurl_mod
+from .backends import finite_or_skip, make_backend
+from .collect import BUFFER_KEYS, make_buffer, make_collector
 from .config import SACConfig
-from .networks import BatchedQ, make_actor, make_actor_net, make_qvalue, sample_tanh_normal
-
-#: Keys a transition keeps in the replay buffer (the rest of a collector batch is dropped).
-BUFFER_KEYS = (
-    "observation",
-    "action",
-    ("next", "observation"),
-    ("next", "reward"),
-    ("next", "terminated"),
-    ("next", "done"),
-)
+from .evaluation import evaluate_learner
+from .networks import make_actor, make_actor_net
 
 #: Most batches drawn by one replay ``sample`` call (bounds the memory of a prefetch).
 _PREFETCH = 64
 
 EnvFactory = Callable[..., EnvBase]
 """``make_env(num_envs=..., seed=...) -> EnvBase`` (a batched TorchRL env)."""
-
-
-def resolve_device(name: str) -> torch.device:
-    """``auto`` is CUDA when present, else CPU."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
-
-
-def reacher_env_factory(reacher_cfg=None, *, target=None) -> EnvFactory:
-    """``make_env(num_envs, seed)`` over ``bilevel_torchrl.envs.make_reacher_env``."""
-    from bilevel_torchrl.envs import make_reacher_env
-
-    def make_env(num_envs: int, seed: int) -> EnvBase:
-        return make_reacher_env(reacher_cfg, target=target, seed=seed, num_envs=num_envs)
-
-    return make_env
-
-
-# ---------------------------------------------------------------- update paths
-
-
-def _finite_or_skip(total: Tensor, out: dict, policy: str) -> bool:
-    """True when the update may go on; False to skip it (``nonfinite="skip"``); else raise."""
-    if bool(torch.isfinite(total)):
-        return True
-    if policy == "skip":
-        return False
-    vals = {k: float(v) for k, v in out.items()}
-    raise NonFiniteError(f"SAC update: non-finite loss {vals} (sac.nonfinite=skip skips such "
-                         f"batches instead)")
-
-
-class TorchRLBackend:
-    """Reference update: ``SACLoss`` + ``SoftUpdate`` + three Adam optimizers."""
-
-    name = "torchrl"
-
-    def __init__(self, cfg: SACConfig, actor, qvalue, action_spec, device):
-        self.cfg = cfg
-        self.loss = SACLoss(
-            actor,
-            qvalue,
-            num_qvalue_nets=2,
-            loss_function=cfg.loss_function,
-            alpha_init=cfg.alpha_init,
-            fixed_alpha=cfg.fixed_alpha,
-            target_entropy=cfg.target_entropy,
-            action_spec=action_spec,
-            delay_qvalue=True,
-        ).to(device)
-        self.loss.make_value_estimator(ValueEstimators.TD0, gamma=cfg.gamma)
-        self.target_updater = SoftUpdate(self.loss, tau=cfg.tau)
-        self.actor_opt = torch.optim.Adam(self.loss.actor_network_params.values(True, True),
-                                          lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.loss.qvalue_network_params.values(True, True),
-                                           lr=cfg.critic_lr)
-        self.alpha_opt = torch.optim.Adam([self.loss.log_alpha], lr=cfg.alpha_lr)
-        self.optimizers = {"actor": self.actor_opt, "critic": self.critic_opt,
-                           "alpha": self.alpha_opt}
-
-    def set_gamma(self, gamma: float) -> None:
-        """Discount of the TD target (HuRL's lam * gamma); an in-place buffer update."""
-        self.loss.value_estimator.gamma.fill_(gamma)
-
-    def losses(self, batch: TensorDictBase) -> dict[str, Tensor]:
-        """The three losses on ``batch`` (with graphs), plus alpha and entropy."""
-        out = self.loss(batch)
-        return {k: out[k] for k in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha",
-                                    "entropy")}
-
-    def step(self, total: Tensor) -> None:
-        """One gradient step of critics, actor and temperature on ``total``, then Polyak."""
-        # Actor loss reads detached critic params, critic loss reads no actor
-        # graph: one backward of the sum gives each its own gradient.
-        total.backward()
-        for opt in self.optimizers.values():
-            opt.step()
-            opt.zero_grad(set_to_none=True)
-        self.target_updater.step()
-
-    @property
-    def log_alpha(self) -> Tensor:
-        return self.loss.log_alpha
-
-    def critic_value(self, obs: Tensor, action: Tensor, target: bool = False) -> Tensor:
-        """Q values ``[2, B]`` of the online (or target) critics."""
-        params = (self.loss.target_qvalue_network_params if target
-                  else self.loss.qvalue_network_params)
-        td = TensorDict({"observation": obs, "action": action}, batch_size=obs.shape[:1])
-        out = self.loss._vmap_qnetworkN0(td, params)
-        return out["state_action_value"].squeeze(-1)
-
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "loss": self.loss.state_dict(),
-            "optim": {k: o.state_dict() for k, o in self.optimizers.items()},
-        }
-
-    def load_state_dict(self, sd: dict[str, Any]) -> None:
-        self.loss.load_state_dict(sd["loss"])
-        for k, o in self.optimizers.items():
-            o.load_state_dict(sd["optim"][k])
-
-
-class FusedBackend:
-    """Fused update: batched critics (``baddbmm``), one fused Adam, foreach Polyak.
-
-    The losses are those of ``SACLoss`` (v2, TD(0)), computed in the same order
-    so that the random stream is consumed alike: next-state actions for the
-    target first, then current-state actions for the actor.
-    """
-
-    name = "fused"
-
-    def __init__(self, cfg: SACConfig, actor_net, obs_dim, act_dim, action_spec, device):
-        self.cfg = cfg
-        self.actor_net = actor_net
-        self.critic = BatchedQ(obs_dim + act_dim, cfg.critic_hidden, cfg.activation, 2, device)
-        self.critic_target = BatchedQ(obs_dim + act_dim, cfg.critic_hidden, cfg.activation, 2,
-                                      device)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_target.requires_grad_(False)
-        self.low = action_spec.space.low.to(device)
-        self.high = action_spec.space.high.to(device)
-        self._log_alpha = torch.nn.Parameter(
-            torch.tensor(math.log(cfg.alpha_init), device=device),
-            requires_grad=not cfg.fixed_alpha,
-        )
-        te = cfg.target_entropy
-        self.target_entropy = float(-act_dim if te == "auto" else te)
-        self.gamma = torch.tensor(cfg.gamma, device=device)
-        groups = [
-            {"params": list(actor_net.parameters()), "lr": cfg.actor_lr},
-            {"params": self.critic.flat_params(), "lr": cfg.critic_lr},
-        ]
-        if not cfg.fixed_alpha:
-            groups.append({"params": [self._log_alpha], "lr": cfg.alpha_lr})
-        kwargs = {}
-        if _fused_adam_ok(device):
-            kwargs["fused"] = True
-        self.opt = torch.optim.Adam(groups, **kwargs)
-        self.optimizers = {"all": self.opt}
-        self._online = self.critic.flat_params()
-        self._target = self.critic_target.flat_params()
-        self.loss_fn = cfg.loss_function
-
-    def set_gamma(self, gamma: float) -> None:
-        self.gamma.fill_(gamma)
-
-    @property
-    def log_alpha(self) -> Tensor:
-        return self._log_alpha
-
-    def _dist(self, obs: Tensor) -> tuple[Tensor, Tensor]:
-        return self.actor_net(obs)
-
-    def losses(self, batch: TensorDictBase) -> dict[str, Tensor]:
-        obs = batch.get("observation")
-        act = batch.get("action")
-        nobs = batch.get(("next", "observation"))
-        rew = batch.get(("next", "reward")).reshape(-1)
-        term = batch.get(("next", "terminated")).reshape(-1)
-        alpha = self._log_alpha.detach().exp()
-        with torch.no_grad():
-            nloc, nscale = self._dist(nobs)
-            na, nlogp = sample_tanh_normal(nloc, nscale, self.low, self.high)
-            qt = self.critic_target(nobs, na)
-            v_next = (qt - alpha * nlogp).min(0)[0]
-            target = rew + self.gamma * (~term).to(rew.dtype) * v_next
-        q = self.critic(obs, act)
-        loss_q = _distance(q, target.expand_as(q), self.loss_fn).sum(0).mean()
-        loc, scale = self._dist(obs)
-        a, logp = sample_tanh_normal(loc, scale, self.low, self.high)
-        detached = [p.detach() for p in self._online]
-        q_pi = self.critic(obs, a, detached).min(0)[0]
-        loss_actor = (alpha * logp - q_pi).mean()
-        loss_alpha = (-self._log_alpha * (logp.detach() + self.target_entropy)).mean()
-        return {"loss_qvalue": loss_q, "loss_actor": loss_actor, "loss_alpha": loss_alpha,
-                "alpha": alpha, "entropy": -logp.detach().mean()}
-
-    def step(self, total: Tensor) -> None:
-        """One fused-Adam step on ``total``, then the foreach Polyak step."""
-        total.backward()
-        self.opt.step()
-        self.opt.zero_grad(set_to_none=True)
-        with torch.no_grad():
-            torch._foreach_lerp_(self._target, self._online, self.cfg.tau)
-
-    def critic_value(self, obs: Tensor, action: Tensor, target: bool = False) -> Tensor:
-        net = self.critic_target if target else self.critic
-        return net(obs, action)
-
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "critic": self.critic.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
-            "log_alpha": self._log_alpha.detach().clone(),
-            "optim": {"all": self.opt.state_dict()},
-        }
-
-    def load_state_dict(self, sd: dict[str, Any]) -> None:
-        self.critic.load_state_dict(sd["critic"])
-        self.critic_target.load_state_dict(sd["critic_target"])
-        with torch.no_grad():
-            self._log_alpha.copy_(sd["log_alpha"])
-        self.opt.load_state_dict(sd["optim"]["all"])
-
-
-def _fused_adam_ok(device: torch.device) -> bool:
-    """Fused Adam exists for CUDA and, since torch 2.4, for CPU."""
-    try:
-        p = torch.nn.Parameter(torch.zeros(1, device=device))
-        torch.optim.Adam([p], fused=True)
-        return True
-    except (RuntimeError, TypeError, ValueError):
-        return False
-
-
-def _distance(a: Tensor, b: Tensor, kind: str) -> Tensor:
-    if kind == "l2":
-        return torch.nn.functional.mse_loss(a, b, reduction="none")
-    if kind == "l1":
-        return torch.nn.functional.l1_loss(a, b, reduction="none")
-    return torch.nn.functional.smooth_l1_loss(a, b, reduction="none")
-
-
-# --------------------------------------------------------------------- learner
 
 
 class SACLearner:
@@ -297,7 +51,7 @@ class SACLearner:
         set_targets: ``set_targets(env, targets[num_envs, d])``, in place, effective at
             each sub-env's next reset (``bilevel_torchrl.envs.set_targets``, Reacher's target,
             or ``set_env_config``, a configuration space's parameters); needed only by
-            ``configure``; ``bilevel_torchrl.envs.set_targets`` when None.
+            ``configure`` (``inner.build``'s builders pass the env's own).
         max_episode_steps: the env's time limit, the length of an evaluation rollout.
         success_radius: fingertip-target distance counted as success in ``evaluate``.
         heuristic: a custom HuRL heuristic ``h(obs) -> [B]``; overrides
@@ -363,22 +117,13 @@ class SACLearner:
         self.actor_net = make_actor_net(self.obs_dim, self.act_dim, cfg.actor_hidden,
                                         cfg.activation, self.device)
         self.actor = make_actor(self.actor_net, single_spec).to(self.device)
-        if cfg.backend == "torchrl":
-            qvalue = make_qvalue(self.obs_dim, self.act_dim, cfg.critic_hidden, cfg.activation,
-                                 self.device)
-            self.backend: TorchRLBackend | FusedBackend = TorchRLBackend(
-                cfg, self.actor, qvalue, single_spec, self.device)
-        else:
-            self.backend = FusedBackend(cfg, self.actor_net, self.obs_dim, self.act_dim,
-                                        single_spec, self.device)
-        # No default batch size: ``sample_batches`` draws several batches in one call.
-        self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(cfg.buffer_size, device=self.device),
-            sampler=RandomSampler(),
-        )
+        self.backend = make_backend(cfg, self.actor, self.actor_net, self.obs_dim, self.act_dim,
+                                    single_spec, self.device)
+        self.buffer = make_buffer(cfg.buffer_size, self.device)
         self._custom_heuristic = heuristic
         self._prev_critic = hurl_mod.PrevCriticHeuristic()
-        self.heuristic = self._make_heuristic()
+        self.heuristic = heuristic or hurl_mod.make_heuristic(
+            cfg, self.success_radius, self.obs_dim, self.device, self._prev_critic)
         self.frames = 0
         self.updates = 0
         self.phase_frames = 0
@@ -394,122 +139,13 @@ class SACLearner:
             self.targets = t.expand(cfg.num_envs, d).clone()
         self.timings = {"collect": 0.0, "update": 0.0}
 
-    @classmethod
-    def for_gym(cls, cfg: SACConfig, env_id: str, *, max_episode_steps: int | None = None,
-                heuristic: hurl_mod.Heuristic | None = None, space=None,
-                config=None) -> SACLearner:
-        """A learner on any gymnasium env with flat Box spaces (``Hopper-v5``, ...).
-
-        The env id is checked before anything is built. Without a ``space`` there is
-        nothing to configure (``configure`` raises); with one (``envs.ConfigSpace``),
-        ``configure`` sets its parameters (``[d]`` or ``[num_envs, d]``) in place, and
-        ``config`` is the one the envs start from (None: the model's own values). There is
-        no goal, so ``evaluate`` reports the return only.
-        """
-        from bilevel_torchrl.envs import check_env_id, make_gym_env
-
-        spec = check_env_id(env_id)
-        steps = max_episode_steps or spec.max_episode_steps
-        if not steps:
-            raise ValueError(f"env.max_episode_steps: {env_id!r} registers no time limit; "
-                             f"set one")
-        dev = str(resolve_device(cfg.device))
-
-        def make_env(num_envs: int, seed: int) -> EnvBase:
-            return make_gym_env(env_id, num_envs=num_envs, seed=seed, max_episode_steps=steps,
-                                device=dev, space=space, config=config)
-
-        def no_targets(env, targets):
-            raise ValueError(f"configure: {env_id} has no target to configure (only the "
-                             f"ConfigurableReacher has; give a configuration space)")
-
-        if space is None:
-            return cls(cfg, make_env, set_targets=no_targets, max_episode_steps=int(steps),
-                       heuristic=heuristic, distance_fn=None)
-        from bilevel_torchrl.envs import set_env_config
-
-        return cls(cfg, make_env, set_targets=set_env_config, max_episode_steps=int(steps),
-                   heuristic=heuristic, distance_fn=None, targets=config, config_dim=space.dim)
-
-    @classmethod
-    def from_env_config(cls, cfg: SACConfig, env_cfg, *,
-                        heuristic: hurl_mod.Heuristic | None = None,
-                        reacher_cfg=None) -> SACLearner:
-        """The one builder of the inner learner, for stand-alone runs (scripts/train_sac.py)
-        and for the lane groups of bi-level runs: ``env_cfg`` is an ``InnerEnvConfig``
-        (``id: null``, the ConfigurableReacher, or a gymnasium id, with ``space`` a
-        configurable one). ``reacher_cfg`` (a bi-level run's ``reacher`` section) replaces
-        the Reacher settings of ``env_cfg`` when given."""
-        from bilevel_torchrl.envs import ReacherConfig
-
-        if env_cfg.is_reacher:
-            if reacher_cfg is not None:
-                return cls.for_reacher(cfg, dataclasses.replace(reacher_cfg, num_envs=cfg.num_envs),
-                                       heuristic=heuristic)
-            kw = {} if env_cfg.max_episode_steps is None else \
-                {"max_episode_steps": env_cfg.max_episode_steps}
-            rc = ReacherConfig(sparse=env_cfg.sparse, success_radius=env_cfg.success_radius,
-                               num_envs=cfg.num_envs, **kw)
-            target = None if env_cfg.target is None else list(env_cfg.target)
-            return cls.for_reacher(cfg, rc, target=target, heuristic=heuristic)
-        space = None
-        if env_cfg.space is not None:
-            from bilevel_torchrl.envs.config_space import make_space
-
-            space = make_space(env_cfg.space, env_cfg.id)
-        return cls.for_gym(cfg, env_cfg.id, max_episode_steps=env_cfg.max_episode_steps,
-                           heuristic=heuristic, space=space,
-                           config=None if env_cfg.config is None else list(env_cfg.config))
-
-    @classmethod
-    def for_reacher(cls, cfg: SACConfig, reacher_cfg=None, *, target=None,
-                    heuristic: hurl_mod.Heuristic | None = None) -> SACLearner:
-        """A learner on ConfigurableReacher (``bilevel_torchrl.envs``), ``target`` None = random."""
-        from bilevel_torchrl.envs import ReacherConfig, set_targets
-
-        rc = ReacherConfig() if reacher_cfg is None else reacher_cfg
-        # Env outputs on the learner's device, so rollouts need no copies of their own.
-        rc = dataclasses.replace(rc, device=str(resolve_device(cfg.device)))
-        return cls(cfg, reacher_env_factory(rc, target=target), set_targets=set_targets,
-                   max_episode_steps=rc.max_episode_steps, success_radius=rc.success_radius,
-                   heuristic=heuristic, targets=target)
-
     # ----------------------------------------------------------------- helpers
 
-    def _make_heuristic(self) -> hurl_mod.Heuristic:
-        h = self.cfg.hurl
-        if self._custom_heuristic is not None:
-            return self._custom_heuristic
-        if h.heuristic == "zero":
-            return hurl_mod.zero_heuristic
-        if h.heuristic == "distance":
-            return hurl_mod.make_distance_heuristic(self.success_radius, h.distance_scale)
-        if h.heuristic == "mc":
-            if not h.mc_path or not h.enabled:  # disabled HuRL ignores mc_path: nothing to fit
-                return hurl_mod.zero_heuristic
-            return hurl_mod.fit_mc_heuristic(h, self.obs_dim, self.device, self.cfg.seed,
-                                             gamma=self.cfg.gamma)
-        return self._prev_critic
-
     def _ensure_collector(self) -> None:
-        if self._collector is not None:
-            return
-        # After a resume, the random warm-up already done is not repeated.
-        random_left = max(0, self.cfg.init_random_frames - self.frames)
-        if random_left:
-            random_left = -(-random_left // self.cfg.frames_per_batch) * self.cfg.frames_per_batch
-        self._collector = Collector(
-            self.env,
-            self.actor,
-            frames_per_batch=self.cfg.frames_per_batch,
-            total_frames=-1,
-            init_random_frames=random_left or None,
-            policy_device=self.device,
-            env_device=self.env.device,
-            storing_device=self.device,
-            exploration_type=ExplorationType.RANDOM,
-        )
-        self._iter = iter(self._collector)
+        if self._collector is None:
+            self._collector = make_collector(self.env, self.actor, self.cfg, self.frames,
+                                             self.device)
+            self._iter = iter(self._collector)
 
     @property
     def lam(self) -> float:
@@ -546,7 +182,7 @@ class SACLearner:
         out = self.backend.losses(self.sample_batch() if batch is None else batch)
         total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
         self.updates += 1
-        if not _finite_or_skip(total, out, self.cfg.nonfinite):
+        if not finite_or_skip(total, out, self.cfg.nonfinite):
             return {"skipped_updates": torch.ones(())}
         self.backend.step(total)
         return {k: v.detach() for k, v in out.items()}
@@ -633,53 +269,11 @@ class SACLearner:
         with set_exploration_type(et):
             return self.actor(td)["action"]
 
-    @torch.no_grad()
     def evaluate(self, episodes: int | None = None) -> dict[str, float]:
-        """Mean undiscounted return of ``episodes`` deterministic episodes.
-
-        Also ``success_rate`` (fingertip within ``success_radius`` of the target
-        at the episode's last step, the sparse-Reacher criterion) and
-        ``reach_rate`` (within it at any step), unless the learner has no
-        ``distance_fn``; and ``length``, the mean episode length. An episode ends at
-        its first ``done`` or after ``max_episode_steps``. Uses the evaluation env, so
-        the training env's episodes are not cut.
-        """
-        episodes = self.cfg.eval_episodes if episodes is None else episodes
-        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-            raise ValueError(f"episodes: must be an int >= 1, got {episodes!r}")
-        rets, succ, reach, lengths = [], [], [], []
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            while sum(r.numel() for r in rets) < episodes:
-                td = self.eval_env.rollout(self.max_episode_steps, self.actor,
-                                           break_when_any_done=False)
-                if td.ndim == 1:
-                    td = td.unsqueeze(0)
-                reward = td.get(("next", "reward")).squeeze(-1).float()
-                done = td.get(("next", "done")).squeeze(-1)
-                # Only the first episode of each sub-env counts: mask what follows its end.
-                before = (done.long().cumsum(-1) - done.long()) == 0
-                rets.append((reward * before).sum(-1))
-                lengths.append(before.sum(-1).float())
-                if self.distance_fn is None:
-                    continue
-                dist = self.distance_fn(td.get(("next", "observation")))
-                ok = dist <= self.success_radius
-                last = torch.where(done.any(-1), done.float().argmax(-1),
-                                   torch.full_like(done[:, 0], done.shape[-1] - 1,
-                                                   dtype=torch.long))
-                succ.append(ok.gather(-1, last.unsqueeze(-1)).squeeze(-1))
-                reach.append((ok & before).any(-1))
-        r = torch.cat(rets)[:episodes]
-        out = {
-            "return": float(r.mean()),
-            "return_std": float(r.std()) if r.numel() > 1 else 0.0,
-            "length": float(torch.cat(lengths)[:episodes].mean()),
-            "episodes": int(r.numel()),
-        }
-        if succ:
-            out["success_rate"] = float(torch.cat(succ)[:episodes].float().mean())
-            out["reach_rate"] = float(torch.cat(reach)[:episodes].float().mean())
-        return out
+        """Mean undiscounted return of ``episodes`` deterministic episodes (default
+        ``eval_episodes``), with success and reach rates on a goal env
+        (:func:`~.evaluation.evaluate_learner`)."""
+        return evaluate_learner(self, self.cfg.eval_episodes if episodes is None else episodes)
 
     def value(self, obs: Tensor) -> Tensor:
         """V(s) = min_i Q_i(s, mu(s)) with the mean action mu (the ``prev_critic`` heuristic)."""
@@ -698,9 +292,8 @@ class SACLearner:
         Returns the realized targets of the training env ``[num_envs, d]``.
         """
         if self._set_targets is None:
-            from bilevel_torchrl.envs import set_targets
-
-            self._set_targets = set_targets
+            raise ValueError("configure: this learner was built without set_targets (build it "
+                             "with inner.build's sac_for_reacher / sac_for_gym)")
         t, d = torch.as_tensor(target, dtype=torch.float32), self.config_dim
         if t.shape[-1:] != (d,) or t.ndim > 2 or not torch.isfinite(t).all():
             raise ValueError(f"target: must be finite with shape ({d},) or (n, {d}), got {target!r}")
@@ -711,7 +304,8 @@ class SACLearner:
         eval_t = (t if t.ndim == 1 else t[:1]).reshape(-1, d).expand(self.eval_num_envs, d)
         if self.cfg.hurl.enabled and self.cfg.hurl.heuristic == "prev_critic" \
                 and self._custom_heuristic is None and self.updates > 0:
-            self._prev_critic.snapshot(self._frozen_value_fn())
+            self._prev_critic.snapshot(hurl_mod.frozen_policy_value(
+                self.actor_net, self.backend, self.action_spec, self.device))
         realized = self._set_targets(self.env, train_t.clone())
         self._set_targets(self.eval_env, eval_t.clone())
         if self._collector is not None:
@@ -722,32 +316,6 @@ class SACLearner:
         self.num_configures += 1
         self.targets = train_t.clone()
         return realized if isinstance(realized, Tensor) else train_t.clone()
-
-    def _frozen_value_fn(self) -> hurl_mod.Heuristic:
-        actor_net = hurl_mod.frozen_copy(self.actor_net)
-        low = self.action_spec.space.low.reshape(-1, self.act_dim)[0].to(self.device)
-        high = self.action_spec.space.high.reshape(-1, self.act_dim)[0].to(self.device)
-        if isinstance(self.backend, FusedBackend):
-            critic = hurl_mod.frozen_copy(self.backend.critic)
-
-            def q(o, a):
-                return critic(o, a)
-        else:
-            params = self.backend.loss.qvalue_network_params.detach().clone()
-            vm = self.backend.loss._vmap_qnetworkN0
-
-            def q(o, a):
-                td = TensorDict({"observation": o, "action": a}, batch_size=o.shape[:1])
-                return vm(td, params)["state_action_value"].squeeze(-1)
-
-        def v(obs: Tensor) -> Tensor:
-            shape = obs.shape[:-1]
-            o = obs.reshape(-1, obs.shape[-1])
-            loc, _ = actor_net(o)
-            a = (high + low) / 2 + (high - low) / 2 * torch.tanh(loc)
-            return q(o, a).min(0)[0].reshape(shape)
-
-        return v
 
     # ------------------------------------------------------------ checkpoints
 
@@ -806,7 +374,7 @@ class SACLearner:
 
     def save(self, path: str, include_buffer: bool = False) -> None:
         """Write ``state_dict`` atomically to ``path``."""
-        save_atomic(self.state_dict(include_buffer=include_buffer), path)
+        save_checkpoint(self.state_dict(include_buffer=include_buffer), path)
 
     def load(self, path: str) -> None:
         """Load a checkpoint written by ``save``."""

@@ -1,9 +1,11 @@
-"""The upper level: the PPO configurator and the cross-level reward."""
+"""The upper level's learners and references: the PPO configurator, the baselines (fixed,
+random) and the oracles PPO is measured against (grid, sampling), with the normalized
+score they define."""
 
-from ..objective import OBJECTIVES, change_cost, configurator_reward, next_target
-from .baselines import normalized_score
+from .baselines import FixedConfigurator, RandomConfigurator
 from .config import PPOConfig
+from .oracles import GridOracleConfigurator, SamplingOracle, normalized_score, shift_grid
 from .ppo import PPOConfigurator
 
-__all__ = ["OBJECTIVES", "PPOConfig", "PPOConfigurator", "change_cost", "configurator_reward",
-           "next_target", "normalized_score"]
+__all__ = ["FixedConfigurator", "GridOracleConfigurator", "PPOConfig", "PPOConfigurator",
+           "RandomConfigurator", "SamplingOracle", "normalized_score", "shift_grid"]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import torch
 
 from ._checks import check_discount, check_iters, check_nonnegative, check_unit_interval
-from .mdp import BilevelMDP
+from .bilevel import BilevelMDP
 
 
 def random_bilevel_mdp(m: int = 8, S: int = 6, A: int = 3, B: int = 3, gamma: float = 0.9,

@@ -5,7 +5,7 @@ Events (all receive the trainer first):
 
     on_run_start()                       before the first outer iteration of ``run``
     on_iteration_start()                 after the reference, before the rollout
-    on_outer_step(k, result, step)       after each outer step (``executors.InnerResult``,
+    on_outer_step(k, result, step)       after each outer step (``upper.InnerResult``,
                                          ``upper.UpperStep``)
     on_iteration_end(stats)              after the configurator update
     on_interrupt()                       a stop request cut the iteration short
@@ -17,14 +17,13 @@ override what you need), passed as ``NestedTrainer(..., callbacks=[...])``.
 
 from __future__ import annotations
 
-import glob
 import os
 import signal
 
 import torch
 
-from .checkpoint import list_checkpoints, save_run_checkpoint
-from .dashboard import Dashboard
+from ..dashboard import Dashboard
+from .persistence import write_checkpoint
 
 
 class Callback:
@@ -159,37 +158,10 @@ class Checkpointer(Callback):
     stop request cuts it short."""
 
     def on_iteration_end(self, trainer, stats) -> None:
-        save_checkpoint(trainer)
+        write_checkpoint(trainer)
 
     def on_interrupt(self, trainer) -> None:
-        save_checkpoint(trainer, partial=True)
-
-
-def save_checkpoint(trainer, partial: bool = False) -> str | None:
-    """Each lane group writes its file (atomically, in its own process), then the trainer's
-    checkpoint lists those files with their SHA-256; files no kept checkpoint lists go."""
-    if not trainer.run_dir:
-        return None
-    run_dir, it = trainer.run_dir, trainer.iteration
-    tag = f"{it:08d}" + ("p" if partial else "")
-    files = trainer.executor.save(run_dir, tag)
-    trainer.group_files = files
-    path = save_run_checkpoint(trainer.state_dict(files), run_dir, it,
-                               trainer.cfg.keep_checkpoints, partial=partial)
-    _prune_group_files(run_dir)
-    trainer.last_checkpoint = path
-    return path
-
-
-def _prune_group_files(run_dir: str) -> None:
-    kept = {os.path.basename(c)[len("ckpt_"):-len(".pt")] for c in list_checkpoints(run_dir)}
-    for f in glob.glob(os.path.join(run_dir, "groups", "group*_*.pt")):
-        tag = os.path.basename(f).rsplit("_", 1)[-1][:-len(".pt")]
-        if tag not in kept:
-            try:
-                os.unlink(f)
-            except OSError:
-                pass
+        write_checkpoint(trainer, partial=True)
 
 
 def default_callbacks(trainer) -> list[Callback]:

@@ -7,7 +7,7 @@ and its updates), with the deterministic mean policy evaluated after every itera
 :func:`run_curve` writes the run's ``curve.json`` (atomically) after every iteration
 and a checkpoint (with the replay buffer) every ``checkpoint_every`` iterations and at
 the end, so a killed run resumes, a finished one is skipped, and a finished one can be
-extended to more iterations. :func:`ray_map` runs many of them as Ray tasks;
+extended to more iterations. :func:`~.inner_init.ray_map` runs many of them as Ray tasks;
 :func:`percentile_rows` and :func:`plot_percentiles` give the seed's figure form: the
 25th, 50th and 75th percentiles over seeds of each metric per iteration.
 """
@@ -17,12 +17,16 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import torch
 
-from ..checkpoint import atomic_torch_save, atomic_write_csv, atomic_write_json
+from ..checkpoint import atomic_write_csv, atomic_write_json, save_data
+from ..envs import InnerEnvConfig
+from ..inner import SACConfig, behavior_clone, load_offline, sac_from_env_config
+from ..plotting import pyplot, save_figure
 
 CURVE = "curve.json"
 METRICS = ("return", "success_rate")
@@ -72,13 +76,6 @@ def run_curve(run_dir: str, sac: dict, env: dict, *, iterations: int, eval_episo
     ``return_std``, ``length``, ``success_rate`` and ``reach_rate`` (goal envs only),
     ``train_s``, ``eval_s``.
     """
-    import torch
-
-    from .bc import behavior_clone
-    from .config import InnerEnvConfig, SACConfig
-    from .hurl import load_offline
-    from .sac import SACLearner
-
     if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
         raise ValueError(f"iterations: must be an int >= 0, got {iterations!r}")
     os.makedirs(run_dir, exist_ok=True)
@@ -87,7 +84,7 @@ def run_curve(run_dir: str, sac: dict, env: dict, *, iterations: int, eval_episo
         return old
     cfg = SACConfig.from_dict(sac)
     env_cfg = InnerEnvConfig.from_dict(env)
-    learner = SACLearner.from_env_config(cfg, env_cfg)
+    learner = sac_from_env_config(cfg, env_cfg)
     iter_frames = cfg.frames_per_batch
     ckpt = os.path.join(run_dir, "ckpt.pt")
     policy_dir = os.path.join(run_dir, "policies")
@@ -132,7 +129,7 @@ def run_curve(run_dir: str, sac: dict, env: dict, *, iterations: int, eval_episo
             records.append(_record(done_iters, learner, ev, train_s, time.perf_counter() - te))
             if policy_every and (done_iters - 1) % policy_every == 0:
                 os.makedirs(policy_dir, exist_ok=True)
-                atomic_torch_save({"config": cfg.to_dict(),
+                save_data({"config": cfg.to_dict(),
                                    "actor": learner.actor_net.state_dict(),
                                    "frames": learner.frames, "env_id": env_cfg.id},
                                   os.path.join(policy_dir, f"actor_{done_iters:04d}.pt"))
@@ -158,23 +155,6 @@ def _record(iteration: int, learner, ev: dict, train_s: float, eval_s: float) ->
 
 
 # ------------------------------------------------------------------------ seed grids
-
-
-def ray_map(fn: Callable[..., Any], jobs: Sequence[dict], *, num_cpus: int = 2,
-            on_result: Callable[[dict, Any], None] | None = None) -> list[Any]:
-    """``fn(**job)`` for every job, as concurrent Ray tasks of one CPU each.
-
-    Starts a private local Ray with ``num_cpus`` CPUs (``address="local"``: never a
-    cluster that another process started on this machine), unless this process has one
-    already. Results come back in the order of ``jobs``; ``on_result(job, result)`` is
-    called as each finishes. A failed task raises after the others have finished,
-    naming the job.
-    """
-    from ..config import RayConfig
-    from ..executors import run_tasks
-
-    return run_tasks(fn, jobs, RayConfig(num_cpus=num_cpus), on_result=on_result,
-                     describe=lambda job: {k: v for k, v in job.items() if k != "sac"})
 
 
 # --------------------------------------------------------------------- percentiles
@@ -231,7 +211,6 @@ LABELS = {"return": "evaluation return (undiscounted, 10 rollouts)",
 def plot_percentiles(rows: list[dict], path: str, *, metrics: Sequence[str] = METRICS,
                      title: str = "", labels: dict[str, str] | None = None) -> str:
     """Median (line) and 25th-75th percentile band (shade) per method, one panel per metric."""
-    from ..plotting import pyplot, save_figure
 
     plt = pyplot()
     metrics = [m for m in metrics if any(f"{m}_p50" in r for r in rows)]
@@ -310,93 +289,3 @@ def final_table(final: dict[str, dict], metrics: Sequence[str] = METRICS) -> str
         lines.append(f"| {method} | {r['seeds']} | {r['iteration']} | {r['frames']} | "
                      + " | ".join(cells) + " |")
     return "\n".join(lines)
-
-
-def make_offline_data(path: str, policies: Sequence[str], env: dict, *,
-                      frames_per_policy: int, gamma: float, seed: int) -> dict:
-    """Offline data of ``policies`` (``offline.collect``) written to ``path`` (atomic);
-    skipped when ``path`` exists. Returns ``{"path", "transitions", "mc_return_mean"}``."""
-    from ..checkpoint import load_data
-    from .config import InnerEnvConfig
-    from .offline import collect
-
-    if not os.path.exists(path):
-        env_cfg = InnerEnvConfig.from_dict(env)
-        if env_cfg.is_reacher:
-            from ..envs import ReacherConfig, make_reacher_env
-
-            kw = {} if env_cfg.max_episode_steps is None else \
-                {"max_episode_steps": env_cfg.max_episode_steps}
-            rc = ReacherConfig(sparse=env_cfg.sparse, success_radius=env_cfg.success_radius,
-                               **kw)
-
-            def make_env(s):
-                return make_reacher_env(rc, target=env_cfg.target, seed=s)
-        else:
-            from ..envs import make_gym_env
-
-            def make_env(s):
-                return make_gym_env(env_cfg.id, seed=s,
-                                    max_episode_steps=env_cfg.max_episode_steps)
-        data = collect(list(policies), make_env, frames_per_policy, gamma, seed)
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        atomic_torch_save(data, path)
-    data = load_data(path)
-    return {"path": path, "transitions": int(data["observation"].shape[0]),
-            "mc_return_mean": float(data["mc_return"].float().mean())}
-
-
-# ------------------------------------------------------- a bi-level run's inner start
-def hydra_value(x) -> str:
-    """``x`` as a Hydra command-line value."""
-    if x is None:
-        return "null"
-    if isinstance(x, bool):
-        return str(x).lower()
-    if isinstance(x, list | tuple):
-        return "[" + ",".join(hydra_value(v) for v in x) + "]"
-    return repr(x) if isinstance(x, float) else str(x)
-
-
-def pretrain_inner(cfg, folder: str, frames: int, root: str, config=None) -> str:
-    """An inner SAC for a bi-level run's ``inner_init``, trained by scripts/train_sac.py
-    with the run's own SAC settings (so that the weights fit) on the run's env: Reacher's
-    random targets (env.id null), or the configurable env of ``env.space`` at ``config``
-    (null: the model's own values). Skipped when ``folder`` holds a finished one; resumes a
-    cut one. Returns the checkpoint's path."""
-    import subprocess
-    import sys
-
-    ckpt = os.path.join(folder, "ckpt.pt")
-    if os.path.exists(os.path.join(folder, "final_eval.json")) and os.path.exists(ckpt):
-        return ckpt
-    skip = {"num_envs", "device", "seed", "hurl", "num_threads"}
-    sac = {k: v for k, v in cfg.sac.to_dict().items() if k not in skip}
-    if cfg.env.id is None:
-        env = [f"env.sparse={hydra_value(cfg.reacher.sparse)}",
-               f"env.max_episode_steps={cfg.reacher.max_episode_steps}"]
-    else:
-        env = [f"env.id={cfg.env.id}", f"env.space={hydra_value(cfg.env.space)}",
-               f"env.max_episode_steps={hydra_value(cfg.env.max_episode_steps)}",
-               f"env.config={hydra_value(None if config is None else list(config))}"]
-    args = [f"++sac.{k}={hydra_value(v)}" for k, v in sac.items()] + [
-        f"run_dir={folder}", f"train.total_frames={frames}", "train.resume=auto",
-        "train.progress=false", f"train.checkpoint_every={max(1000, frames // 10)}",
-        f"train.eval_every={max(1000, frames // 4)}", "sac.num_threads=1", *env]
-    print(f"pretraining the inner SAC ({frames} frames) into {folder}", flush=True)
-    penv = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
-    subprocess.run([sys.executable, os.path.join(root, "scripts", "train_sac.py"), *args],
-                   check=True, cwd=root, env=penv)
-    return ckpt
-
-
-def resolve_inner_init(choice: str, cfg, runs: str, frames: int, root: str, config=None) -> str | None:
-    """The ``--inner-init`` of the experiment scripts: "auto" pretrains once into
-    ``<runs>/inner_init`` (:func:`pretrain_inner`; a SAC lower level only, closed-form ones
-    have no weights), "none" is None, anything else the checkpoint path given."""
-    if choice == "auto":
-        if cfg.inner.kind != "sac":
-            return None
-        return pretrain_inner(cfg, os.path.join(runs, "inner_init"), frames, root, config=config)
-    return None if choice == "none" else choice

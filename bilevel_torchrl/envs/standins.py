@@ -24,7 +24,7 @@ from typing import Protocol, runtime_checkable
 import torch
 from torch import Tensor
 
-from ..objective import change_cost, next_target
+from ..box import nearest
 from ..tabular import lower_level_vi
 from .config import _int, _real
 from .reacher import check_xy
@@ -35,7 +35,6 @@ __all__ = [
     "InnerOracle",
     "TabularOracle",
     "grid_points",
-    "grid_upper_mdp",
     "reacher_episode_oracle",
     "reacher_grid_mdp",
 ]
@@ -157,12 +156,6 @@ def grid_points(n: int, bounds: float) -> Tensor:
     return torch.stack([gx.reshape(-1), gy.reshape(-1)], dim=-1)
 
 
-def _snap(points: Tensor, xy: Tensor) -> Tensor:
-    """Index of the grid point nearest each ``xy`` ``[..., d]`` (lowest index on ties)."""
-    d = torch.cdist(xy.reshape(-1, points.shape[-1]).to(points.dtype), points)
-    return d.argmin(-1).reshape(xy.shape[:-1])
-
-
 def reacher_grid_mdp(n: int = 5, bounds: float = 0.25, reach: tuple[float, float] = (0.0, 0.21),
                      slip: float = 0.1, gamma: float = 0.9, start: tuple[float, float] | None = None):
     """A finite stand-in for configurable Reacher: one lower-level MDP per grid target.
@@ -215,7 +208,7 @@ def reacher_grid_mdp(n: int = 5, bounds: float = 0.25, reach: tuple[float, float
     else:
         xy = torch.as_tensor(check_xy(start, "start"))
         cells = torch.nonzero(reachable).flatten()
-        cell = int(cells[_snap(points[cells], xy)])
+        cell = int(cells[nearest(points[cells], xy)])
         mu0 = torch.zeros(S, dtype=torch.float64)
         mu0[cell] = 1.0
     return kernels, r, mu0, points
@@ -276,7 +269,7 @@ class TabularOracle:
     def snap(self, target) -> int:
         """Index of the configuration nearest ``target`` (after clipping to the box)."""
         xy = _clip_box(torch.as_tensor(check_xy(target, "target")), self.bounds)
-        return int(_snap(self.points, xy))
+        return int(nearest(self.points, xy))
 
     def configure(self, target: Tensor) -> Tensor:
         self.index = self.snap(target)
@@ -293,7 +286,7 @@ class TabularOracle:
     def evaluate_at(self, targets: Tensor) -> Tensor:
         """J of the configuration nearest each target ``[n, 2]``, ``[n]``."""
         xy = _clip_box(torch.as_tensor(targets, dtype=torch.float64).reshape(-1, 2), self.bounds)
-        return self.returns[_snap(self.points, xy)]
+        return self.returns[nearest(self.points, xy)]
 
 
 def reacher_episode_oracle(n: int, bounds: float = 0.25, max_episode_steps: int = 50,
@@ -326,43 +319,3 @@ def reacher_episode_oracle(n: int, bounds: float = 0.25, max_episode_steps: int 
         if done:
             break
     return TabularOracle(points, V @ mu0, bounds=bounds)
-
-
-def grid_upper_mdp(points: Tensor, shifts: Tensor, lambda_cost: float, bounds: float | None = None,
-                   max_shift: float | None = None, box=None) -> tuple[Tensor, Tensor]:
-    """The finite upper MDP that ConfiguratorEnv + TabularOracle realize on a grid.
-
-    From configuration i, shift b moves the target to ``clip(points[i] +
-    shifts[b])`` snapped to the nearest point (what the env does with the
-    action ``shifts[b]``: ``objective.next_target``), at cost
-    ``lambda_cost * ||applied shift||_2``; with ``max_shift`` the shifts are first
-    clipped to [-max_shift, max_shift]^d as the env clips actions. ``points`` ``[m, d]``
-    and ``shifts`` ``[B, d]`` have any d; with ``box`` (a ``box.ConfigBox``) its step
-    (bounds, max_shift) and its weighted cost replace ``bounds`` and ``max_shift``.
-
-    Returns:
-        ``(Q [m, B] long, cost [m, B])``: the deterministic next-configuration
-        indices and C(P, b), ready for ``upper_reward`` / ``upper_level_vi``.
-    """
-    o = "grid_upper_mdp"
-    points = torch.as_tensor(points, dtype=torch.float64)
-    shifts = torch.as_tensor(shifts, dtype=torch.float64)
-    if points.ndim != 2 or points.shape[0] < 1:
-        raise ValueError(f"{o}.points: must have shape [m, d], got {list(points.shape)}")
-    d = points.shape[-1]
-    if shifts.ndim != 2 or shifts.shape[-1] != d:
-        raise ValueError(f"{o}.shifts: must have shape [B, {d}], got {list(shifts.shape)}")
-    if not bool(torch.isfinite(shifts).all()):
-        raise ValueError(f"{o}.shifts: must be finite, got {shifts.tolist()}")
-    lambda_cost = _real(o, "lambda_cost", lambda_cost, low=0.0)
-    m, B = points.shape[0], shifts.shape[0]
-    src, sh = points[:, None, :].expand(m, B, d), shifts[None].expand(m, B, d)
-    if box is not None:
-        if box.dim != d:
-            raise ValueError(f"{o}.box: has {box.dim} dimensions, the points {d}")
-        requested, applied = box.step(src, sh)
-        return _snap(points, requested), box.cost(applied, lambda_cost).contiguous()
-    bounds = _real(o, "bounds", bounds, low=0.0, low_open=True)
-    limit = float("inf") if max_shift is None else _real(o, "max_shift", max_shift, low=0.0)
-    requested, applied = next_target(src, sh, limit, bounds)
-    return _snap(points, requested), change_cost(applied, lambda_cost).contiguous()

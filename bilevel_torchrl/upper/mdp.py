@@ -1,5 +1,5 @@
 """Seed 000's upper-level MDP M_U, batched over lanes: the one definition of reset,
-observation and step, shared by the nested trainer and ``envs.ConfiguratorEnv``.
+observation and step, shared by the nested trainer and ``trainer.ConfiguratorEnv``.
 
 State: each lane's realized configuration theta in a box of d dimensions (``box.ConfigBox``:
 Reacher's target (x, y) in [-bounds, bounds]^2 by default), the outer step k and J of the
@@ -10,8 +10,8 @@ current configuration. Action b_k: a shift of theta (d entries). One outer step:
     R_k = +/-J - lambda_cost ||w * clip(b_k)||_2        (w: the box's cost weights, or 1)
 
 An outer episode is K = ``horizon`` steps from a fixed start or a uniform draw over
-the box. The lower level is an executor (``bilevel_torchrl.executors``): one call per
-outer step for all lanes.
+the box. The lower level is an executor (``bilevel_torchrl.lower``, a :class:`~.result.LowerLevel`):
+one call per outer step for all lanes.
 
 Observation ``[lanes, d + len(features)]``: theta scaled to [-1, 1]^d (target / bounds on
 Reacher), then the
@@ -29,10 +29,11 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from .box import ConfigBox
-from .envs.config import ConfiguratorConfig
-from .guards import check_finite
-from .objective import OBJECTIVES
+from ..box import ConfigBox
+from ..guards import check_finite
+from ..objective import configurator_reward
+from .config import UpperConfig
+from .result import InnerResult, LowerLevel
 
 
 @dataclass
@@ -76,10 +77,10 @@ class UpperMDP:
             Reacher's target box ``[-cfg.bounds, cfg.bounds]^2`` with ``cfg.max_shift``.
     """
 
-    def __init__(self, cfg: ConfiguratorConfig, lower, generator: torch.Generator | None = None,
+    def __init__(self, cfg: UpperConfig, lower: LowerLevel, generator: torch.Generator | None = None,
                  return_scale: float = 1.0, box: ConfigBox | None = None):
-        if not isinstance(cfg, ConfiguratorConfig):
-            raise ValueError(f"cfg: must be a ConfiguratorConfig, got {type(cfg).__name__}")
+        if not isinstance(cfg, UpperConfig):
+            raise ValueError(f"cfg: must be a UpperConfig, got {type(cfg).__name__}")
         self.box = default_box(cfg) if box is None else box
         if not isinstance(self.box, ConfigBox):
             raise ValueError(f"box: must be a ConfigBox, got {type(self.box).__name__}")
@@ -153,13 +154,13 @@ class UpperMDP:
         s = UpperState(s.targets, s.J, s.k, s.frames + self.cfg.inner_frames - int(frames_left))
         return (None if res.stopped else self.transition(s, shift, res, where)), res
 
-    def transition(self, s: UpperState, shift: Tensor, res, where: str | None = None) -> UpperStep:
+    def transition(self, s: UpperState, shift: Tensor, res: InnerResult,
+                   where: str | None = None) -> UpperStep:
         """R and the next state from the lower level's result (realized targets and J)."""
         J = res.J.float()
         self._check_J(J, where or f"outer step {s.k} (oracle.evaluate)")
         cost = self.box.cost(shift, self.cfg.lambda_cost)
-        sign = 1.0 if self.cfg.objective == OBJECTIVES[0] else -1.0
-        R = sign * J - cost  # objective.configurator_reward, with the box's (weighted) cost
+        R = configurator_reward(J, cost, self.cfg.objective)
         nxt = UpperState(res.targets.float(), J, s.k + 1, s.frames + int(res.frames))
         return UpperStep(nxt, R, shift, cost, nxt.k >= self.cfg.horizon)
 
@@ -168,7 +169,7 @@ class UpperMDP:
         check_finite(where, J=J)
 
 
-def default_box(cfg: ConfiguratorConfig, names=None) -> ConfigBox:
+def default_box(cfg: UpperConfig, names=None) -> ConfigBox:
     """The box of the config: ``[cfg.low, cfg.high]`` when given, else Reacher's target box
     ``[-cfg.bounds, cfg.bounds]^2``; shifts of ``cfg.max_shift``, cost weights
     ``cfg.cost_weights``."""
@@ -177,7 +178,7 @@ def default_box(cfg: ConfiguratorConfig, names=None) -> ConfigBox:
     return ConfigBox.symmetric(cfg.bounds, cfg.max_shift, weights=cfg.cost_weights)
 
 
-def observation_dim(cfg: ConfiguratorConfig, dim: int = 2) -> int:
+def observation_dim(cfg: UpperConfig, dim: int = 2) -> int:
     """Size of the configurator's observation: the ``dim`` configuration entries, then
     ``cfg.features``."""
     return dim + len(cfg.features)

@@ -1,110 +1,15 @@
-"""The lower level seen by the nested trainer: one call serves every lane.
-
-A *lane* is one independent outer-episode stream with its own configured
-env(s). :class:`LaneOracle` is the batched protocol the trainer talks to;
-:class:`PerLane` lifts single-lane oracles (``envs.InnerOracle``: the analytic
-and tabular ones, or one inner learner per lane) to it.
-"""
+"""One SAC learner serving the lanes of a lane group: :class:`SACLanes`."""
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Protocol, runtime_checkable
 
 import torch
 from torch import Tensor
 
-from .envs.config import J_ESTIMATORS
-
-
-@runtime_checkable
-class LaneOracle(Protocol):
-    """The lower level of ``num_lanes`` lanes.
-
-    One outer step: ``configure(targets)`` -> ``train(frames)`` -> ``evaluate()``.
-    """
-
-    num_lanes: int
-
-    def configure(self, targets: Tensor) -> Tensor:
-        """Set each lane's target ``[L, 2]``; returns the realized targets ``[L, 2]``."""
-        ...
-
-    def train(self, frames: int, should_stop=None) -> dict:
-        """One inner phase of ``frames`` inner frames per lane; returns scalars to log.
-
-        An implementation may return early once ``should_stop()`` is true, reporting the
-        frames per lane it ran as ``lane_frames``; the trainer then runs the rest later."""
-        ...
-
-    def evaluate(self) -> Tensor:
-        """J of each lane's current configuration, ``[L]``."""
-        ...
-
-    def evaluate_at(self, targets: Tensor) -> Tensor:
-        """J of the current agent(s) at arbitrary targets ``[n, 2]`` (no training), ``[n]``."""
-        ...
-
-
-class PerLane:
-    """Oracles side by side. Each item is either a single-lane oracle
-    (``envs.InnerOracle``: target ``[2]``, J a float) or a lane oracle with its own
-    ``num_lanes``; the lanes are laid out in order.
-
-    ``evaluate_at`` uses the first item's (the items of a baseline or a test share
-    one J landscape; per-lane learners differ, and the first is then the reference).
-    """
-
-    def __init__(self, oracles: list):
-        if not oracles:
-            raise ValueError("oracles: need at least one lane, got an empty list")
-        self.oracles = list(oracles)
-        self.sizes = [int(getattr(o, "num_lanes", 1)) for o in self.oracles]
-        self.batched = [hasattr(o, "num_lanes") for o in self.oracles]
-        self.num_lanes = sum(self.sizes)
-
-    def _split(self, targets: Tensor):
-        return torch.split(targets, self.sizes)
-
-    def configure(self, targets: Tensor) -> Tensor:
-        if targets.ndim != 2 or targets.shape[0] != self.num_lanes:
-            raise ValueError(f"targets: expected shape [{self.num_lanes}, d], got "
-                             f"{list(targets.shape)}")
-        out, d = [], targets.shape[-1]
-        for o, b, t in zip(self.oracles, self.batched, self._split(targets), strict=True):
-            real = o.configure(t if b else t[0])
-            out.append(torch.as_tensor(real, dtype=torch.float32).reshape(-1, d))
-        return torch.cat(out)
-
-    def train(self, frames: int, should_stop=None) -> dict:
-        infos = [(o.train(frames, should_stop=should_stop) if b else o.train(frames)) or {}
-                 for o, b in zip(self.oracles, self.batched, strict=True)]
-        out = {}
-        for k in set().union(*infos):  # average numeric scalars over the items
-            vals = [float(i[k]) for i in infos if isinstance(i.get(k), int | float)]
-            if vals:
-                out[k] = sum(vals) / len(vals)
-        if any("lane_frames" in i for i in infos):  # a lane stopped early: the least done
-            out["lane_frames"] = min(int(i.get("lane_frames", frames)) for i in infos)
-        return out
-
-    def evaluate(self) -> Tensor:
-        return torch.cat([torch.as_tensor(o.evaluate(), dtype=torch.float32).reshape(-1)
-                          for o in self.oracles])
-
-    def evaluate_at(self, targets: Tensor) -> Tensor:
-        fn = getattr(self.oracles[0], "evaluate_at", None)
-        if fn is None:
-            raise NotImplementedError(f"{type(self.oracles[0]).__name__} has no evaluate_at")
-        return torch.as_tensor(fn(targets), dtype=torch.float32)
-
-    def state_dict(self) -> dict:
-        return {"lanes": [o.state_dict() if hasattr(o, "state_dict") else {} for o in self.oracles]}
-
-    def load_state_dict(self, state: dict) -> None:
-        for o, s in zip(self.oracles, state["lanes"], strict=True):
-            if hasattr(o, "load_state_dict"):
-                o.load_state_dict(s)
+from ..envs import make_reacher_env, set_targets
+from ..inner.evaluation import first_episode_mask
+from ..upper import J_ESTIMATORS
 
 
 class SACLanes:
@@ -142,8 +47,6 @@ class SACLanes:
     def __init__(self, learner, reacher_cfg, num_lanes: int, eval_episodes: int = 2,
                  seed: int = 0, include_buffer: bool = True, max_eval_envs: int = 64,
                  j_estimator: str = "undiscounted", make_eval_env=None, set_config=None):
-        from .envs import make_reacher_env, set_targets
-
         n = learner.cfg.num_envs
         if n % num_lanes:
             raise ValueError(f"num_envs: {n} sub-envs cannot be split over {num_lanes} lanes")
@@ -244,7 +147,7 @@ class SACLanes:
             # One episode each: an env that terminates (a fallen Hopper) is reset by the
             # rollout and goes on, and the rewards after its first end are not this episode's.
             done = td.get(("next", "done")).reshape(E, T).cpu()
-            r = r * ((done.long().cumsum(-1) - done.long()) == 0)
+            r = r * first_episode_mask(done)
             if self.j_estimator == "discounted":
                 r = r * self.learner.cfg.gamma ** torch.arange(T, dtype=torch.float64)
             ret = r.sum(-1)

@@ -18,116 +18,21 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict
 
-from . import _validate as v
-from .box import GRID_ORACLE_MAX_DIM, ConfigBox
-from .checkpoint import CheckpointError, load_latest
-from .envs.config import ConfiguratorConfig
-from .executors import GroupFailure, LaneGroup, SerialExecutor
-from .outer.baselines import GridOracleConfigurator, SamplingOracle, normalized_score
-from .plotting import pyplot
-from .seeding import rng_state, set_rng_state
-from .upper import UpperMDP, UpperState
-
-CONFIGURATORS = ("ppo", "fixed", "random", "grid_oracle")
-
-
-@dataclass
-class TrainerConfig:
-    """The nested loop: how many outer iterations, lanes, and what to log and keep."""
-
-    outer_iterations: int = 10
-    """Outer iterations (one configurator update each) of the whole run."""
-
-    lanes: int = 4
-    """Independent outer-episode streams per outer iteration (the PPO batch is lanes x K)."""
-
-    eval_episodes: int = 2
-    """Inner evaluation episodes per lane behind each J (deterministic actions)."""
-
-    configurator: str = "ppo"
-    """"ppo" (learned), or a baseline: "fixed" (delta = 0), "random", "grid_oracle"."""
-
-    reward_scale: float = 1.0
-    """Upper rewards are multiplied by this before the PPO update (logs show raw ones)."""
-
-    oracle_grid: int = 0
-    """Grid points per axis of the grid oracle (and of the J heatmap); 0: spacing =
-    ``upper.max_shift``, so that each of the oracle's shifts moves one grid cell."""
-
-    oracle_shifts: int = 3
-    """Shifts per axis of the grid oracle's discrete action set (odd: includes 0)."""
-
-    oracle_every: int = 1
-    """Re-evaluate J on the grid and the oracle's W* every this many iterations (0: never;
-    the grid_oracle configurator always refreshes at this rate, at least once)."""
-
-    reference_episodes: int = 0
-    """Inner evaluation episodes behind each grid point's J in the grid reference, shared
-    among the lane groups (0: ``eval_episodes``). Enough of them make J's standard error
-    (logged as ``outer/J_grid_stderr``) smaller than the J difference between neighbouring
-    grid cells (``outer/J_grid_neighbour_diff``), so that the oracle's choices are not noise.
-    The oracle's chosen path is then evaluated again on as many fresh episodes
-    (``outer/oracle_W_star_fresh``)."""
-
-    figure_every: int = 5
-    """Draw target trajectories over the J heatmap every this many iterations (0: never)."""
-
-    seed: int = 0
-    """Seeds torch, NumPy, Python and the trainer's own generator, in one place."""
-
-    keep_checkpoints: int = 3
-    """Checkpoints kept in <run_dir>/checkpoints (the newest ones)."""
-
-    progress: bool = True
-    """tqdm bars for outer iterations and, nested, the outer steps of each."""
-
-    tensorboard: bool = True
-    """Write TensorBoard events under <run_dir>/tb."""
-
-    max_group_restarts: int = 3
-    """Times a run replaces lane groups whose process died (executor: ray) and re-runs the
-    outer iteration from the last checkpoint, before it gives up."""
-
-    def __post_init__(self):
-        o = "TrainerConfig"
-        self.outer_iterations = v.integer(f"{o}.outer_iterations", self.outer_iterations, 1)
-        self.lanes = v.integer(f"{o}.lanes", self.lanes, 1)
-        self.eval_episodes = v.integer(f"{o}.eval_episodes", self.eval_episodes, 1)
-        self.configurator = v.choice(f"{o}.configurator", self.configurator, CONFIGURATORS)
-        self.reward_scale = v.real(f"{o}.reward_scale", self.reward_scale, low=0.0, low_open=True)
-        self.oracle_grid = v.integer(f"{o}.oracle_grid", self.oracle_grid, 0)
-        if self.oracle_grid == 1:
-            raise ValueError(f"{o}.oracle_grid: must be 0 (auto) or >= 2, got 1")
-        self.oracle_shifts = v.integer(f"{o}.oracle_shifts", self.oracle_shifts, 2)
-        self.oracle_every = v.integer(f"{o}.oracle_every", self.oracle_every, 0)
-        self.reference_episodes = v.integer(f"{o}.reference_episodes", self.reference_episodes, 0)
-        self.figure_every = v.integer(f"{o}.figure_every", self.figure_every, 0)
-        self.seed = v.integer(f"{o}.seed", self.seed, 0)
-        self.keep_checkpoints = v.integer(f"{o}.keep_checkpoints", self.keep_checkpoints, 1)
-        self.progress = v.boolean(f"{o}.progress", self.progress)
-        self.tensorboard = v.boolean(f"{o}.tensorboard", self.tensorboard)
-        self.max_group_restarts = v.integer(f"{o}.max_group_restarts", self.max_group_restarts, 0)
-
-
-def oracle_grid_size(cfg: TrainerConfig, upper: ConfiguratorConfig) -> int:
-    """Grid points per axis of Reacher's target box: ``cfg.oracle_grid``, or (0) spacing =
-    ``upper.max_shift`` (any box: ``ConfigBox.grid_sizes``)."""
-    return cfg.oracle_grid or int(round(2 * upper.bounds / upper.max_shift)) + 1
-
-
-def neighbour_diff(J: torch.Tensor, n) -> float:
-    """The median |J difference| between neighbouring cells of the grid (``n`` points per
-    axis, or one size per axis; the first axis slowest, as ``ConfigBox.grid``): the
-    resolution J's standard error has to beat."""
-    sizes = (int(n), int(n)) if isinstance(n, int) else tuple(int(x) for x in n)
-    g = torch.as_tensor(J, dtype=torch.float64).reshape(sizes)
-    d = torch.cat([g.diff(dim=i).abs().reshape(-1) for i in range(g.ndim) if sizes[i] > 1])
-    return float(d.median())
+from ..box import ConfigBox
+from ..checkpoint import CheckpointError
+from ..lower import GroupFailure, LaneGroup, SerialExecutor
+from ..outer import normalized_score
+from ..seeding import rng_state, set_rng_state
+from ..upper import UpperConfig, UpperMDP, UpperState
+from .callbacks import default_callbacks, warn
+from .config import TrainerConfig
+from .figures import trajectory_figure
+from .persistence import ResumePoint, read_checkpoint
+from .reference import has_solution, make_reference_oracle, measure
 
 
 class Interrupted(Exception):
@@ -141,13 +46,13 @@ class NestedTrainer:
         cfg: the nested loop's config.
         upper: the upper MDP (max_shift, K = horizon, lambda_cost, reset, bounds,
             objective, inner_frames N, observation features).
-        lower: an executor (``executors.SerialExecutor`` / ``RayExecutor``) with ``cfg.lanes``
-            lanes, or one :class:`~bilevel_torchrl.lanes.LaneOracle` (run as one group here).
+        lower: an executor (``lower.SerialExecutor`` / ``lower.RayExecutor``) with ``cfg.lanes``
+            lanes, or one :class:`~bilevel_torchrl.lower.LaneOracle` (run as one group here).
         configurator: a PPO configurator or a baseline (``act``/``update``/``state_dict``);
             None with ``cfg.configurator == "grid_oracle"`` uses the trainer's grid oracle.
         run_dir: where TensorBoard events and checkpoints go (None: nothing is written).
         resolved_config: the whole run's config, stored in every checkpoint.
-        callbacks: extra :class:`~bilevel_torchrl.callbacks.Callback` objects, fired after the
+        callbacks: extra :class:`~bilevel_torchrl.trainer.Callback` objects, fired after the
             default ones (progress bars, stop signals, dashboard, checkpoints).
         box: the configuration space (``box.ConfigBox``, any d); None is Reacher's target
             box ``[-upper.bounds, upper.bounds]^2``. Up to ``GRID_ORACLE_MAX_DIM`` dimensions
@@ -155,11 +60,9 @@ class NestedTrainer:
             (cross-entropy search on the same J: a reference, not an optimum).
     """
 
-    def __init__(self, cfg: TrainerConfig, upper: ConfiguratorConfig, lower, configurator,
+    def __init__(self, cfg: TrainerConfig, upper: UpperConfig, lower, configurator,
                  run_dir: str | None = None, resolved_config: dict | None = None,
                  callbacks: list | None = None, box: ConfigBox | None = None):
-        from .callbacks import default_callbacks
-
         if not hasattr(lower, "step"):  # a lane oracle: one group in this process
             lower = SerialExecutor([LaneGroup(lower, inner_reset=upper.inner_reset)])
         mismatched = [g.index for g in getattr(lower, "groups", [])
@@ -188,7 +91,10 @@ class NestedTrainer:
         self.group_files: list[dict] | None = None  # the last checkpoint's lane-group files
         self.group_restarts = 0
         self.last_checkpoint: str | None = None
-        self.grid = self._reference_oracle()
+        start = self.mdp.start if upper.reset_mode == "fixed" else None
+        self.grid, self.oracle_kind, self.grid_sizes = make_reference_oracle(cfg, upper, self.box,
+                                                                              start)
+        self.grid_n = None if self.grid_sizes is None else self.grid_sizes[0]
         if configurator is None:
             if cfg.configurator != "grid_oracle":
                 raise ValueError(f"configurator: None needs TrainerConfig.configurator='grid_oracle', "
@@ -196,30 +102,6 @@ class NestedTrainer:
             self.configurator = self.grid
         self.timings = {"inner": 0.0, "update": 0.0, "reference": 0.0}
         self.callbacks = default_callbacks(self) + list(callbacks or [])
-
-    def _reference_oracle(self):
-        """The grid oracle on the box's n^d grid (d <= GRID_ORACLE_MAX_DIM), else the
-        sampling oracle from the reset configuration(s)."""
-        cfg, up, box = self.cfg, self.upper, self.box
-        if box.dim <= GRID_ORACLE_MAX_DIM:
-            self.grid_sizes = box.grid_sizes(cfg.oracle_grid)
-            self.grid_n = self.grid_sizes[0]  # points per axis (of the first axis)
-            self.oracle_kind = "grid"
-            return GridOracleConfigurator(
-                box.grid(self.grid_sizes), box.shift_grid(cfg.oracle_shifts), None, None,
-                up.lambda_cost, up.upper_discount, up.horizon, up.objective, box=box)
-        self.grid_sizes, self.grid_n, self.oracle_kind = None, None, "sampling"
-        if up.reset_mode == "fixed":
-            starts = self.mdp.start.double().reshape(1, -1)
-        else:  # a fixed sample of reset configurations, from a stream of its own
-            starts = box.uniform(8, torch.Generator().manual_seed(cfg.seed + 7)).double()
-        return SamplingOracle(box, up.lambda_cost, up.upper_discount, up.horizon, up.objective,
-                              starts=starts, seed=cfg.seed)
-
-    @property
-    def oracle(self):
-        """The lower level (the executor); the name older code used."""
-        return self.executor
 
     def _fire(self, event: str, *args) -> None:
         for cb in self.callbacks:
@@ -289,63 +171,19 @@ class NestedTrainer:
         return torch.stack(steps, dim=1)
 
     def reference(self) -> dict:
-        """J on the grid from the current inner learner(s), and the grid oracle's W*.
-
-        Each grid point's J is the mean of ``reference_episodes`` evaluation episodes
-        (``J_grid_stderr``: the median of their standard errors over the grid, beside
-        ``J_grid_neighbour_diff``: the median |J difference| between neighbouring cells).
-        W* is the maximum over paths of that J, so it also picks the noise; the chosen
-        path is evaluated again on fresh episodes (at the points it visits), giving
-        ``oracle_W_star_fresh``, an unbiased estimate of what the oracle's path is worth.
-        With ``upper.inner_reset: per_episode`` the lane groups first reload the learner
-        every outer episode starts from, so that the oracle plans on that learner.
-        """
+        """J on the grid from the current inner learner(s), and the oracle's W* and W_fixed
+        (:func:`~.reference.measure`). With ``upper.inner_reset: per_episode`` the lane groups
+        first reload the learner every outer episode starts from, so that the oracle plans
+        on that learner."""
         t0 = time.perf_counter()
         if self.upper.inner_reset == "per_episode" and hasattr(self.executor, "restart"):
             # the learner every episode starts from, as the next reset reloads it anyway
             self.executor.restart()
         episodes = self.cfg.reference_episodes or self.cfg.eval_episodes
-        if self.oracle_kind == "sampling":
-            return self._sampling_reference(episodes, t0)
-        evaluate = getattr(self.executor, "evaluate_at_stats", None)
-        points = self.grid.points.float()
-        if evaluate is None:  # an executor without standard errors
-            J_grid, se = self.executor.evaluate_at(points, episodes), None
-        else:
-            J_grid, se = evaluate(points, episodes)
-        self.grid.refresh(J_grid)
-        mode, start = self.upper.reset_mode, self.upper.start_target
-        w_star, w_fixed = self.grid.values_at_reset(mode, start)
-        # The chosen path, re-evaluated on fresh episodes at the points it visits.
-        starts = self.grid.reset_indices(mode, start)
-        visited = torch.unique(self.grid.paths(starts)[:, 1:])
-        J_fresh = self.grid.J.clone()
-        J_fresh[visited] = torch.as_tensor(
-            self.executor.evaluate_at(points[visited], episodes), dtype=torch.float64)
-        w_fresh = float(self.grid.policy_values(J_fresh)[starts].mean())
+        out = measure(self.grid, self.oracle_kind, self.grid_sizes, self.executor, self.upper,
+                      episodes)
         self.timings["reference"] += time.perf_counter() - t0
-        out = {"oracle_W_star": w_star, "oracle_W_star_fresh": w_fresh, "oracle_W_fixed": w_fixed,
-               "J_grid_max": float(J_grid.max()), "J_grid_min": float(J_grid.min()),
-               "J_grid_neighbour_diff": neighbour_diff(J_grid, self.grid_sizes)}
-        if se is not None:
-            out["J_grid_stderr"] = float(se.double().median())
         return out
-
-    def _sampling_reference(self, episodes: int, t0: float) -> dict:
-        """The sampling oracle's reference (d > GRID_ORACLE_MAX_DIM): W* of the best plans
-        found on J from the current learner(s), their value on fresh episodes, W_fixed."""
-        def J_fn(points):
-            return self.executor.evaluate_at(points.float(), episodes)
-
-        w_star = float(self.grid.solve(J_fn).mean())
-        w_fresh = float(self.grid.plan_values(J_fn).mean())
-        self.timings["reference"] += time.perf_counter() - t0
-        return {"oracle_W_star": w_star, "oracle_W_star_fresh": w_fresh,
-                "oracle_W_fixed": float(self.grid.W_fixed.mean()),
-                "oracle_evaluations": self.grid.evaluations}
-
-    def _has_reference(self) -> bool:
-        return (self.grid.policies if self.oracle_kind == "grid" else self.grid.plans) is not None
 
     @staticmethod
     def discounted_return(batch: TensorDict, lam: float) -> torch.Tensor:
@@ -381,8 +219,6 @@ class NestedTrainer:
         if not hasattr(self.executor, "restore") or self.group_restarts >= self.cfg.max_group_restarts:
             raise err
         self.group_restarts += 1
-        from .callbacks import warn
-
         warn(f"{err}; restarting the lane groups from "
              f"{self.last_checkpoint or 'the run start'} and re-running outer iteration "
              f"{self.iteration + 1} ({self.group_restarts} of {self.cfg.max_group_restarts})")
@@ -396,7 +232,7 @@ class NestedTrainer:
         if self.partial is not None:  # resuming this iteration: its reference is done
             ref = self.partial.get("ref", {})
         # The grid oracle acts on the reference, so it needs one before its first step.
-        elif refresh or (self.configurator is self.grid and not self._has_reference()):
+        elif refresh or (self.configurator is self.grid and not has_solution(self.grid, self.oracle_kind)):
             ref = self.reference()
         else:
             ref = {}
@@ -448,44 +284,9 @@ class NestedTrainer:
         return {f"config_final/{n}": float(x) for n, x in zip(self.box.names, end, strict=True)}
 
     def trajectory_figure(self, batch: TensorDict):
-        """Each lane's targets (start dot, end star) over the heatmap of the grid's J (2-D
-        boxes; other dimensions: each configuration parameter against the outer step)."""
-        if self.box.dim != 2 or self.oracle_kind != "grid":
-            return self._configuration_figure(batch)
-        plt = pyplot()
-        nx, ny = self.grid_sizes
-        J = self.grid.J.reshape(nx, ny).T.numpy()  # the grid is x-major
-        (x0, y0), (x1, y1) = self.box.low.tolist(), self.box.high.tolist()
-        fig, ax = plt.subplots(figsize=(5, 4.3))
-        im = ax.imshow(J, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis", aspect="auto")
-        fig.colorbar(im, ax=ax, label="J (inner learner)")
-        start = batch["target"][:, :1]
-        path = torch.cat([start, batch["next", "target"]], 1).numpy()
-        for lane in path:
-            ax.plot(lane[:, 0], lane[:, 1], "w-", lw=1)
-            ax.plot(lane[0, 0], lane[0, 1], "wo", ms=4)
-            ax.plot(lane[-1, 0], lane[-1, 1], "r*", ms=8)
-        ax.set_title(f"targets over J, iteration {self.iteration}")
-        ax.set_xlabel("target x")
-        ax.set_ylabel("target y")
-        fig.tight_layout()
-        return fig
-
-    def _configuration_figure(self, batch: TensorDict):
-        """Each configuration parameter of each lane against the outer step (any d)."""
-        plt = pyplot()
-        path = torch.cat([batch["target"][:, :1], batch["next", "target"]], 1).numpy()
-        d = path.shape[-1]
-        fig, axes = plt.subplots(1, d, figsize=(3.2 * d, 3.2), squeeze=False)
-        for i, ax in enumerate(axes[0]):
-            for lane in path:
-                ax.plot(range(path.shape[1]), lane[:, i], "-o", ms=3)
-            ax.set_ylim(float(self.box.low[i]), float(self.box.high[i]))
-            ax.set_xlabel("outer step k")
-            ax.set_title(self.box.names[i])
-        fig.suptitle(f"configurations, iteration {self.iteration}")
-        fig.tight_layout()
-        return fig
+        """Each lane's configurations over the outer episode ``batch`` (``figures``)."""
+        return trajectory_figure(self.box, self.grid, self.oracle_kind, self.grid_sizes, batch,
+                                 self.iteration)
 
     # --------------------------------------------------------------- checkpoints
     def _driver_state(self) -> dict:
@@ -543,37 +344,20 @@ class NestedTrainer:
             self.executor.load_states([{"lanes": s, "rng": state["rng"]} for s in subs])
         self._load_driver_state(state)
 
-    def save(self, partial: bool = False) -> str | None:
-        """Checkpoint ``ckpt_<iteration>.pt``, or ``ckpt_<iteration>p.pt`` for an outer
-        iteration in progress (``iteration`` counts the finished ones), after each lane group
-        has written its own file."""
-        from .callbacks import save_checkpoint
-
-        return save_checkpoint(self, partial)
-
-    def resume(self, path: str) -> str:
-        """Load the newest good checkpoint of a run folder (or a file); returns its path."""
-        import os
-
-        state, used, skipped = load_latest(path)
-        for s in skipped:
-            print(f"warning: skipped checkpoint: {s}")
-        if self.resolved_config:  # fields a resumed run cannot change: one ConfigError
-            from .config import check_resume
-
-            check_resume(state.get("config") or {}, self.resolved_config, used)
-        self.load_state_dict(state, os.path.dirname(os.path.dirname(os.path.abspath(used))))
-        return used
+    def resume(self, point: ResumePoint | str) -> str:
+        """Continue from a checkpoint: a run folder (its newest good checkpoint) or a file, or
+        a :class:`~.persistence.ResumePoint` already read (and checked against the run's
+        config, as ``factory.make_trainer(cfg, resume=...)`` does). Returns its path."""
+        if isinstance(point, str):
+            point = read_checkpoint(point)
+        self.load_state_dict(point.state, point.run_dir)
+        return point.path
 
     def request_stop(self) -> None:
         """End the current inner phase after its current update, checkpoint the outer
         iteration in progress, and return from ``run`` (the SIGINT/SIGTERM handler)."""
         self._stop = True
         self.executor.request_stop()
-
-    @property
-    def stop_requested(self) -> bool:
-        return self._stop
 
     def close(self) -> None:
         """Release the lower level (the executor's groups: envs, actors)."""

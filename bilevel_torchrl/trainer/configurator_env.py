@@ -1,5 +1,8 @@
 """ConfiguratorEnv: seed 000's upper-level MDP M_U over a configuration box, as a TorchRL env.
 
+It drives both levels (the upper MDP over a lane group of its oracle), so it lives beside
+the nested trainer.
+
 A TorchRL face of ``bilevel_torchrl.upper.UpperMDP``, the one definition of M_U that
 the nested trainer rolls out too: one lane (batch size ``[]``) over one inner oracle.
 State: the realized target (x, y) in [-bounds, bounds]^2 (plus optional features), or any
@@ -24,11 +27,12 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from ..objective import OBJECTIVES
-from .config import ConfiguratorConfig
-from .oracles import AnalyticOracle, InnerOracle, TabularOracle
+from ..envs import InnerOracle
+from ..lower import LaneGroup, PerLane, SerialExecutor
+from ..objective import configurator_reward
+from ..upper import UpperConfig, UpperMDP
 
-__all__ = ["AnalyticOracle", "ConfiguratorEnv", "InnerOracle", "TabularOracle"]
+__all__ = ["ConfiguratorEnv"]
 
 
 class ConfiguratorEnv(EnvBase):
@@ -53,14 +57,10 @@ class ConfiguratorEnv(EnvBase):
     the clipped (applied) shift; a NaN or inf action raises ValueError.
     """
 
-    def __init__(self, cfg: ConfiguratorConfig, oracle: InnerOracle, seed: int | None = None,
+    def __init__(self, cfg: UpperConfig, oracle: InnerOracle, seed: int | None = None,
                  box=None):
-        from ..executors import LaneGroup, SerialExecutor
-        from ..lanes import PerLane
-        from ..upper import UpperMDP
-
-        if not isinstance(cfg, ConfiguratorConfig):
-            raise ValueError(f"cfg: must be a ConfiguratorConfig, got {type(cfg).__name__}")
+        if not isinstance(cfg, UpperConfig):
+            raise ValueError(f"cfg: must be a UpperConfig, got {type(cfg).__name__}")
         missing = [m for m in ("configure", "train", "evaluate")
                    if not callable(getattr(oracle, m, None))]
         if missing:
@@ -112,9 +112,9 @@ class ConfiguratorEnv(EnvBase):
 
     def upper_reward(self, J: float, shift: torch.Tensor) -> float:
         """R for return J after applying ``shift``: (+/-)J - lambda_cost * ||w * shift||_2."""
-        sign = 1.0 if self.cfg.objective == OBJECTIVES[0] else -1.0
-        return float(sign * torch.tensor(J, dtype=torch.float64)
-                     - self.mdp.box.cost(shift.to(torch.float64), self.cfg.lambda_cost))
+        cost = self.mdp.box.cost(shift.to(torch.float64), self.cfg.lambda_cost)
+        return float(configurator_reward(torch.tensor(J, dtype=torch.float64), cost,
+                                         self.cfg.objective))
 
     # -------------------------------------------------------------------- EnvBase
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:

@@ -1,6 +1,6 @@
 """The config reference (docs/config.md), generated from the dataclasses' field docstrings.
 
-    python -m bilevel_torchrl._docs > docs/config.md
+    python -m bilevel_torchrl.config_docs > docs/config.md
 
 A test checks that docs/config.md is what this prints, so the reference
 cannot drift from the code.
@@ -12,6 +12,15 @@ import ast
 import dataclasses
 import inspect
 import textwrap
+
+from .config import BilevelConfig, InnerConfig
+from .envs import InnerEnvConfig, ReacherConfig
+from .inner import HuRLConfig, SACConfig
+from .inner.run_config import InnerTrainConfig
+from .lower import RayConfig
+from .outer import PPOConfig
+from .trainer import TrainerConfig
+from .upper import UpperConfig
 
 
 def field_docs(cls) -> dict[str, str]:
@@ -56,15 +65,9 @@ def section(title: str, cls, prefix: str) -> str:
 
 
 def config_reference() -> str:
-    from .config import BilevelConfig, InnerConfig, RayConfig
-    from .envs.config import ConfiguratorConfig, ReacherConfig
-    from .inner.config import HuRLConfig, InnerEnvConfig, InnerTrainConfig, SACConfig
-    from .outer.config import PPOConfig
-    from .trainer import TrainerConfig
-
     head = (
         "# Config reference\n\n"
-        "Generated from the dataclasses (`python -m bilevel_torchrl._docs > docs/config.md`).\n"
+        "Generated from the dataclasses (`python -m bilevel_torchrl.config_docs > docs/config.md`).\n"
         "Each section is one key of `configs/*.yaml`; override any field on the command line,\n"
         "e.g. `python scripts/train_bilevel.py upper.lambda_cost=0.2 trainer.lanes=8`.\n"
         "Each dataclass is its section's schema: OmegaConf merges the composed config into it\n"
@@ -87,7 +90,7 @@ def config_reference() -> str:
         section("run", BilevelConfig, ""),
         section("inner", InnerConfig, "inner."),
         section("reacher", ReacherConfig, "reacher."),
-        section("upper", ConfiguratorConfig, "upper."),
+        section("upper", UpperConfig, "upper."),
         section("ppo", PPOConfig, "ppo."),
         section("sac", SACConfig, "sac."),
         section("hurl", HuRLConfig, "sac.hurl."),

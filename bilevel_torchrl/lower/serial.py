@@ -1,0 +1,120 @@
+"""The serial executor (the lane groups in this process, one after another) and what both
+executors share: splitting lanes over groups, combining the groups' J, the groups' files."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import torch
+from torch import Tensor
+
+from ..checkpoint import CheckpointError, file_sha256, load_checkpoint
+from ..upper import InnerResult
+from .group import LaneGroup
+
+
+def split_targets(targets: Tensor, sizes: list[int]) -> list[Tensor]:
+    if targets.ndim != 2 or targets.shape[0] != sum(sizes):
+        raise ValueError(f"targets: expected shape [{sum(sizes)}, d], got {list(targets.shape)}")
+    return list(torch.split(targets, sizes))
+
+
+def reference_episodes(episodes: int, groups: int) -> int:
+    """Episodes per group behind the grid reference: the groups share the work."""
+    return max(1, math.ceil(episodes / groups))
+
+
+def combine_stats(parts: list[tuple[Tensor, Tensor]]) -> tuple[Tensor, Tensor]:
+    """The mean over G groups' ``(J, stderr)`` and its standard error,
+    sqrt(sum_g stderr_g^2) / G (independent episodes)."""
+    J = torch.stack([j for j, _ in parts])
+    se = torch.stack([s for _, s in parts])
+    return J.mean(0), se.pow(2).sum(0).sqrt() / len(parts)
+
+
+def group_file(run_dir: str, index: int, tag: str) -> str:
+    return os.path.join(run_dir, "groups", f"group{index:03d}_{tag}.pt")
+
+
+class SerialExecutor:
+    """The lane groups in this process, one after another."""
+
+    name = "serial"
+
+    def __init__(self, groups: list[LaneGroup]):
+        if not groups:
+            raise ValueError("groups: need at least one lane group, got none")
+        self.groups = list(groups)
+        self.sizes = [g.num_lanes for g in self.groups]
+        self.num_lanes = sum(self.sizes)
+
+    @classmethod
+    def build(cls, build_lanes, seeds: list[int], inner_reset: str = "none") -> SerialExecutor:
+        """``len(seeds)`` groups, group g built by ``build_lanes(g)`` under ``seeds[g]``."""
+        return cls([LaneGroup.build(build_lanes, g, s, inner_reset) for g, s in enumerate(seeds)])
+
+    def reset(self, targets: Tensor, with_J: bool) -> tuple[Tensor, Tensor | None]:
+        out = [g.reset(t, with_J) for g, t in zip(self.groups, split_targets(targets, self.sizes),
+                                                   strict=True)]
+        J = torch.cat([j for _, j in out]) if with_J else None
+        return torch.cat([t for t, _ in out]), J
+
+    def step(self, targets: Tensor | None, frames: int) -> InnerResult:
+        parts = [None] * len(self.groups) if targets is None else split_targets(targets, self.sizes)
+        return InnerResult.merge([g.step(t, frames) for g, t in zip(self.groups, parts,
+                                                                     strict=True)])
+
+    def evaluate_at(self, points: Tensor, episodes: int) -> Tensor:
+        """J at ``points`` from every group's learner, each on its share of the episodes;
+        the mean over the groups (one group: its learner's J)."""
+        return self.evaluate_at_stats(points, episodes)[0]
+
+    def evaluate_at_stats(self, points: Tensor, episodes: int) -> tuple[Tensor, Tensor]:
+        """:meth:`evaluate_at` and the standard error of that mean (:func:`combine_stats`)."""
+        e = reference_episodes(episodes, len(self.groups))
+        return combine_stats([g.evaluate_at_stats(points, e) for g in self.groups])
+
+    def request_stop(self) -> None:
+        for g in self.groups:
+            g.request_stop()
+
+    def restart(self) -> None:
+        """Every group reloads its initial learner (``inner_reset: per_episode``)."""
+        for g in self.groups:
+            g.restart()
+
+    def save(self, run_dir: str, tag: str) -> list[dict]:
+        return [{"file": os.path.relpath(path, run_dir), "sha256": g.save(path)}
+                for g in self.groups for path in [group_file(run_dir, g.index, tag)]]
+
+    def load(self, run_dir: str, entries: list[dict]) -> None:
+        _check_entries(entries, len(self.groups))
+        for g, e in zip(self.groups, entries, strict=True):
+            g.load(os.path.join(run_dir, e["file"]), e["sha256"])
+
+    def load_states(self, states: list[dict]) -> None:
+        for g, s in zip(self.groups, states, strict=True):
+            g.load_state_dict(s)
+
+    def close(self) -> None:
+        for g in self.groups:
+            g.close()
+
+
+def _check_entries(entries: list[dict], groups: int) -> None:
+    if len(entries) != groups:
+        raise CheckpointError(f"the checkpoint holds {len(entries)} lane group file(s), this run "
+                              f"has inner.lane_groups={groups}")
+
+
+def read_group_states(run_dir: str, state: dict) -> list[dict]:
+    """The lane groups' states that a trainer checkpoint ``state`` lists (files checked
+    against their SHA-256), in group order."""
+    out = []
+    for e in state.get("groups") or []:
+        path = os.path.join(run_dir, e["file"])
+        if file_sha256(path) != e["sha256"]:
+            raise CheckpointError(f"{path}: SHA-256 differs from the one the run's checkpoint lists")
+        out.append(load_checkpoint(path))
+    return out

@@ -1,0 +1,87 @@
+"""The nested loop's typed config: :class:`TrainerConfig`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .. import _validate as v
+
+CONFIGURATORS = ("ppo", "fixed", "random", "grid_oracle")
+
+
+@dataclass
+class TrainerConfig:
+    """The nested loop: how many outer iterations, lanes, and what to log and keep."""
+
+    outer_iterations: int = 10
+    """Outer iterations (one configurator update each) of the whole run."""
+
+    lanes: int = 4
+    """Independent outer-episode streams per outer iteration (the PPO batch is lanes x K)."""
+
+    eval_episodes: int = 2
+    """Inner evaluation episodes per lane behind each J (deterministic actions)."""
+
+    configurator: str = "ppo"
+    """"ppo" (learned), or a baseline: "fixed" (delta = 0), "random", "grid_oracle"."""
+
+    reward_scale: float = 1.0
+    """Upper rewards are multiplied by this before the PPO update (logs show raw ones)."""
+
+    oracle_grid: int = 0
+    """Grid points per axis of the grid oracle (and of the J heatmap); 0: spacing =
+    ``upper.max_shift``, so that each of the oracle's shifts moves one grid cell."""
+
+    oracle_shifts: int = 3
+    """Shifts per axis of the grid oracle's discrete action set (odd: includes 0)."""
+
+    oracle_every: int = 1
+    """Re-evaluate J on the grid and the oracle's W* every this many iterations (0: never;
+    the grid_oracle configurator always refreshes at this rate, at least once)."""
+
+    reference_episodes: int = 0
+    """Inner evaluation episodes behind each grid point's J in the grid reference, shared
+    among the lane groups (0: ``eval_episodes``). Enough of them make J's standard error
+    (logged as ``outer/J_grid_stderr``) smaller than the J difference between neighbouring
+    grid cells (``outer/J_grid_neighbour_diff``), so that the oracle's choices are not noise.
+    The oracle's chosen path is then evaluated again on as many fresh episodes
+    (``outer/oracle_W_star_fresh``)."""
+
+    figure_every: int = 5
+    """Draw target trajectories over the J heatmap every this many iterations (0: never)."""
+
+    seed: int = 0
+    """Seeds torch, NumPy, Python and the trainer's own generator, in one place."""
+
+    keep_checkpoints: int = 3
+    """Checkpoints kept in <run_dir>/checkpoints (the newest ones)."""
+
+    progress: bool = True
+    """tqdm bars for outer iterations and, nested, the outer steps of each."""
+
+    tensorboard: bool = True
+    """Write TensorBoard events under <run_dir>/tb."""
+
+    max_group_restarts: int = 3
+    """Times a run replaces lane groups whose process died (executor: ray) and re-runs the
+    outer iteration from the last checkpoint, before it gives up."""
+
+    def __post_init__(self):
+        o = "TrainerConfig"
+        self.outer_iterations = v.integer(f"{o}.outer_iterations", self.outer_iterations, 1)
+        self.lanes = v.integer(f"{o}.lanes", self.lanes, 1)
+        self.eval_episodes = v.integer(f"{o}.eval_episodes", self.eval_episodes, 1)
+        self.configurator = v.choice(f"{o}.configurator", self.configurator, CONFIGURATORS)
+        self.reward_scale = v.real(f"{o}.reward_scale", self.reward_scale, low=0.0, low_open=True)
+        self.oracle_grid = v.integer(f"{o}.oracle_grid", self.oracle_grid, 0)
+        if self.oracle_grid == 1:
+            raise ValueError(f"{o}.oracle_grid: must be 0 (auto) or >= 2, got 1")
+        self.oracle_shifts = v.integer(f"{o}.oracle_shifts", self.oracle_shifts, 2)
+        self.oracle_every = v.integer(f"{o}.oracle_every", self.oracle_every, 0)
+        self.reference_episodes = v.integer(f"{o}.reference_episodes", self.reference_episodes, 0)
+        self.figure_every = v.integer(f"{o}.figure_every", self.figure_every, 0)
+        self.seed = v.integer(f"{o}.seed", self.seed, 0)
+        self.keep_checkpoints = v.integer(f"{o}.keep_checkpoints", self.keep_checkpoints, 1)
+        self.progress = v.boolean(f"{o}.progress", self.progress)
+        self.tensorboard = v.boolean(f"{o}.tensorboard", self.tensorboard)
+        self.max_group_restarts = v.integer(f"{o}.max_group_restarts", self.max_group_restarts, 0)

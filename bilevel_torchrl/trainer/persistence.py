@@ -1,0 +1,61 @@
+"""A run's checkpoints: written after the lane groups have written theirs, read back for a
+resume (the one reading of a run's checkpoint: ``NestedTrainer.resume``,
+``factory.make_trainer(cfg, resume=...)`` and the scripts all come through here)."""
+
+from __future__ import annotations
+
+import glob
+import os
+from dataclasses import dataclass
+
+from ..checkpoint import CheckpointError, list_checkpoints, load_latest, save_run_checkpoint
+
+#: The ``kind`` of ``NestedTrainer.state_dict``.
+TRAINER_KIND = "bilevel_torchrl.NestedTrainer"
+
+
+@dataclass
+class ResumePoint:
+    """A run checkpoint read back: its state, its file, and the run folder it lives in."""
+
+    state: dict
+    path: str
+    run_dir: str
+
+
+def read_checkpoint(path: str) -> ResumePoint:
+    """The newest good checkpoint of a run folder (or a checkpoint file): read as data,
+    verified, and checked to be a bi-level trainer's; skipped damaged ones are reported."""
+    state, used, skipped = load_latest(path)
+    for s in skipped:
+        print(f"warning: skipped checkpoint: {s}")
+    if not isinstance(state, dict) or state.get("kind") != TRAINER_KIND:
+        raise CheckpointError(f"{used}: not a train_bilevel.py checkpoint")
+    return ResumePoint(state, used, os.path.dirname(os.path.dirname(os.path.abspath(used))))
+
+
+def write_checkpoint(trainer, partial: bool = False) -> str | None:
+    """Each lane group writes its file (atomically, in its own process), then the trainer's
+    checkpoint lists those files with their SHA-256; files no kept checkpoint lists go."""
+    if not trainer.run_dir:
+        return None
+    run_dir, it = trainer.run_dir, trainer.iteration
+    tag = f"{it:08d}" + ("p" if partial else "")
+    files = trainer.executor.save(run_dir, tag)
+    trainer.group_files = files
+    path = save_run_checkpoint(trainer.state_dict(files), run_dir, it,
+                               trainer.cfg.keep_checkpoints, partial=partial)
+    _prune_group_files(run_dir)
+    trainer.last_checkpoint = path
+    return path
+
+
+def _prune_group_files(run_dir: str) -> None:
+    kept = {os.path.basename(c)[len("ckpt_"):-len(".pt")] for c in list_checkpoints(run_dir)}
+    for f in glob.glob(os.path.join(run_dir, "groups", "group*_*.pt")):
+        tag = os.path.basename(f).rsplit("_", 1)[-1][:-len(".pt")]
+        if tag not in kept:
+            try:
+                os.unlink(f)
+            except OSError:
+                pass
