@@ -58,10 +58,8 @@ def run_one(raw: dict) -> list[dict]:
             hist = json.load(f)
         if len(hist) == cfg.trainer.outer_iterations:
             return hist
-    trainer = make_trainer(cfg)
+    trainer = make_trainer(cfg, resume=cfg.run_dir if list_checkpoints(cfg.run_dir) else None)
     try:
-        if list_checkpoints(cfg.run_dir):
-            trainer.resume(cfg.run_dir)
         hist = trainer.run()
     finally:
         trainer.close()

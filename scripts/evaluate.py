@@ -31,22 +31,20 @@ import sys
 
 import torch
 
-from bilevel_torchrl.checkpoint import CheckpointError, load_latest
+from bilevel_torchrl.checkpoint import CheckpointError
 from bilevel_torchrl.config import ConfigError, load_config
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.outer import normalized_score
 from bilevel_torchrl.plotting import save_figure
+from bilevel_torchrl.trainer import read_checkpoint
 
 
 def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bool = True,
              episodes: int | None = None) -> dict:
     """``grid`` None: the run's own grid (the trainer's ``oracle_grid_size``); ``episodes``
     None: the run's ``trainer.reference_episodes`` per grid point."""
-    state, used, skipped = load_latest(path)
-    for s in skipped:
-        print(f"warning: skipped checkpoint: {s}", file=sys.stderr)
-    if not isinstance(state, dict) or state.get("kind") != "bilevel_torchrl.NestedTrainer":
-        raise CheckpointError(f"{used}: not a train_bilevel.py checkpoint")
+    point = read_checkpoint(path)
+    state, used, run_dir = point.state, point.path, point.run_dir
     raw = state["config"]
     raw["trainer"] = dict(raw["trainer"], progress=False, tensorboard=False)
     if grid is not None:
@@ -55,7 +53,6 @@ def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bo
         raw["trainer"]["reference_episodes"] = episodes
     raw["upper"] = dict(raw["upper"], inner_frames=inner_frames)
     cfg = load_config(raw)
-    run_dir = os.path.dirname(os.path.dirname(os.path.abspath(used)))
     trainer = make_trainer(dataclasses.replace(cfg, run_dir=run_dir))
     trainer.run_dir = None  # evaluation writes no checkpoints
     # The grid is re-evaluated below, so its J (and the grid oracle configurator's, which

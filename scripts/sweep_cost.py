@@ -134,11 +134,10 @@ def run_task(spec: dict) -> dict:
     cfg = load_config(compose(spec["config_name"], overrides, spec.get("config_dir") or
                               os.path.join(ROOT, "configs")))
     t0 = time.perf_counter()
-    trainer = make_trainer(cfg)
+    # a run cut short goes on from its checkpoint
+    trainer = make_trainer(cfg, resume=folder if list_checkpoints(folder) else None)
     try:
-        resumed = None
-        if list_checkpoints(folder):  # a run cut short: go on from its checkpoint
-            resumed = trainer.resume(folder)
+        resumed = trainer.resumed_from
         history = trainer.run()
         if trainer.iteration < cfg.trainer.outer_iterations:
             raise RuntimeError(f"{folder}: stopped at outer iteration {trainer.iteration} of "

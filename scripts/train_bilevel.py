@@ -19,31 +19,21 @@ import sys
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from bilevel_torchrl.checkpoint import CheckpointError, load_latest
-from bilevel_torchrl.config import ConfigError, check_resume, load_config
+from bilevel_torchrl.checkpoint import CheckpointError
+from bilevel_torchrl.config import ConfigError, load_config
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.guards import NonFiniteError
-
-TRAINER_KIND = "bilevel_torchrl.NestedTrainer"  # the "kind" of NestedTrainer.state_dict
 
 
 def run(raw: dict) -> dict:
     cfg = load_config(raw)
     if cfg.resume and os.path.isdir(cfg.resume) and raw.get("run_dir") in (None, "runs/bilevel"):
         cfg.run_dir = cfg.resume  # resume=DIR continues the run in DIR
-    state = None
-    if cfg.resume:  # read and checked before anything is built
-        state, used, skipped = load_latest(cfg.resume)
-        for s in skipped:
-            print(f"warning: skipped checkpoint: {s}")
-        if not isinstance(state, dict) or state.get("kind") != TRAINER_KIND:
-            raise CheckpointError(f"{used}: not a train_bilevel.py checkpoint")
-        check_resume(state.get("config") or {}, cfg, used)
-    trainer = make_trainer(cfg)
+    # A resume is read and checked against cfg before anything is built.
+    trainer = make_trainer(cfg, resume=cfg.resume or None)
     try:
-        if state is not None:
-            trainer.load_state_dict(state, os.path.dirname(os.path.dirname(os.path.abspath(used))))
-            print(f"resumed from {used} at outer iteration {trainer.iteration}")
+        if trainer.resumed_from:
+            print(f"resumed from {trainer.resumed_from} at outer iteration {trainer.iteration}")
         history = trainer.run()
     finally:
         trainer.close()

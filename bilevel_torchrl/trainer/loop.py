@@ -91,6 +91,7 @@ class NestedTrainer:
         self.group_files: list[dict] | None = None  # the last checkpoint's lane-group files
         self.group_restarts = 0
         self.last_checkpoint: str | None = None
+        self.resumed_from: str | None = None  # the checkpoint a resume continued from
         start = self.mdp.start if upper.reset_mode == "fixed" else None
         self.grid, self.oracle_kind, self.grid_sizes = make_reference_oracle(cfg, upper, self.box,
                                                                               start)
@@ -351,6 +352,7 @@ class NestedTrainer:
         if isinstance(point, str):
             point = read_checkpoint(point)
         self.load_state_dict(point.state, point.run_dir)
+        self.resumed_from = point.path
         return point.path
 
     def request_stop(self) -> None:

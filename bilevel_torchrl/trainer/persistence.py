@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import glob
 import os
+import sys
 from dataclasses import dataclass
 
 from ..checkpoint import CheckpointError, list_checkpoints, load_latest, save_run_checkpoint
@@ -28,7 +29,7 @@ def read_checkpoint(path: str) -> ResumePoint:
     verified, and checked to be a bi-level trainer's; skipped damaged ones are reported."""
     state, used, skipped = load_latest(path)
     for s in skipped:
-        print(f"warning: skipped checkpoint: {s}")
+        print(f"warning: skipped checkpoint: {s}", file=sys.stderr)
     if not isinstance(state, dict) or state.get("kind") != TRAINER_KIND:
         raise CheckpointError(f"{used}: not a train_bilevel.py checkpoint")
     return ResumePoint(state, used, os.path.dirname(os.path.dirname(os.path.abspath(used))))
