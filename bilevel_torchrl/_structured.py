@@ -140,7 +140,7 @@ def _diagnose(cls, section: str, values: dict, nested: dict, errors: list[str],
     """Which of a section's values are bad. A set of good ones grows from the defaults: a
     field joins it when the dataclass accepts it beside the fields already there, alone or
     with one other pending field (``upper.low`` and ``upper.high`` come as a pair), the
-    dataclass's ``CONTEXT_FIELDS`` first (the box that ``max_shift`` and ``start_target``
+    dataclass's ``CONTEXT_FIELDS`` first (the box that ``max_shift`` and ``start_config``
     are checked against, the env that ``env.config`` is). What cannot join is reported,
     each with the error it gives beside the good fields."""
     good: dict = {}

@@ -109,11 +109,6 @@ class ConfigBox:
         names = names if names is not None and len(names) == dim else None
         return cls([-b] * dim, [b] * dim, max_shift, weights, names)
 
-    @classmethod
-    def from_space(cls, space, max_shift, weights=None) -> ConfigBox:
-        """The box of a ``ConfigSpace`` (its parameters' bounds and names)."""
-        return cls(space.low, space.high, max_shift, weights, space.names)
-
     def __repr__(self) -> str:
         dims = ", ".join(f"{n} in [{a:g}, {b:g}]" for n, a, b in
                          zip(self.names, self.low.tolist(), self.high.tolist(), strict=True))

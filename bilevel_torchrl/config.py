@@ -24,6 +24,7 @@ same way, before a resume builds anything.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
 
@@ -104,10 +105,11 @@ SECTIONS = {"inner": InnerConfig, "env": InnerEnvConfig, "reacher": ReacherConfi
             "trainer": TrainerConfig, "ray": RayConfig}
 
 
-def load_config(d: Mapping | None = None) -> BilevelConfig:
+def load_config(d: Mapping | None = None, warn_renamed: bool = True) -> BilevelConfig:
     """A validated :class:`BilevelConfig` from a mapping; raises :class:`ConfigError`
-    listing every bad or unknown field."""
-    d = _fill_box(_migrate(dict(d or {})))
+    listing every bad or unknown field. A renamed key (:data:`RENAMED_UPPER`) is read with a
+    deprecation message (``warn_renamed``: off for a checkpoint's own config)."""
+    d = _fill_box(_migrate(dict(d or {}), warn=warn_renamed))
     errors: list[str] = []
     top_fields = {f.name for f in fields(BilevelConfig)} - set(SECTIONS)
     parts = build_sections(d, SECTIONS, errors, top=tuple(top_fields))
@@ -171,10 +173,44 @@ def compose(config_name: str, overrides: list[str] | None = None,
     return raw
 
 
-def _migrate(d: dict) -> dict:
+#: Keys of the ``upper`` section renamed to one word per idea (docs/glossary.md): the old
+#: key is still read, with a deprecation message; given (not null), it wins over the new
+#: key's value (which is then the YAML default).
+RENAMED_UPPER = {"start_target": "start_config", "inner_frames": "phase_frames"}
+#: ``upper.features`` names renamed the same way.
+RENAMED_FEATURES = {"inner_frames": "frames_trained"}
+
+
+def _rename(d: dict, warn: bool) -> None:
+    """Today's names for the renamed keys of ``d["upper"]`` (in place)."""
+    up = d.get("upper")
+    if not isinstance(up, Mapping):
+        return
+    up, notes = dict(up), []
+    for old, new in RENAMED_UPPER.items():
+        if old in up:
+            value = up.pop(old)
+            if value is not None:
+                up[new] = value
+                notes.append(f"upper.{old} is now upper.{new}")
+    feats = up.get("features")
+    if isinstance(feats, list | tuple) and any(f in RENAMED_FEATURES for f in feats):
+        up["features"] = [RENAMED_FEATURES.get(f, f) for f in feats]
+        notes += [f"upper.features: {f!r} is now {RENAMED_FEATURES[f]!r}" for f in feats
+                  if f in RENAMED_FEATURES]
+    d["upper"] = up
+    if warn:
+        for n in notes:
+            warnings.warn(f"{n} (the old name still works; use the new one)", FutureWarning,
+                          stacklevel=4)
+
+
+def _migrate(d: dict, warn: bool = False) -> dict:
     """Older keys in today's layout: ``inner: KIND`` is ``inner.kind``; the top-level
     ``inner_sharing`` (shared | per_lane) is ``inner.lane_groups`` (1 | trainer.lanes) and
-    ``envs_per_lane`` is ``inner.envs_per_lane``. A bad old value is reported as itself."""
+    ``envs_per_lane`` is ``inner.envs_per_lane``; the renamed keys of :data:`RENAMED_UPPER`
+    (a deprecation message with ``warn``). A bad old value is reported as itself."""
+    _rename(d, warn)
     inner = d.get("inner")
     if isinstance(inner, str):
         inner = {"kind": inner}
@@ -218,7 +254,7 @@ def _fill_box(d: dict) -> dict:
 
 def _check_box(up, inn, env, errors: list[str]) -> None:
     """The upper box against the lower level: Reacher's target box unless ``env.space``
-    (inside the space's bounds) or the analytic oracle (any box)."""
+    (inside the space's bounds) or the analytic lane (any box)."""
     if env.id is None and (env.sparse, env.target, env.success_radius, env.max_episode_steps) \
             != (False, None, 0.01, None):
         errors.append("env: with env.id null the Reacher is set by the reacher section "
@@ -237,7 +273,7 @@ def _check_box(up, inn, env, errors: list[str]) -> None:
                       f"env.space={env.space!r}; use sac or analytic")
     if env.config is not None:
         errors.append("env.config: a bi-level run's configuration is the configurator's "
-                      "(upper.start_target); leave env.config null")
+                      "(upper.start_config); leave env.config null")
     space = SPACES[env.space][0]()
     if up.low is None or len(up.low) != space.dim:
         errors.append(f"upper.low: env.space={env.space!r} has {space.dim} parameters "

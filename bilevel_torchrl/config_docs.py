@@ -78,7 +78,7 @@ def config_reference() -> str:
         "`scripts/train_bilevel.py` reads the sections below but `train`;\n"
         "`scripts/train_sac.py` reads `run_dir`, `env`, `sac` and `train`.\n\n"
         "Time units: an *inner frame* is one env step of one sub-env; an *inner phase* is the\n"
-        "N = `upper.inner_frames` frames per lane after a configuration change; an *outer\n"
+        "N = `upper.phase_frames` frames per lane after a configuration change; an *outer\n"
         "step* is one configuration change and its inner phase; an *outer episode* is K =\n"
         "`upper.horizon` outer steps; an *outer iteration* is one configurator update over\n"
         "`trainer.lanes` x K outer steps.\n\n"

@@ -14,7 +14,7 @@ import os
 from .checkpoint import CheckpointError, load_checkpoint
 from .config import BilevelConfig, check_resume, load_config
 from .device import resolve_device
-from .envs import SPACES, AnalyticOracle, ConfigSpace, TabularOracle, make_gym_env, make_space
+from .envs import SPACES, AnalyticLane, ConfigSpace, TabularLane, make_gym_env, make_space
 from .envs import set_env_config as _set_env_config
 from .inner import sac_from_env_config
 from .lower import PerLane, RayExecutor, SACLanes, SerialExecutor
@@ -88,13 +88,13 @@ def make_lanes(cfg: BilevelConfig, index: int = 0):
     up, first = cfg.upper, index * n  # global index of the group's first lane
     if cfg.inner.kind == "analytic":
         box = None if up.low is None else default_box(up)  # None: Reacher's J and box
-        return PerLane([AnalyticOracle(bounds=up.bounds, config_noise=cfg.reacher.config_noise,
+        return PerLane([AnalyticLane(bounds=up.bounds, config_noise=cfg.reacher.config_noise,
                                        seed=cfg.trainer.seed + first + i, box=box)
                         for i in range(n)])
     if cfg.inner.kind == "tabular":
-        base = TabularOracle.reacher_grid(n=default_box(up).grid_sizes(cfg.trainer.oracle_grid)[0],
+        base = TabularLane.reacher_grid(n=default_box(up).grid_sizes(cfg.trainer.oracle_grid)[0],
                                           bounds=up.bounds)
-        return PerLane([TabularOracle(base.points, base.returns, bounds=up.bounds)
+        return PerLane([TabularLane(base.points, base.returns, bounds=up.bounds)
                         for _ in range(n)])
     learner, rc = make_sac_learner(cfg, n * cfg.inner.envs_per_lane, seed)
     make_eval_env = set_config = None

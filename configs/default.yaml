@@ -44,7 +44,7 @@ reacher:
 upper:
   # The change cost is sized against J (docs/bilevel.md, "The change cost"). J is a 50-frame
   # return of -distance: it spanned about 13 over the grid in the measured SAC runs, 10.7 on
-  # the exact stand-in (envs.oracles.reacher_episode_oracle), where entering the arm's reach
+  # the exact stand-in (envs.standins.reacher_episode_lane), where entering the arm's reach
   # from the start gains 3.2 and 2.7 per diagonal shift and moves inside it 0.5 and 0.4.
   # A diagonal shift of max_shift costs lambda_cost * 0.0707: 1.77 at 25 (0.035 at the old
   # 0.5, which never changed the oracle's choice). On the stand-in the grid oracle moves as if
@@ -54,17 +54,19 @@ upper:
   horizon: 4                # K outer steps per outer episode
   lambda_cost: 25.0         # C = lambda_cost * ||(dx, dy)||
   reset_mode: fixed
-  start_target: [-0.2, -0.2]
+  start_config: [-0.2, -0.2]
   bounds: 0.25
   objective: cooperative    # or adversarial (R = -J - C)
   upper_discount: 0.9       # the seed's lambda (GAE's gamma)
-  inner_frames: 250         # N inner frames per lane per inner phase
-  features: [time]          # time, return, inner_frames (the learner's frames so far)
+  phase_frames: 250         # N inner frames per lane per inner phase
+  features: [time]          # time, return, frames_trained (the learner's frames so far)
   j_estimator: undiscounted # or discounted: sum_t sac.gamma^t r_t (seed 000's mu0^T V)
   inner_reset: none         # or per_episode: each outer episode starts from the built learner
   low: null                 # a d-dimensional box [low, high] (inner.kind=analytic for now);
   high: null                #   null: Reacher's target box [-bounds, bounds]^2
   cost_weights: null        # per-dimension w of lambda_cost * ||w * delta||; null: w = 1
+  start_target: null        # former name of start_config, still read (with a warning)
+  inner_frames: null        # former name of phase_frames, still read (with a warning)
 
 ppo:
   hidden: [64, 64]

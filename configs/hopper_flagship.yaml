@@ -7,7 +7,7 @@
 # worst case). Stationary upper MDP and N = 0: the agent is the pretrained one in every
 # outer step, so J is a fixed function of the physics and the grid oracle is exact up to
 # J's evaluation noise. With N > 0 the agent adapts to each physics first (the variant of
-# docs/bilevel.md: `-- upper.inner_frames=200 trainer.outer_iterations=25 trainer.lanes=2
+# docs/bilevel.md: `-- upper.phase_frames=200 trainer.outer_iterations=25 trainer.lanes=2
 # trainer.oracle_every=5 trainer.figure_every=5 trainer.reward_scale=1.0`).
 defaults:
   - default
@@ -18,7 +18,7 @@ run_dir: runs/hopper_flagship
 
 upper:
   horizon: 3                # K
-  inner_frames: 0           # N: the pretrained agent as it is (200: an episode's worth of adaptation)
+  phase_frames: 0           # N: the pretrained agent as it is (200: an episode's worth of adaptation)
   lambda_cost: 25.0         # a mass or friction step costs 25 * 0.34 = 8.5 (J: a 200-frame return)
   inner_reset: per_episode  # J depends on the physics sequence only (seed 000's stationary case)
   features: [time]

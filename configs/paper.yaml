@@ -26,7 +26,7 @@ ray:
 
 upper:
   horizon: 10
-  inner_frames: 100
+  phase_frames: 100
   reset_mode: uniform
 
 ppo:

@@ -8,7 +8,7 @@ run_dir: runs/smoke
 
 upper:
   horizon: 2
-  inner_frames: 50
+  phase_frames: 50
 
 ppo:
   epochs: 2

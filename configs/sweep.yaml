@@ -11,7 +11,7 @@ defaults:
 run_dir: runs/sweep_cost
 
 upper:
-  inner_frames: 100         # N: fine-tuning phases of a pretrained learner
+  phase_frames: 100         # N: fine-tuning phases of a pretrained learner
 
 trainer:
   outer_iterations: 40

@@ -122,7 +122,7 @@ def measure_pieces(config_name: str, extra: list[str]) -> dict:
         trainer.callbacks.append(Record())
         trainer.run()
         group = trainer.executor.groups[0]
-        learner = group.lanes.learner
+        learner = group.lower.learner
         collect_per_frame = learner.timings["collect"] / max(learner.frames, 1)
         update_s = learner.timings["update"] / max(learner.updates, 1)
         t0 = time.perf_counter()
@@ -130,7 +130,7 @@ def measure_pieces(config_name: str, extra: list[str]) -> dict:
         eval_episode = (time.perf_counter() - t0) / 4
         # What an outer step costs beyond its frames, updates and evaluation episodes
         # (configure, collector reset, the upper MDP's step), over the second iteration.
-        L, N, E = cfg.trainer.lanes, cfg.upper.inner_frames, cfg.trainer.eval_episodes
+        L, N, E = cfg.trainer.lanes, cfg.upper.phase_frames, cfg.trainer.eval_episodes
         steady = seen[cfg.upper.horizon:]
         per_step = sum(w for w, _ in steady) / len(steady)
         modelled = L * N * (collect_per_frame + cfg.sac.utd_ratio * update_s) + L * E * eval_episode
@@ -162,7 +162,7 @@ def cost_model(args) -> None:
     from ray.cluster_utils import Cluster
 
     paper = load_config(compose("paper"))
-    scaled = ["upper.horizon=2", "upper.inner_frames=200", "trainer.lanes=2",
+    scaled = ["upper.horizon=2", "upper.phase_frames=200", "trainer.lanes=2",
               "trainer.eval_episodes=2", "sac.init_random_frames=100"]
     print("\ncost model: pieces measured on a scaled paper.yaml (one serial group)")
     p = measure_pieces("paper", scaled)
@@ -173,10 +173,10 @@ def cost_model(args) -> None:
           f"{p['configurator_update_s']:.2f} s, data per outer step "
           f"{p['bytes_per_step'] / 1024:.1f} KiB")
     up, tr = paper.upper, paper.trainer
-    print(f"  prediction for paper.yaml (lanes {tr.lanes}, K {up.horizon}, N {up.inner_frames}, "
+    print(f"  prediction for paper.yaml (lanes {tr.lanes}, K {up.horizon}, N {up.phase_frames}, "
           f"{tr.eval_episodes} eval episodes), G = workers:")
     for w in [w for w in (1, 2, 4, 8, 16) if tr.lanes % w == 0]:
-        s = predict(p, tr.lanes, up.horizon, up.inner_frames, tr.eval_episodes, w)
+        s = predict(p, tr.lanes, up.horizon, up.phase_frames, tr.eval_episodes, w)
         print(f"    {w} worker(s): {s:.4f} outer steps/s, {tr.lanes * up.horizon / s / 60:.1f} min "
               f"per outer iteration, {tr.outer_iterations * tr.lanes * up.horizon / s / 3600:.1f} h "
               f"for {tr.outer_iterations} iterations")

@@ -2,7 +2,7 @@
 
     python scripts/evaluate.py runs/bilevel                   # newest good checkpoint of a run
     python scripts/evaluate.py runs/bilevel/checkpoints/ckpt_00000012.pt --json
-    python scripts/evaluate.py runs/bilevel --inner-frames 250  # let the agent train along the path
+    python scripts/evaluate.py runs/bilevel --phase-frames 250  # let the agent train along the path
 
 Reports J (deterministic inner evaluation) at every point of the trainer's grid
 over the target box, the configurator's deterministic path from each lane's reset
@@ -10,7 +10,7 @@ configuration (targets, J, upper rewards), the worst-case J over the grid (the
 robustness figure: what an adversarial configurator could do), the grid oracle's W*
 and W_fixed, W* re-evaluated on fresh episodes (W*_fresh, free of the maximum over
 evaluation noise) and the path's normalized score against both. Writes a PNG of the path over the J
-heatmap next to the checkpoint unless --no-plot. With --inner-frames 0 (default)
+heatmap next to the checkpoint unless --no-plot. With --phase-frames 0 (default)
 the agent does not train during the path.
 
 The grid is the trainer's own (``trainer.oracle_grid`` of the run; 0: spacing =
@@ -39,7 +39,7 @@ from bilevel_torchrl.plotting import save_figure
 from bilevel_torchrl.trainer import read_checkpoint
 
 
-def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bool = True,
+def evaluate(path: str, grid: int | None = None, phase_frames: int = 0, plot: bool = True,
              episodes: int | None = None) -> dict:
     """``grid`` None: the run's own grid (the trainer's ``oracle_grid_size``); ``episodes``
     None: the run's ``trainer.reference_episodes`` per grid point."""
@@ -51,13 +51,15 @@ def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bo
         raw["trainer"]["oracle_grid"] = grid
     if episodes is not None:
         raw["trainer"]["reference_episodes"] = episodes
-    raw["upper"] = dict(raw["upper"], inner_frames=inner_frames)
-    cfg = load_config(raw)
+    # N along the path (a checkpoint of an older version may name it inner_frames)
+    raw["upper"] = {**{k: v for k, v in raw["upper"].items() if k != "inner_frames"},
+                    "phase_frames": phase_frames}
+    cfg = load_config(raw, warn_renamed=False)  # the checkpoint's own config
     trainer = make_trainer(dataclasses.replace(cfg, run_dir=run_dir))
     trainer.run_dir = None  # evaluation writes no checkpoints
     # The grid is re-evaluated below, so its J (and the grid oracle configurator's, which
     # is the same grid) is not loaded: with --grid it may have another size.
-    own = trainer.configurator is trainer.grid
+    own = trainer.configurator is trainer.oracle
     trainer.load_state_dict(dict(state, grid_J=None,
                                  configurator={} if own else state["configurator"]), run_dir)
     # The trainer's own reference: J on the grid (trainer.reference_episodes each), W*,
@@ -65,10 +67,10 @@ def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bo
     ref = trainer.reference()
     if trainer.oracle_kind == "sampling":  # d > 3: no grid, the sampling oracle's reference
         return _sampling_report(trainer, cfg, used, ref, plot)
-    points = trainer.grid.points.float()  # the trainer's grid: the one its W* is solved on
-    J = trainer.grid.J
+    points = trainer.oracle.points.float()  # the trainer's grid: the one its W* is solved on
+    J = trainer.oracle.J
     box, sizes = trainer.box, trainer.grid_sizes
-    moves = trainer.grid.moves()
+    moves = trainer.oracle.moves()
     shape = "x".join(str(n) for n in sizes)
     spacing = ", ".join(f"{float((hi - lo) / (n - 1)):g}"
                         for lo, hi, n in zip(box.low, box.high, sizes, strict=True))
@@ -83,10 +85,10 @@ def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bo
         print(f"warning: {note}", file=sys.stderr)
     batch = trainer.collect(deterministic=True)
     lam = cfg.upper.upper_discount
-    w_star, w_fixed = trainer.grid.values_at_reset(cfg.upper.reset_mode, cfg.upper.start_target)
+    w_star, w_fixed = trainer.oracle.values_at_reset(cfg.upper.reset_mode, cfg.upper.start_config)
     upper_return = float(trainer.discounted_return(batch, lam).mean())
     # W* and W_fixed at the lanes' realized start configurations (as the path starts there).
-    starts = trainer.grid.snap(batch["target"][:, 0])
+    starts = trainer.oracle.snap(batch["target"][:, 0])
     path_targets = torch.cat([batch["target"][:, :1], batch["next", "target"]], 1)
     worst = int(J.argmin())
     best = int(J.argmax())
@@ -104,8 +106,8 @@ def evaluate(path: str, grid: int | None = None, inner_frames: int = 0, plot: bo
         "grid_sizes": list(sizes),
         "grid_oracle_moves": moves,
         "grid_oracle_note": note,
-        "grid_oracle_W_star": float(trainer.grid.W_star[starts].mean()),
-        "grid_oracle_W_fixed": float(trainer.grid.W_fixed[starts].mean()),
+        "grid_oracle_W_star": float(trainer.oracle.W_star[starts].mean()),
+        "grid_oracle_W_fixed": float(trainer.oracle.W_fixed[starts].mean()),
         "grid_oracle_at_reset": {"W_star": w_star, "W_fixed": w_fixed,
                                  "W_star_fresh": ref["oracle_W_star_fresh"]},
         "J_grid_stderr": ref.get("J_grid_stderr"),
@@ -157,8 +159,9 @@ def main(argv=None) -> int:
                     help="grid points per axis (>= 2); default: the run's own grid")
     ap.add_argument("--episodes", type=int, default=None,
                     help="evaluation episodes per grid point; default: the run's reference_episodes")
-    ap.add_argument("--inner-frames", type=int, default=0,
-                    help="inner frames per lane per outer step along the path")
+    ap.add_argument("--phase-frames", "--inner-frames", dest="phase_frames", type=int, default=0,
+                    help="N: inner frames per lane per outer step along the path "
+                         "(--inner-frames: its former name)")
     ap.add_argument("--json", action="store_true", help="print JSON")
     ap.add_argument("--no-plot", action="store_true")
     a = ap.parse_args(argv)
@@ -167,9 +170,9 @@ def main(argv=None) -> int:
             raise ValueError(f"--grid: must be >= 2, got {a.grid}")
         if a.episodes is not None and a.episodes < 1:
             raise ValueError(f"--episodes: must be >= 1, got {a.episodes}")
-        if a.inner_frames < 0:
-            raise ValueError(f"--inner-frames: must be >= 0, got {a.inner_frames}")
-        out = evaluate(a.path, a.grid, a.inner_frames, not a.no_plot, a.episodes)
+        if a.phase_frames < 0:
+            raise ValueError(f"--phase-frames: must be >= 0, got {a.phase_frames}")
+        out = evaluate(a.path, a.grid, a.phase_frames, not a.no_plot, a.episodes)
     except (ValueError, ConfigError, CheckpointError, FileNotFoundError) as err:
         print(f"evaluate.py: error: {err}", file=sys.stderr)
         return 2

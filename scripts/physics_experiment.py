@@ -6,7 +6,7 @@ both objectives, PPO beside the grid oracle.
     python scripts/physics_experiment.py --seeds 0 --objectives adversarial -- trainer.outer_iterations=5
 
 1. The inner SAC is pretrained once (``--inner-init auto``: scripts/train_sac.py at the start
-   physics ``upper.start_target``, into <runs>/inner_init) and every run starts from it.
+   physics ``upper.start_config``, into <runs>/inner_init) and every run starts from it.
 2. For each objective, scripts/compare.py runs the methods x seeds of the config with
    ``upper.objective`` set (resumable: a rerun skips finished runs and resumes cut ones)
    and writes <out>/<objective>/comparison.csv, comparison_scores.csv and comparison.png.
@@ -143,7 +143,7 @@ def main(argv=None) -> int:
     if not a.plot_only:
         cfg = load_config(compose(a.config_name, overrides))  # every bad field, before any work
         inner_init = resolve_inner_init(a.inner_init, cfg, a.runs, a.pretrain_frames, ROOT,
-                                        config=cfg.upper.start_target)
+                                        config=cfg.upper.start_config)
         if SCRIPTS not in sys.path:
             sys.path.insert(0, SCRIPTS)
         import compare  # scripts/compare.py, beside this file

@@ -11,7 +11,7 @@ and its normalized score S = (R - W_fixed) / (W*_fresh - W_fixed).
 Variants (both by default):
     continual    upper.inner_reset=none: the inner learner carries on from episode to
                  episode (a non-stationary upper MDP); the configurator also sees the
-                 learner's frames (upper.features=[time,inner_frames])
+                 learner's frames (upper.features=[time,frames_trained])
     stationary   upper.inner_reset=per_episode: every outer episode starts from the same
                  learner, so J depends only on the configuration sequence (as in seed 000)
 
@@ -25,7 +25,7 @@ resumes from its checkpoint); the figure and the CSVs are drawn from whatever re
     python scripts/sweep_cost.py --jobs 2                       # configs/sweep.yaml
     python scripts/sweep_cost.py --plot-only                    # figure and CSVs only
     python scripts/sweep_cost.py --lambdas 0 1.45 2.3 --methods ppo grid_oracle \\
-        --inner-init none --runs /tmp/sw --out /tmp/sw -- inner=analytic upper.inner_frames=0
+        --inner-init none --runs /tmp/sw --out /tmp/sw -- inner=analytic upper.phase_frames=0
 
 Writes <out>/sweep_cost.csv (one row per run), <out>/sweep_cost_summary.csv (percentiles
 over seeds) and <out>/sweep_cost.png.
@@ -56,7 +56,7 @@ from bilevel_torchrl.experiments.inner_init import resolve_inner_init  # noqa: E
 METHODS = ("ppo", "grid_oracle")
 LABELS = {"ppo": "PPO configurator", "grid_oracle": "grid oracle (bi-level VI)"}
 VARIANTS = {
-    "continual": ["upper.inner_reset=none", "upper.features=[time,inner_frames]"],
+    "continual": ["upper.inner_reset=none", "upper.features=[time,frames_trained]"],
     "stationary": ["upper.inner_reset=per_episode", "upper.features=[time]"],
 }
 LAMBDAS = (0.0, 10.0, 25.0, 50.0, 100.0)
@@ -83,8 +83,8 @@ def final_evaluation(trainer) -> dict:
 
     up = trainer.upper
     ref = trainer.reference()
-    g = trainer.grid
-    starts = g.reset_indices(up.reset_mode, up.start_target)
+    g = trainer.oracle
+    starts = g.reset_indices(up.reset_mode, up.start_config)
     plan = g.paths(starts)  # [starts, K + 1]
     plan_shift = sum(g.shifts[g.policies[k, plan[:, k]]].norm(dim=-1) for k in range(up.horizon))
     batch = trainer.collect(deterministic=True)

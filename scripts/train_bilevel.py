@@ -55,7 +55,7 @@ def run(raw: dict) -> dict:
     if trainer.partial is not None:
         p = trainer.partial
         print(f"stopped during outer iteration {trainer.iteration + 1}: outer step {p['k'] + 1} of "
-              f"{cfg.upper.horizon}, {p['frames_done']} of {cfg.upper.inner_frames} inner frames "
+              f"{cfg.upper.horizon}, {p['frames_done']} of {cfg.upper.phase_frames} inner frames "
               f"per lane done; continue with resume={cfg.run_dir}")
     if history:
         print(f"outer iterations: {trainer.iteration}, episode return "

@@ -3,9 +3,9 @@
 import json
 import math
 import os
-import subprocess
 import sys
 
+import _script  # tests/_script.py: scripts as forked processes
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -17,7 +17,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def script(name, *args, check=True):
-    return subprocess.run([sys.executable, os.path.join(ROOT, "scripts", name), *args],
+    return _script.run([sys.executable, os.path.join(ROOT, "scripts", name), *args],
                           capture_output=True, text=True, cwd=ROOT, check=check, timeout=600)
 
 
@@ -107,13 +107,13 @@ def test_evaluate_uses_the_trainers_grid_where_the_grid_oracle_moves(tmp_path):
     run = tmp_path / "run"
     script("train_bilevel.py", "--config-name", "smoke", f"run_dir={run}", "inner=analytic",
            "trainer.configurator=grid_oracle", "trainer.oracle_grid=0", "upper.horizon=4",
-           "upper.lambda_cost=0.1", "upper.start_target=[-0.2,-0.2]")
+           "upper.lambda_cost=0.1", "upper.start_config=[-0.2,-0.2]")
     out = json.loads(script("evaluate.py", str(run), "--json", "--no-plot").stdout)
     axis = [-0.25 + 0.05 * i for i in range(11)]
     assert out["grid_size"] == 11 and len(out["grid"]) == 121
     for p, (x, y) in zip(out["grid"], [(x, y) for x in axis for y in axis], strict=True):
         assert (p["x"], p["y"]) == pytest.approx((x, y), abs=1e-6)
-        assert p["J"] == pytest.approx(-math.hypot(0.21 - x, y), abs=1e-6)  # AnalyticOracle's J
+        assert p["J"] == pytest.approx(-math.hypot(0.21 - x, y), abs=1e-6)  # AnalyticLane's J
     assert out["grid_oracle_moves"] and out["grid_oracle_note"] is None
     targets = out["path"][0]["targets"]
     assert targets[0] == pytest.approx([-0.2, -0.2]) and targets[-1] != pytest.approx(targets[0])
@@ -161,8 +161,8 @@ def test_load_config_round_trips_and_rejects():
 def test_compare_writes_csv_and_figure(tmp_path):
     script("compare.py", "--config-name", "smoke", "--seeds", "0", "1", "--methods", "fixed",
            "grid_oracle", "--out", str(tmp_path), "--runs", str(tmp_path / "runs"),
-           "--", "inner=tabular", "trainer.oracle_grid=5", "upper.inner_frames=0",
-           "upper.max_shift=0.125", "upper.lambda_cost=0.1", "upper.start_target=[-0.25,-0.25]")
+           "--", "inner=tabular", "trainer.oracle_grid=5", "upper.phase_frames=0",
+           "upper.max_shift=0.125", "upper.lambda_cost=0.1", "upper.start_config=[-0.25,-0.25]")
     rows = (tmp_path / "comparison.csv").read_text().strip().splitlines()
     assert rows[0].startswith("method,seed,iteration")
     assert len(rows) == 1 + 2 * 2 * 2  # methods x seeds x iterations
@@ -204,7 +204,7 @@ def test_per_lane_sharing_and_inner_init_warm_start(tmp_path):
     sac_state = load_checkpoint(str(sac_dir / "ckpt.pt"))
     out = tmp_path / "warm"
     script("train_bilevel.py", "--config-name", "smoke", f"run_dir={out}",
-           f"inner_init={sac_dir / 'ckpt.pt'}", "trainer.outer_iterations=1", "upper.inner_frames=0")
+           f"inner_init={sac_dir / 'ckpt.pt'}", "trainer.outer_iterations=1", "upper.phase_frames=0")
     warm = read_group_states(str(out), load_latest(str(out))[0])[0]["lanes"]["learner"]
     import torch
 

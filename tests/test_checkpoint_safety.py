@@ -4,9 +4,9 @@ import hashlib
 import io
 import os
 import random
-import subprocess
 import sys
 
+import _script  # tests/_script.py: scripts as forked processes
 import numpy as np
 import pytest
 import torch
@@ -65,7 +65,7 @@ def craft(path, marker, kind="system"):
 
 
 def script(name, *args):
-    return subprocess.run([sys.executable, os.path.join(ROOT, "scripts", name), *args],
+    return _script.run([sys.executable, os.path.join(ROOT, "scripts", name), *args],
                           capture_output=True, text=True, cwd=ROOT, timeout=600)
 
 

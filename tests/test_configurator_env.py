@@ -11,9 +11,9 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from bilevel_torchrl.envs import (
-    AnalyticOracle,
-    InnerOracle,
-    TabularOracle,
+    AnalyticLane,
+    SingleLane,
+    TabularLane,
     grid_points,
     reacher_grid_mdp,
 )
@@ -23,13 +23,13 @@ from bilevel_torchrl.upper import UpperConfig, grid_upper_mdp
 
 
 @functools.cache
-def grid_oracle(n: int = 5, bounds: float = 0.25) -> TabularOracle:
+def grid_oracle(n: int = 5, bounds: float = 0.25) -> TabularLane:
     """One solved grid per size: value iteration is the slow part of these tests.
 
     The oracle's only state is the current configuration, which every use sets
     (a reset configures it) before reading J.
     """
-    return TabularOracle.reacher_grid(n=n, bounds=bounds)
+    return TabularLane.reacher_grid(n=n, bounds=bounds)
 
 
 def step(env, td, action):
@@ -44,21 +44,21 @@ def step(env, td, action):
     UpperConfig(objective="adversarial", features=("return",))])
 @pytest.mark.parametrize("tabular", [False, True])
 def test_check_env_specs(cfg, tabular):
-    oracle = grid_oracle(5) if tabular else AnalyticOracle()
+    oracle = grid_oracle(5) if tabular else AnalyticLane()
     check_env_specs(ConfiguratorEnv(cfg, oracle, seed=0))
 
 
 def test_oracles_satisfy_protocol():
-    assert isinstance(AnalyticOracle(), InnerOracle)
-    assert isinstance(grid_oracle(3), InnerOracle)
+    assert isinstance(AnalyticLane(), SingleLane)
+    assert isinstance(grid_oracle(3), SingleLane)
 
 
 @pytest.mark.parametrize("objective, sign", [("cooperative", 1.0), ("adversarial", -1.0)])
 def test_reward_equals_formula_under_analytic_oracle(objective, sign):
     lam, s, b = 0.3, 0.05, 0.25
-    cfg = UpperConfig(max_shift=s, horizon=6, lambda_cost=lam, start_target=(0.2, 0.1),
+    cfg = UpperConfig(max_shift=s, horizon=6, lambda_cost=lam, start_config=(0.2, 0.1),
                              objective=objective, features=("time", "return"))
-    env = ConfiguratorEnv(cfg, AnalyticOracle(bounds=b))
+    env = ConfiguratorEnv(cfg, AnalyticLane(bounds=b))
     td = env.reset()
     target = np.array([0.2, 0.1])
     np.testing.assert_allclose(td["target"].numpy(), target, atol=1e-7)
@@ -81,9 +81,9 @@ def test_reward_equals_formula_under_analytic_oracle(objective, sign):
         td = nxt
 
 
-def test_horizon_and_inner_frames():
-    oracle = AnalyticOracle()
-    env = ConfiguratorEnv(UpperConfig(horizon=4, inner_frames=250), oracle, seed=0)
+def test_horizon_and_phase_frames():
+    oracle = AnalyticLane()
+    env = ConfiguratorEnv(UpperConfig(horizon=4, phase_frames=250), oracle, seed=0)
     td = env.rollout(100)  # stops at the first done
     assert td.shape == (4,)
     assert td["next", "done"][:, 0].tolist() == [False, False, False, True]
@@ -94,8 +94,8 @@ def test_lanes_in_a_serial_env():
     from torchrl.envs import SerialEnv
 
     cfg = UpperConfig(reset_mode="uniform", horizon=3)
-    env = SerialEnv(2, [lambda: ConfiguratorEnv(cfg, AnalyticOracle(), seed=0),
-                        lambda: ConfiguratorEnv(cfg, AnalyticOracle(), seed=1)])
+    env = SerialEnv(2, [lambda: ConfiguratorEnv(cfg, AnalyticLane(), seed=0),
+                        lambda: ConfiguratorEnv(cfg, AnalyticLane(), seed=1)])
     td = env.rollout(3)
     assert td.shape == (2, 3)
     assert not torch.equal(td["target"][0, 0], td["target"][1, 0])
@@ -111,7 +111,7 @@ def test_uniform_reset_is_seeded_and_in_box():
     cfg = UpperConfig(reset_mode="uniform", bounds=0.2)
 
     def starts(seed):
-        env = ConfiguratorEnv(cfg, AnalyticOracle(bounds=0.2), seed=seed)
+        env = ConfiguratorEnv(cfg, AnalyticLane(bounds=0.2), seed=seed)
         return torch.stack([env.reset()["target"] for _ in range(200)])
 
     a, b, c = starts(0), starts(0), starts(1)
@@ -122,11 +122,11 @@ def test_uniform_reset_is_seeded_and_in_box():
 
 
 def test_fixed_reset_and_set_seed_repeat_rollouts():
-    cfg = UpperConfig(start_target=(-0.1, 0.05))
-    env = ConfiguratorEnv(cfg, AnalyticOracle(config_noise=0.01, seed=3))
+    cfg = UpperConfig(start_config=(-0.1, 0.05))
+    env = ConfiguratorEnv(cfg, AnalyticLane(config_noise=0.01, seed=3))
     torch.testing.assert_close(env.reset()["target"], torch.tensor([-0.1, 0.05]), atol=0.05,
                                rtol=0)
-    env2 = ConfiguratorEnv(UpperConfig(reset_mode="uniform"), AnalyticOracle(), seed=0)
+    env2 = ConfiguratorEnv(UpperConfig(reset_mode="uniform"), AnalyticLane(), seed=0)
     env2.set_seed(5)
     torch.manual_seed(0)
     r1 = env2.rollout(10)
@@ -139,7 +139,7 @@ def test_fixed_reset_and_set_seed_repeat_rollouts():
 # ---------------------------------------------------------------- tabular oracle
 def test_tabular_returns_equal_policy_iteration():
     """lower_level_vi's J (used by the oracle) against an independent exact solver."""
-    oracle = TabularOracle.reacher_grid(n=4, gamma=0.8)
+    oracle = TabularLane.reacher_grid(n=4, gamma=0.8)
     kernels, r, mu0 = oracle.mdp["kernels"], oracle.mdp["r"], oracle.mdp["mu0"]
     V, _ = policy_iteration(kernels.contiguous(), r, 0.8)
     torch.testing.assert_close(oracle.returns, V @ mu0, rtol=0, atol=1e-8)
@@ -179,7 +179,7 @@ def test_env_rewards_equal_upper_reward(objective):
     R = upper_reward(Q, J, cost)
     for i in range(points.shape[0]):
         cfg = UpperConfig(max_shift=h, lambda_cost=lam_c, bounds=b, horizon=1,
-                                 start_target=tuple(points[i].tolist()), objective=objective)
+                                 start_config=tuple(points[i].tolist()), objective=objective)
         env = ConfiguratorEnv(cfg, oracle)
         for k in range(shifts.shape[0]):
             nxt = step(env, env.reset(), shifts[k])
@@ -198,7 +198,7 @@ def test_best_env_return_equals_bilevel_value_iteration():
     W = upper_level_vi(Q, oracle.returns, disc, iters=K, cost=cost).values
     for start in (0, 5, 10):
         cfg = UpperConfig(max_shift=h, lambda_cost=lam_c, bounds=b, horizon=K,
-                                 start_target=tuple(points[start].tolist()))
+                                 start_config=tuple(points[start].tolist()))
         env = ConfiguratorEnv(cfg, oracle)
         best = -math.inf
         for seq in itertools.product(range(shifts.shape[0]), repeat=K):
@@ -212,7 +212,7 @@ def test_best_env_return_equals_bilevel_value_iteration():
 
 # -------------------------------------------------------------------- bad inputs
 def test_bad_action_raises():
-    env = ConfiguratorEnv(UpperConfig(), AnalyticOracle())
+    env = ConfiguratorEnv(UpperConfig(), AnalyticLane())
     td = env.reset()
     with pytest.raises(ValueError, match="action: must be a finite"):
         step(env, td, (float("nan"), 0.0))
@@ -226,20 +226,20 @@ class _NoTrain:
         return 0.0
 
 
-def test_bad_oracle_and_config_objects():
-    with pytest.raises(ValueError, match=r"oracle: .*lacks \['train'\]"):
+def test_bad_lane_and_config_objects():
+    with pytest.raises(ValueError, match=r"lane: .*lacks \['train'\]"):
         ConfiguratorEnv(UpperConfig(), _NoTrain())
     with pytest.raises(ValueError, match="cfg: must be a UpperConfig"):
-        ConfiguratorEnv({"horizon": 3}, AnalyticOracle())
+        ConfiguratorEnv({"horizon": 3}, AnalyticLane())
 
-    class BadJ(AnalyticOracle):
+    class BadJ(AnalyticLane):
         def evaluate(self):
             return float("nan")
 
     from bilevel_torchrl.guards import NonFiniteError
 
     env = ConfiguratorEnv(UpperConfig(), BadJ())
-    with pytest.raises(NonFiniteError, match=r"oracle.evaluate\): non-finite J=\[nan\]"):
+    with pytest.raises(NonFiniteError, match=r"lower level's J\): non-finite J=\[nan\]"):
         step(env, env.reset(), (0.0, 0.0))
 
 
@@ -249,18 +249,18 @@ def test_bad_oracle_and_config_objects():
     ({"lambda_cost": -1}, "UpperConfig.lambda_cost: must be >= 0.0, got -1.0"),
     ({"reset_mode": "random"}, "UpperConfig.reset_mode: must be one of"),
     ({"objective": "selfish"}, "UpperConfig.objective"),
-    ({"start_target": (0.3, 0.0)}, r"UpperConfig.start_target\[0\]: must be <= 0.25"),
-    ({"start_target": (float("nan"), 0.0)}, r"start_target\[0\]: must be finite, got nan"),
+    ({"start_config": (0.3, 0.0)}, r"UpperConfig.start_config\[0\]: must be <= 0.25"),
+    ({"start_config": (float("nan"), 0.0)}, r"start_config\[0\]: must be finite, got nan"),
     ({"features": ("speed",)}, "UpperConfig.features"),
-    ({"inner_frames": -5}, "UpperConfig.inner_frames: must be >= 0, got -5")])
+    ({"phase_frames": -5}, "UpperConfig.phase_frames: must be >= 0, got -5")])
 def test_configurator_config_validation(kwargs, msg):
     with pytest.raises(ValueError, match=msg):
         UpperConfig(**kwargs)
 
 
 def test_tabular_oracle_bad_inputs():
-    with pytest.raises(ValueError, match=r"TabularOracle.returns: must have shape \[4\]"):
-        TabularOracle(grid_points(2, 0.25), torch.zeros(3))
+    with pytest.raises(ValueError, match=r"TabularLane.returns: must have shape \[4\]"):
+        TabularLane(grid_points(2, 0.25), torch.zeros(3))
     with pytest.raises(ValueError, match="target: must be finite"):
         grid_oracle(3).configure(torch.tensor([0.0, float("inf")]))
     with pytest.raises(ValueError, match="grid_upper_mdp.shifts"):
@@ -268,6 +268,6 @@ def test_tabular_oracle_bad_inputs():
 
 
 def test_step_td_type():
-    env = ConfiguratorEnv(UpperConfig(), AnalyticOracle())
+    env = ConfiguratorEnv(UpperConfig(), AnalyticLane())
     out = env.rand_step(env.reset())
     assert isinstance(out, TensorDict)

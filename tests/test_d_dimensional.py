@@ -5,16 +5,17 @@ PPO and the baselines on boxes other than Reacher's."""
 import itertools
 import math
 
+import _script  # tests/_script.py: scripts as forked processes
 import numpy as np
 import pytest
 import torch
 
 from bilevel_torchrl.box import GRID_ORACLE_MAX_DIM, ConfigBox
 from bilevel_torchrl.config import ConfigError, load_config
-from bilevel_torchrl.envs.standins import AnalyticOracle
+from bilevel_torchrl.envs.standins import AnalyticLane
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.lower import PerLane
-from bilevel_torchrl.outer import GridOracleConfigurator, PPOConfigurator, SamplingOracle
+from bilevel_torchrl.outer import GridOracle, PPOConfigurator, SamplingOracle
 from bilevel_torchrl.outer.config import PPOConfig
 from bilevel_torchrl.trainer import NestedTrainer, TrainerConfig
 from bilevel_torchrl.upper import UpperConfig
@@ -53,21 +54,21 @@ def test_box_errors_name_the_field(kwargs, match):
 
 def test_upper_config_box_fields_are_checked_together_and_name_the_field():
     ok = UpperConfig(low=(1.5, 0.3, 0.0), high=(7.5, 2.0, 1.0), max_shift=(1.0, 0.25, 0.1),
-                            start_target=(3.0, 1.0, 0.5), cost_weights=(0.2, 1.0, 1.0))
-    assert ok.max_shift == (1.0, 0.25, 0.1) and ok.start_target == (3.0, 1.0, 0.5)
+                            start_config=(3.0, 1.0, 0.5), cost_weights=(0.2, 1.0, 1.0))
+    assert ok.max_shift == (1.0, 0.25, 0.1) and ok.start_config == (3.0, 1.0, 0.5)
     base = {"inner": {"kind": "analytic"},
             "upper": {"low": [1.5, 0.3], "high": [7.5, 2.0], "max_shift": [1.0, 0.25],
-                      "start_target": [9.0, 1.0], "cost_weights": [1.0, 1.0, 1.0]}}
+                      "start_config": [9.0, 1.0], "cost_weights": [1.0, 1.0, 1.0]}}
     with pytest.raises(ConfigError) as e:
         load_config(base)
     text = str(e.value)
-    assert "upper.start_target[0]: must be <= 7.5, got 9.0" in text
+    assert "upper.start_config[0]: must be <= 7.5, got 9.0" in text
     assert "upper.cost_weights" in text and "must have 2 entries" in text
     assert len(e.value.errors) == 2  # exactly the two bad fields, nothing about low/high
     with pytest.raises(ConfigError, match=r"\n  - upper.high\[0\]: must be > low\[0\] = 1.0, got 0.5"):
-        load_config({"upper": {"low": [1.0], "high": [0.5], "start_target": [0.7]}})
+        load_config({"upper": {"low": [1.0], "high": [0.5], "start_config": [0.7]}})
     with pytest.raises(ConfigError, match="needs env.space .* or inner.kind=analytic"):
-        load_config({"upper": {"low": [0.0, 0.0], "high": [1.0, 1.0], "start_target": [0.5, 0.5]}})
+        load_config({"upper": {"low": [0.0, 0.0], "high": [1.0, 1.0], "start_config": [0.5, 0.5]}})
 
 
 def test_reacher_box_keeps_the_float_arithmetic():
@@ -109,10 +110,10 @@ def test_three_dimensional_grid_oracle_matches_brute_force_on_an_analytic_oracle
     assert sizes == (3, 3, 3)
     points, shifts = box.grid(sizes), box.shift_grid(3)
     centre = torch.tensor([0.9, -0.6, 1.4], dtype=torch.float64)
-    oracle = AnalyticOracle(box=box, j_fn=lambda t: -float(torch.linalg.vector_norm(t - centre)))
+    oracle = AnalyticLane(box=box, j_fn=lambda t: -float(torch.linalg.vector_norm(t - centre)))
     J = oracle.evaluate_at(points)
     K, lam, lam_c = 3, 0.9, 0.3
-    g = GridOracleConfigurator(points, shifts, None, None, lam_c, lam, K, box=box)
+    g = GridOracle(points, shifts, None, None, lam_c, lam, K, box=box)
     g.refresh(J)
     for start in (0, 13, 26):  # a corner, the center, the opposite corner
         best, fixed = _brute_force(points, shifts, box, J, lam, K, lam_c, start)
@@ -153,7 +154,7 @@ def test_sampling_oracle_finds_the_known_optimum_in_four_dimensions():
 # ------------------------------------------------------------------ the trainer
 class Lanes(PerLane):
     def __init__(self, box, n, j_fn):
-        super().__init__([AnalyticOracle(box=box, j_fn=j_fn, seed=i) for i in range(n)])
+        super().__init__([AnalyticLane(box=box, j_fn=j_fn, seed=i) for i in range(n)])
 
 
 def _trainer(d, configurator, box, j_fn, **up):
@@ -161,7 +162,7 @@ def _trainer(d, configurator, box, j_fn, **up):
                        tensorboard=False, figure_every=0)
     cfg = UpperConfig(low=tuple(box.low.tolist()), high=tuple(box.high.tolist()),
                              max_shift=tuple(box.max_shift_vec.tolist()), horizon=3,
-                             inner_frames=0, start_target=tuple([0.0] * d), **up)
+                             phase_frames=0, start_config=tuple([0.0] * d), **up)
     lanes = Lanes(box, 2, j_fn)
     conf = None
     if configurator == "ppo":
@@ -185,7 +186,7 @@ def test_trainer_runs_a_three_dimensional_box_with_every_configurator(configurat
     c = torch.tensor([0.5, -0.5, 1.0], dtype=torch.float64)
     tr = _trainer(d, configurator, box, lambda t: -float(torch.linalg.vector_norm(t - c)),
                   features=("time",), lambda_cost=0.1)
-    assert tr.oracle_kind == "grid" and tr.grid.points.shape == (125, 3)
+    assert tr.oracle_kind == "grid" and tr.oracle.points.shape == (125, 3)
     hist = tr.run()
     assert len(hist) == 2
     last = hist[-1]
@@ -207,7 +208,7 @@ def test_trainer_uses_the_sampling_oracle_above_three_dimensions():
     c = torch.linspace(-0.6, 0.6, d, dtype=torch.float64)
     tr = _trainer(d, "grid_oracle", box, lambda t: -float(torch.linalg.vector_norm(t - c)),
                   lambda_cost=0.05)
-    assert tr.oracle_kind == "sampling" and isinstance(tr.grid, SamplingOracle)
+    assert tr.oracle_kind == "sampling" and isinstance(tr.oracle, SamplingOracle)
     hist = tr.run()
     last = hist[-1]
     assert last["oracle_W_star"] > last["oracle_W_fixed"] and last["oracle_evaluations"] > 0
@@ -219,7 +220,7 @@ def test_config_route_builds_a_box_run_with_ppo():
     cfg = load_config({
         "inner": {"kind": "analytic"}, "run_dir": "unused",
         "upper": {"low": [1.5, 0.3, 0.0], "high": [7.5, 2.0, 1.0], "max_shift": [1.0, 0.25, 0.2],
-                  "start_target": [3.5, 1.0, 0.5], "horizon": 2, "inner_frames": 0,
+                  "start_config": [3.5, 1.0, 0.5], "horizon": 2, "phase_frames": 0,
                   "cost_weights": [0.2, 1.0, 1.0]},
         "trainer": {"outer_iterations": 1, "lanes": 2, "progress": False, "tensorboard": False,
                     "figure_every": 0},
@@ -242,10 +243,10 @@ def test_configurator_env_is_a_torchrl_env_over_a_three_dimensional_box():
     from bilevel_torchrl.trainer import ConfiguratorEnv
 
     cfg = UpperConfig(low=(1.5, 0.3, 0.0), high=(7.5, 2.0, 1.0), max_shift=(1.0, 0.25, 0.1),
-                             horizon=3, inner_frames=0, lambda_cost=0.5, cost_weights=(0.2, 1.0, 1.0),
+                             horizon=3, phase_frames=0, lambda_cost=0.5, cost_weights=(0.2, 1.0, 1.0),
                              features=("time",))
     box = ConfigBox(cfg.low, cfg.high, cfg.max_shift, cfg.cost_weights)
-    env = ConfiguratorEnv(cfg, AnalyticOracle(box=box), seed=0)
+    env = ConfiguratorEnv(cfg, AnalyticLane(box=box), seed=0)
     check_env_specs(env)
     assert env.action_spec.shape == (3,) and env.observation_spec["observation"].shape == (4,)
     td = env.reset()
@@ -266,16 +267,15 @@ def test_scripts_train_evaluate_and_compare_a_three_dimensional_box(tmp_path):
     import csv
     import json
     import os
-    import subprocess
     import sys
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     box = ["inner.kind=analytic", "upper.low=[1.5,0.3,0.0]", "upper.high=[7.5,2.0,1.0]",
-           "upper.max_shift=[1.5,0.425,0.25]", "upper.start_target=[3.0,0.725,0.5]",
-           "upper.lambda_cost=0.1", "upper.inner_frames=0", "upper.horizon=2"]
+           "upper.max_shift=[1.5,0.425,0.25]", "upper.start_config=[3.0,0.725,0.5]",
+           "upper.lambda_cost=0.1", "upper.phase_frames=0", "upper.horizon=2"]
 
     def script(name, *args):
-        r = subprocess.run([sys.executable, os.path.join(root, "scripts", name), *args],
+        r = _script.run([sys.executable, os.path.join(root, "scripts", name), *args],
                            capture_output=True, text=True, cwd=root, timeout=600)
         assert r.returncode == 0, r.stderr[-3000:]
         return r

@@ -11,12 +11,12 @@ import yaml
 from bilevel_torchrl.config import load_config
 from bilevel_torchrl.envs.standins import (
     FINGERTIP_START,
-    TabularOracle,
+    TabularLane,
     grid_points,
-    reacher_episode_oracle,
+    reacher_episode_lane,
     reacher_grid_mdp,
 )
-from bilevel_torchrl.outer import GridOracleConfigurator, shift_grid
+from bilevel_torchrl.outer import GridOracle, shift_grid
 from bilevel_torchrl.trainer import oracle_grid_size
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -35,22 +35,22 @@ def setting():
     up, tr = cfg.upper, cfg.trainer
     n = oracle_grid_size(tr, up)
     points = grid_points(n, up.bounds)
-    J = reacher_episode_oracle(n, up.bounds, cfg.reacher.max_episode_steps).evaluate_at(points)
+    J = reacher_episode_lane(n, up.bounds, cfg.reacher.max_episode_steps).evaluate_at(points)
     return cfg, points, J
 
 
 def oracle_path(cfg, points, J, lambda_cost):
     """The grid oracle's path from the reset target and its W*, W_fixed there."""
     up, tr = cfg.upper, cfg.trainer
-    g = GridOracleConfigurator(points, shift_grid(up.max_shift, tr.oracle_shifts), up.max_shift,
+    g = GridOracle(points, shift_grid(up.max_shift, tr.oracle_shifts), up.max_shift,
                                up.bounds, lambda_cost, up.upper_discount, up.horizon, up.objective)
     g.refresh(J)
-    p = int(g.snap(torch.tensor([up.start_target]))[0])
+    p = int(g.snap(torch.tensor([up.start_config]))[0])
     path = [p]
     for k in range(up.horizon):
         p = int(g.next_index[p, g.policies[k, p]])
         path.append(p)
-    return path, *g.values_at_reset(up.reset_mode, up.start_target)
+    return path, *g.values_at_reset(up.reset_mode, up.start_config)
 
 
 def brute_force(cfg, points, J, lambda_cost):
@@ -60,7 +60,7 @@ def brute_force(cfg, points, J, lambda_cost):
     axis = (-up.max_shift, 0.0, up.max_shift)
     moves = torch.tensor([(dx, dy) for dx in axis for dy in axis], dtype=torch.float64)
     seqs = torch.tensor(list(itertools.product(range(9), repeat=up.horizon)))
-    xy = torch.tensor(up.start_target, dtype=torch.float64).expand(len(seqs), 2)
+    xy = torch.tensor(up.start_config, dtype=torch.float64).expand(len(seqs), 2)
     xy = points[torch.cdist(xy, points).argmin(-1)]
     total = torch.zeros(len(seqs), dtype=torch.float64)
     for k in range(up.horizon):
@@ -74,9 +74,9 @@ def brute_force(cfg, points, J, lambda_cost):
 def test_the_exact_landscape_has_reachers_scale(setting):
     cfg, points, J = setting
     # The fast solver agrees with Algorithm Part I on the same MDP (a smaller grid).
-    ref = TabularOracle.reacher_grid(n=5, gamma=0.98, start=FINGERTIP_START, iters=20000,
+    ref = TabularLane.reacher_grid(n=5, gamma=0.98, start=FINGERTIP_START, iters=20000,
                                      tol=1e-13)
-    assert torch.allclose(reacher_episode_oracle(5).returns, ref.returns, atol=1e-9)
+    assert torch.allclose(reacher_episode_lane(5).returns, ref.returns, atol=1e-9)
     # mu0 is a point mass on the reachable cell nearest the fingertip's start.
     _, _, mu0, pts = reacher_grid_mdp(5, start=FINGERTIP_START)
     assert float(mu0.sum()) == 1.0 and pts[int(mu0.argmax())].tolist() == [0.125, 0.0]
@@ -84,7 +84,7 @@ def test_the_exact_landscape_has_reachers_scale(setting):
         reacher_grid_mdp(5, start=(float("nan"), 0.0))
     # J spans about 10 over the trainer's grid (the SAC's measured J spans about 13).
     assert 8.0 < float(J.max() - J.min()) < 14.0
-    assert cfg.upper.start_target == (-0.2, -0.2) and cfg.upper.objective == "cooperative"
+    assert cfg.upper.start_config == (-0.2, -0.2) and cfg.upper.objective == "cooperative"
 
 
 def test_default_lambda_cost_changes_the_oracles_choice(setting):

@@ -3,9 +3,9 @@
 train_bilevel.py on Hopper from the command line."""
 
 import os
-import subprocess
 import sys
 
+import _script  # tests/_script.py: scripts as forked processes
 import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -38,7 +38,7 @@ def test_hopper_group_sets_the_env_and_the_upper_box():
     (["env=hopper_physics", "upper.high=[9.0,2.0]"], r"upper.low/upper.high\[0\] \(torso_mass\)"),
     (["env=hopper_physics", "inner.kind=tabular"], "inner.kind: 'tabular'"),
     (["env=hopper_physics", "env.config=[3.0,1.0]"], "env.config: a bi-level run's configuration"),
-    (["inner.kind=sac", "upper.low=[0.0,0.0]", "upper.high=[1.0,1.0]", "upper.start_target=[0.5,0.5]"],
+    (["inner.kind=sac", "upper.low=[0.0,0.0]", "upper.high=[1.0,1.0]", "upper.start_config=[0.5,0.5]"],
      "needs env.space"),
 ])
 def test_bad_env_configs_name_the_field_before_any_work(overrides, match):
@@ -86,7 +86,7 @@ def test_sac_lanes_on_hopper_configure_and_evaluate_at_the_configuration():
 
 def test_train_bilevel_on_hopper_physics_logs_both_levels(tmp_path):
     run = tmp_path / "hop"
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "train_bilevel.py"),
+    r = _script.run([sys.executable, os.path.join(ROOT, "scripts", "train_bilevel.py"),
                         "--config-name", "smoke", "env=hopper_physics", f"run_dir={run}",
                         "env.max_episode_steps=20"],
                        capture_output=True, text=True, cwd=ROOT, timeout=600)

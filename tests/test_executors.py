@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from bilevel_torchrl.config import ConfigError, load_config
-from bilevel_torchrl.envs.standins import AnalyticOracle
+from bilevel_torchrl.envs.standins import AnalyticLane
 from bilevel_torchrl.lower import LaneGroup, PerLane, SerialExecutor
 from bilevel_torchrl.seeding import seed_everything
 from bilevel_torchrl.upper import InnerResult, UpperConfig, UpperMDP, UpperState
@@ -72,8 +72,8 @@ def test_each_group_keeps_its_own_random_streams():
 
 
 def test_serial_executor_splits_the_lanes_over_the_groups_and_merges_results():
-    ex = SerialExecutor([LaneGroup(PerLane([AnalyticOracle(), AnalyticOracle()]), 0),
-                         LaneGroup(PerLane([AnalyticOracle()]), 1)])
+    ex = SerialExecutor([LaneGroup(PerLane([AnalyticLane(), AnalyticLane()]), 0),
+                         LaneGroup(PerLane([AnalyticLane()]), 1)])
     assert ex.num_lanes == 3 and ex.sizes == [2, 1]
     targets = torch.tensor([[0.1, 0.0], [0.0, 0.1], [-0.2, -0.2]])
     res = ex.step(targets, 5)
@@ -118,7 +118,7 @@ class FixedJ:
 
 def test_the_upper_mdp_on_its_own():
     cfg = UpperConfig(max_shift=0.05, horizon=2, lambda_cost=2.0, bounds=0.25,
-                             start_target=(0.2, -0.1), inner_frames=9,
+                             start_config=(0.2, -0.1), phase_frames=9,
                              features=("time", "return"))
     lower = FixedJ()
     mdp = UpperMDP(cfg, lower, return_scale=0.5)

@@ -3,10 +3,10 @@
 import os
 import random
 import signal
-import subprocess
 import sys
 import time
 
+import _script  # tests/_script.py: scripts as forked processes
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -20,8 +20,7 @@ FAST = ["--config-name", "smoke", "inner=analytic", "upper.horizon=3", "trainer.
 
 
 def start(run_dir, *extra):
-    return subprocess.Popen([sys.executable, TRAIN, *FAST, f"run_dir={run_dir}", *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    return _script.popen([sys.executable, TRAIN, *FAST, f"run_dir={run_dir}", *extra], cwd=ROOT)
 
 
 def wait_for_checkpoint(run_dir, timeout=120):
@@ -77,18 +76,16 @@ def test_sigint_and_sigterm_checkpoint_and_exit_zero(tmp_path, sig):
     assert f"checkpoint: {path}" in out
     assert 1 <= state["iteration"] < 100000
     # the run can be continued from there
-    r = subprocess.run([sys.executable, TRAIN, *FAST, f"run_dir={run}", f"resume={run}",
-                        f"trainer.outer_iterations={state['iteration'] + 2}"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    r = _script.run([sys.executable, TRAIN, *FAST, f"run_dir={run}", f"resume={run}",
+                     f"trainer.outer_iterations={state['iteration'] + 2}"], cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr
     assert load_latest(str(run))[0]["iteration"] == state["iteration"] + 2
 
 
 def test_sigint_inside_a_sac_inner_phase_stops_after_the_current_update(tmp_path):
     run = tmp_path / "run"
-    p = subprocess.Popen([sys.executable, TRAIN, "--config-name", "smoke", f"run_dir={run}",
-                          "upper.inner_frames=100000", "trainer.oracle_every=0"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    p = _script.popen([sys.executable, TRAIN, "--config-name", "smoke", f"run_dir={run}",
+                       "upper.phase_frames=100000", "trainer.oracle_every=0"], cwd=ROOT)
     t0 = time.time()
     while not (run / "tb" / "inner").exists():  # training has started
         assert time.time() - t0 < 120, "training did not start"

@@ -6,14 +6,14 @@ import math
 import pytest
 import torch
 
-from bilevel_torchrl.envs.standins import AnalyticOracle, grid_points
-from bilevel_torchrl.outer import FixedConfigurator, GridOracleConfigurator, normalized_score, shift_grid
+from bilevel_torchrl.envs.standins import AnalyticLane, grid_points
+from bilevel_torchrl.outer import FixedConfigurator, GridOracle, normalized_score, shift_grid
 
 N, BOUNDS, MAX_SHIFT, K, LAM, COST = 4, 0.25, 0.2, 3, 0.9, 0.3
 
 
 def oracle(J, objective="cooperative", lambda_cost=COST, max_shift=MAX_SHIFT, n=N, shifts=3):
-    g = GridOracleConfigurator(grid_points(n, BOUNDS), shift_grid(max_shift, shifts), max_shift,
+    g = GridOracle(grid_points(n, BOUNDS), shift_grid(max_shift, shifts), max_shift,
                                BOUNDS, lambda_cost, LAM, K, objective)
     g.refresh(J)
     return g
@@ -71,11 +71,11 @@ def test_w_star_and_w_fixed_match_brute_force(landscape, objective):
 
 
 def test_values_at_reset_errors():
-    g = GridOracleConfigurator(grid_points(3, BOUNDS), shift_grid(0.2), 0.2, BOUNDS, 0.1, 0.9, 2)
+    g = GridOracle(grid_points(3, BOUNDS), shift_grid(0.2), 0.2, BOUNDS, 0.1, 0.9, 2)
     with pytest.raises(RuntimeError, match="refresh"):
         g.values_at_reset("uniform")
     g.refresh(torch.zeros(9))
-    with pytest.raises(ValueError, match="start_target: needed"):
+    with pytest.raises(ValueError, match="start_config: needed"):
         g.values_at_reset("fixed")
     with pytest.raises(ValueError, match="reset_mode: .* got 'corner'"):
         g.values_at_reset("corner")
@@ -121,12 +121,12 @@ def test_trainer_reference_w_star_is_values_at_reset():
 
     for mode in ("fixed", "uniform"):
         up = UpperConfig(max_shift=0.125, horizon=3, lambda_cost=0.2, reset_mode=mode,
-                                start_target=(-0.25, -0.125), inner_frames=0)
-        lanes = PerLane([AnalyticOracle(bounds=up.bounds, seed=i) for i in range(2)])
+                                start_config=(-0.25, -0.125), phase_frames=0)
+        lanes = PerLane([AnalyticLane(bounds=up.bounds, seed=i) for i in range(2)])
         tr = NestedTrainer(TrainerConfig(lanes=2, progress=False, tensorboard=False), up, lanes,
                            FixedConfigurator())
         ref = tr.reference()
-        w_star, w_fixed = tr.grid.values_at_reset(up.reset_mode, up.start_target)
+        w_star, w_fixed = tr.oracle.values_at_reset(up.reset_mode, up.start_config)
         assert ref["oracle_W_star"] == w_star
         assert w_star >= w_fixed
 
@@ -135,7 +135,7 @@ def test_trainer_reference_w_star_is_values_at_reset():
                                                   (5, 0.125, True), (11, 0.05, True)])
 def test_moves_tells_whether_a_shift_can_leave_its_grid_point(n, max_shift, moves):
     # Spacing 2 * 0.25 / (n - 1); a shift leaves its point iff max_shift > spacing / 2.
-    g = GridOracleConfigurator(grid_points(n, BOUNDS), shift_grid(max_shift), max_shift, BOUNDS,
+    g = GridOracle(grid_points(n, BOUNDS), shift_grid(max_shift), max_shift, BOUNDS,
                                0.0, LAM, 2)
     assert g.moves() is moves
     assert (max_shift > BOUNDS / (n - 1)) is moves

@@ -86,7 +86,7 @@ class NaNOracle:
 
 
 def test_nonfinite_J_stops_the_trainer_and_keeps_the_last_good_checkpoint(tmp_path):
-    up = UpperConfig(horizon=3, inner_frames=0, start_target=(0.0, 0.0))
+    up = UpperConfig(horizon=3, phase_frames=0, start_config=(0.0, 0.0))
     tr = NestedTrainer(TrainerConfig(outer_iterations=5, lanes=2, progress=False, oracle_every=0),
                        up, NaNOracle(), FixedConfigurator(), run_dir=str(tmp_path))
     with pytest.raises(NonFiniteError, match="outer iteration 2, outer step 0: non-finite J"):

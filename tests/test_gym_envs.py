@@ -2,10 +2,10 @@
 (training, checkpoints, resume, offline data), and clear errors for bad ids and options."""
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
+import _script  # tests/_script.py: scripts as forked processes
 import pytest
 import torch
 
@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _run(*args, timeout=180, ok=True):
-    proc = subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True,
+    proc = _script.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout)
     if ok:
         assert proc.returncode == 0, proc.stderr[-3000:]

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import _script  # tests/_script.py: scripts as forked processes
 import pytest
 import torch
 
@@ -99,7 +100,7 @@ def test_one_short_faithful_iteration_logs_frames_updates_return_and_success(tmp
     run = tmp_path / "faithful"
     # The Table 2 config, one iteration made short: 1000 frames (two 500-step episodes of
     # two sub-envs) and 32 updates, evaluated on 2 rollouts.
-    proc = subprocess.run(
+    proc = _script.run(
         [sys.executable, "scripts/train_sac.py", "--config-name", "hurl_sparse_reacher",
          f"run_dir={run}", "train.progress=false", "train.total_frames=1000",
          "train.eval_every=1000", "train.log_every=1000", "train.checkpoint_every=1000",

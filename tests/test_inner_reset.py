@@ -1,5 +1,5 @@
 """upper.inner_reset: per_episode starts every outer episode from the lane group's built learner
-(serial and Ray, across checkpoints); the "inner_frames" feature shows the continual learner's
+(serial and Ray, across checkpoints); the "frames_trained" feature shows the continual learner's
 progress."""
 
 import dataclasses
@@ -11,7 +11,7 @@ import torch
 
 from bilevel_torchrl.checkpoint import load_checkpoint
 from bilevel_torchrl.config import ConfigError, compose, load_config
-from bilevel_torchrl.envs.standins import AnalyticOracle
+from bilevel_torchrl.envs.standins import AnalyticLane
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.lower import LaneGroup, PerLane, SerialExecutor
 from bilevel_torchrl.outer import FixedConfigurator
@@ -25,7 +25,7 @@ def smoke(tmp_path, *overrides):
 
 
 def weights(group):
-    return {k: v.clone() for k, v in group.lanes.learner.actor_net.state_dict().items()}
+    return {k: v.clone() for k, v in group.lower.learner.actor_net.state_dict().items()}
 
 
 def same(a, b):
@@ -37,18 +37,18 @@ def test_per_episode_reloads_the_built_learner_at_every_upper_reset(tmp_path, mo
     tr = make_trainer(smoke(tmp_path, f"upper.inner_reset={mode}"))
     try:
         g = tr.executor.groups[0]
-        built, frames0 = weights(g), g.lanes.learner.frames
+        built, frames0 = weights(g), g.lower.learner.frames
         tr.run()  # 2 outer iterations: the learner trains in each
         trained = weights(g)
         assert not same(built, trained)
-        n = g.lanes.evaluations
+        n = g.lower.evaluations
         tr.mdp.reset()
-        learner = g.lanes.learner
+        learner = g.lower.learner
         if mode == "per_episode":
             assert same(built, weights(g)) and learner.frames == frames0 and len(learner.buffer) == 0
         else:
             assert same(trained, weights(g)) and learner.frames > frames0 and len(learner.buffer) > 0
-        assert g.lanes.evaluations == n  # the re-seeding counters go on either way
+        assert g.lower.evaluations == n  # the re-seeding counters go on either way
         tr.run_iteration()
         tr.reference()  # per_episode: the grid reference is the episodes' starting learner
         assert same(built, weights(g)) == (mode == "per_episode")
@@ -117,16 +117,16 @@ def test_per_episode_under_the_ray_executor(tmp_path):
             ray.shutdown()
 
 
-def test_inner_frames_feature_counts_the_learners_frames():
-    up = dict(max_shift=0.05, horizon=2, lambda_cost=0.5, start_target=(0.0, 0.0),
-              inner_frames=10, features=("time", "inner_frames"))
+def test_frames_trained_feature_counts_the_learners_frames():
+    up = dict(max_shift=0.05, horizon=2, lambda_cost=0.5, start_config=(0.0, 0.0),
+              phase_frames=10, features=("time", "frames_trained"))
     # K N = 20 frames per lane per outer episode; before the second episode a continual
     # learner has trained on 20 per lane
     for mode, at_reset in (("none", math.log1p(20 / 20)), ("per_episode", 0.0)):
         cfg = UpperConfig(**up, inner_reset=mode)
         tr = NestedTrainer(TrainerConfig(outer_iterations=2, lanes=2, progress=False,
                                          oracle_every=0), cfg,
-                           PerLane([AnalyticOracle() for _ in range(2)]), FixedConfigurator())
+                           PerLane([AnalyticLane() for _ in range(2)]), FixedConfigurator())
         tr.run()
         obs = tr.last_batch["observation"][..., -1]  # the second outer episode's
         # k = 0: the frames before the episode; k = 1: one phase (10 frames) more
@@ -136,7 +136,7 @@ def test_inner_frames_feature_counts_the_learners_frames():
 
 
 def test_a_lower_level_built_for_another_inner_reset_is_refused():
-    ex = SerialExecutor([LaneGroup(PerLane([AnalyticOracle()]), inner_reset="none")])
+    ex = SerialExecutor([LaneGroup(PerLane([AnalyticLane()]), inner_reset="none")])
     up = UpperConfig(inner_reset="per_episode")
     with pytest.raises(ValueError, match="another inner_reset"):
         NestedTrainer(TrainerConfig(lanes=1, progress=False), up, ex, FixedConfigurator())

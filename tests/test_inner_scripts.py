@@ -1,10 +1,10 @@
 """scripts/train_sac.py (smoke config, resume) and scripts/collect_offline.py end to end."""
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
+import _script  # tests/_script.py: scripts as forked processes
 import torch
 
 from bilevel_torchrl.checkpoint import load_checkpoint
@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _run(*args, timeout=120):
-    proc = subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True,
+    proc = _script.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc.stdout
@@ -55,7 +55,7 @@ def test_smoke_run_writes_events_checkpoint_and_resumes(tmp_path):
 
 
 def test_bad_value_fails_before_training(tmp_path):
-    proc = subprocess.run(
+    proc = _script.run(
         [sys.executable, "scripts/train_sac.py", "--config-name", "sac_smoke",
          f"run_dir={tmp_path / 'bad'}", "sac.hurl.lam0=2.0"],
         cwd=ROOT, capture_output=True, text=True, timeout=120)

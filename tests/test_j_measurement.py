@@ -8,10 +8,10 @@ import torch
 
 from bilevel_torchrl.config import compose, load_config
 from bilevel_torchrl.envs import get_targets
-from bilevel_torchrl.envs.standins import AnalyticOracle
+from bilevel_torchrl.envs.standins import AnalyticLane
 from bilevel_torchrl.factory import make_lanes
 from bilevel_torchrl.lower import LaneGroup, PerLane, SerialExecutor, combine_stats
-from bilevel_torchrl.outer import FixedConfigurator, GridOracleConfigurator
+from bilevel_torchrl.outer import FixedConfigurator, GridOracle
 from bilevel_torchrl.seeding import seed_everything
 from bilevel_torchrl.trainer import NestedTrainer, TrainerConfig, neighbour_diff
 from bilevel_torchrl.upper import InnerResult, UpperConfig
@@ -174,7 +174,7 @@ class NoisyLanes:
 
 def reference_trainer(lanes, **kw):
     up = UpperConfig(max_shift=0.05, horizon=4, lambda_cost=1.0, reset_mode="fixed",
-                            start_target=(-0.2, -0.2), inner_frames=0)
+                            start_config=(-0.2, -0.2), phase_frames=0)
     cfg = TrainerConfig(outer_iterations=1, lanes=2, progress=False, oracle_every=1, **kw)
     return NestedTrainer(cfg, up, lanes, FixedConfigurator())
 
@@ -186,10 +186,10 @@ def test_the_fresh_reevaluation_removes_the_max_over_noise_from_W_star():
         tr = reference_trainer(lanes, eval_episodes=1, reference_episodes=1)
         ref = tr.reference()
         # the second evaluation asked only for the points the oracle's path visits
-        path = tr.grid.paths(tr.grid.reset_indices("fixed", (-0.2, -0.2)))[0, 1:]
-        torch.testing.assert_close(lanes.asked[1], tr.grid.points[torch.unique(path)].float())
+        path = tr.oracle.paths(tr.oracle.reset_indices("fixed", (-0.2, -0.2)))[0, 1:]
+        torch.testing.assert_close(lanes.asked[1], tr.oracle.points[torch.unique(path)].float())
         # under the J it was chosen on, the path's value is W*
-        own = tr.grid.policy_values(tr.grid.J)[tr.grid.reset_indices("fixed", (-0.2, -0.2))]
+        own = tr.oracle.policy_values(tr.oracle.J)[tr.oracle.reset_indices("fixed", (-0.2, -0.2))]
         assert float(own) == pytest.approx(ref["oracle_W_star"], abs=1e-9)
         bias.append(ref["oracle_W_star"] - ref["oracle_W_star_fresh"])
         assert ref["J_grid_stderr"] == pytest.approx(3.0)
@@ -201,7 +201,7 @@ def test_more_reference_episodes_shrink_the_reference_stderr_below_the_neighbour
     lanes = NoisyLanes(2, sigma=3.0)
     tr = reference_trainer(lanes, reference_episodes=1)
     few = tr.reference()
-    true = neighbour_diff(lanes.f(tr.grid.points.float()), tr.grid_n)  # about 0.4
+    true = neighbour_diff(lanes.f(tr.oracle.points.float()), tr.grid_n)  # about 0.4
     # one episode: the noise swamps the differences the oracle chooses by (the measured
     # neighbour difference is then mostly noise too)
     assert few["J_grid_stderr"] == pytest.approx(3.0) and few["J_grid_stderr"] > 5 * true
@@ -212,7 +212,7 @@ def test_more_reference_episodes_shrink_the_reference_stderr_below_the_neighbour
 
 
 def test_an_exact_J_has_no_stderr_and_no_W_star_bias():
-    lanes = PerLane([AnalyticOracle() for _ in range(2)])
+    lanes = PerLane([AnalyticLane() for _ in range(2)])
     ref = reference_trainer(lanes).reference()
     assert ref["J_grid_stderr"] == 0.0
     assert ref["oracle_W_star_fresh"] == pytest.approx(ref["oracle_W_star"], abs=1e-9)
@@ -221,7 +221,7 @@ def test_an_exact_J_has_no_stderr_and_no_W_star_bias():
 
 def test_policy_values_and_paths_on_a_known_landscape():
     pts = torch.tensor([[x, 0.0] for x in (0.0, 0.1, 0.2)], dtype=torch.float64)
-    g = GridOracleConfigurator(pts, torch.tensor([[-0.1, 0.0], [0.0, 0.0], [0.1, 0.0]]), 0.1,
+    g = GridOracle(pts, torch.tensor([[-0.1, 0.0], [0.0, 0.0], [0.1, 0.0]]), 0.1,
                                0.25, 1.0, 0.5, 2)
     g.refresh(torch.tensor([0.0, 1.0, 3.0]))
     assert g.paths(torch.tensor([0])).tolist() == [[0, 1, 2]]
@@ -238,6 +238,6 @@ def test_neighbour_diff_is_the_median_over_both_axes():
 
 
 def test_groups_without_stats_report_a_zero_stderr():
-    ex = SerialExecutor([LaneGroup(PerLane([AnalyticOracle()]))])
+    ex = SerialExecutor([LaneGroup(PerLane([AnalyticLane()]))])
     J, se = ex.evaluate_at_stats(torch.tensor([[0.0, 0.0]]), 3)
     assert float(se) == 0.0 and float(J) == pytest.approx(-0.21)

@@ -21,7 +21,7 @@ def test_both_objectives_against_the_grid_search(tmp_path):
     rc = physics.main(["--seeds", "0", "--executor", "serial", "--inner-init", "none",
                        "--runs", str(runs), "--out", str(out), "--", "inner.kind=analytic",
                        "trainer.outer_iterations=2", "trainer.oracle_every=1",
-                       "upper.lambda_cost=0.1", "upper.inner_frames=0"])
+                       "upper.lambda_cost=0.1", "upper.phase_frames=0"])
     assert rc == 0
     rows = list(csv.DictReader((out / "summary.csv").open()))
     got = {(r["objective"], r["method"]): r for r in rows}

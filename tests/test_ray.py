@@ -141,7 +141,7 @@ def test_checkpoints_cross_executors_both_ways(tmp_path):
 def test_sigint_reaches_the_actors_and_the_iteration_in_progress_is_checkpointed(tmp_path):
     run_dir = tmp_path / "run"
     p = subprocess.Popen([sys.executable, TRAIN, "--config-name", "smoke", f"run_dir={run_dir}",
-                          "executor=ray", "ray.num_cpus=2", "upper.inner_frames=100000",
+                          "executor=ray", "ray.num_cpus=2", "upper.phase_frames=100000",
                           "trainer.oracle_every=0"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     t0 = time.time()

@@ -4,9 +4,9 @@ import dataclasses
 import io
 import os
 import shutil
-import subprocess
 import sys
 
+import _script  # tests/_script.py: scripts as forked processes
 import pytest
 import torch
 
@@ -24,7 +24,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def script(name, *args):
-    return subprocess.run([sys.executable, os.path.join(ROOT, "scripts", name), *args],
+    return _script.run([sys.executable, os.path.join(ROOT, "scripts", name), *args],
                           capture_output=True, text=True, cwd=ROOT, timeout=600)
 
 

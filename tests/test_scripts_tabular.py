@@ -2,8 +2,9 @@
 
 import json
 import os
-import subprocess
 import sys
+
+import _script  # tests/_script.py: scripts as forked processes
 
 from bilevel_torchrl.tabular import bilevel_value_iteration, configurable_gridworld
 
@@ -11,7 +12,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def run(*args):
-    return subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "bilevel_vi.py"), *args],
+    return _script.run([sys.executable, os.path.join(ROOT, "scripts", "bilevel_vi.py"), *args],
                           capture_output=True, text=True, check=True, cwd=ROOT)
 
 
@@ -35,7 +36,7 @@ def test_bilevel_vi_tables_and_bad_argument(tmp_path):
     text = run("--out", str(tmp_path)).stdout
     assert "Configurable gridworld 5x5" in text and "Theta" in text
     assert "Random bi-level MDP" in text
-    bad = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "bilevel_vi.py"),
+    bad = _script.run([sys.executable, os.path.join(ROOT, "scripts", "bilevel_vi.py"),
                           "--lam", "1.5", "--out", str(tmp_path)], capture_output=True, text=True)
     assert bad.returncode == 2 and "error: lam: must be in [0, 1), got 1.5" in bad.stderr
     assert "Traceback" not in bad.stderr

@@ -2,9 +2,9 @@
 converted by OmegaConf, values by the dataclasses, every bad field listed at once."""
 
 import os
-import subprocess
 import sys
 
+import _script  # tests/_script.py: scripts as forked processes
 import pytest
 from omegaconf import OmegaConf
 
@@ -94,7 +94,7 @@ def test_train_sac_config_lists_every_bad_field_of_its_sections():
 
 
 def test_train_sac_script_reports_every_bad_field_before_any_work(tmp_path):
-    proc = subprocess.run(
+    proc = _script.run(
         [sys.executable, "scripts/train_sac.py", f"run_dir={tmp_path}/r", "train.log_every=0",
          "sac.gamma=1.5", "+train.typo=1"],
         cwd=ROOT, capture_output=True, text=True, timeout=300)
@@ -113,8 +113,8 @@ def test_the_train_sections_defaults_are_configs_sac_yaml():
     (["env=halfcheetah_friction", "upper.cost_weights=[1,1]"],
      ["upper.cost_weights: must have 1 entries (one per configuration dimension), got 2: "
       "[1.0, 1.0]"]),
-    (["env=hopper_physics", "upper.start_target=[9.0,0.5]"],
-     ["upper.start_target[0]: must be <= 7.5, got 9.0"]),       # Hopper's bound, not Reacher's
+    (["env=hopper_physics", "upper.start_config=[9.0,0.5]"],
+     ["upper.start_config[0]: must be <= 7.5, got 9.0"]),       # Hopper's bound, not Reacher's
     (["env=hopper_physics", "+env.config=[100.0,0.5]"],
      ["env.config: torso_mass must lie in [1.5, 7.5], got [100.0, 0.5]"]),
 ])

@@ -18,7 +18,7 @@ spec.loader.exec_module(sweep)
 # a grid axis, so the continuous problem's optimum is on the grid too: a shift of 0.05 at
 # step k gains 0.05 sum_{j < K - k} 0.9^j and costs 0.05 lambda_cost, and the optimum moves
 # 4, 3, 2, 1 or 0 times as lambda_cost passes 1, 1.9, 2.71, 3.44.
-ANALYTIC = ["inner=analytic", "upper.inner_frames=0", "upper.start_target=[-0.2,0.0]",
+ANALYTIC = ["inner=analytic", "upper.phase_frames=0", "upper.start_config=[-0.2,0.0]",
             "trainer.tensorboard=false"]
 
 

@@ -3,11 +3,11 @@
 import pytest
 import torch
 
-from bilevel_torchrl.envs.standins import AnalyticOracle, TabularOracle
+from bilevel_torchrl.envs.standins import AnalyticLane, TabularLane
 from bilevel_torchrl.lower import PerLane
 from bilevel_torchrl.outer import (
     FixedConfigurator,
-    GridOracleConfigurator,
+    GridOracle,
     PPOConfig,
     PPOConfigurator,
     RandomConfigurator,
@@ -67,7 +67,7 @@ class RecordingConfigurator:
 
 def upper(**kw):
     base = dict(max_shift=0.05, horizon=3, lambda_cost=0.5, reset_mode="fixed",
-                start_target=(-0.1, 0.1), inner_frames=7, features=("time",))
+                start_config=(-0.1, 0.1), phase_frames=7, features=("time",))
     base.update(kw)
     return UpperConfig(**base)
 
@@ -111,7 +111,7 @@ def test_reward_is_J_minus_cost_and_adversarial_flips_the_sign():
 
 def test_shifts_are_clipped_to_max_shift_and_targets_to_the_box():
     log = []
-    tr = NestedTrainer(tcfg(outer_iterations=1), upper(start_target=(0.24, 0.0)),
+    tr = NestedTrainer(tcfg(outer_iterations=1), upper(start_config=(0.24, 0.0)),
                        RecordingOracle(log, 2), RecordingConfigurator(log, shift=(0.5, 0.0)))
     tr.run()
     b = tr.last_batch
@@ -121,23 +121,23 @@ def test_shifts_are_clipped_to_max_shift_and_targets_to_the_box():
 
 # ------------------------------------------------------------ learning
 def tabular_lanes(lanes, n=5):
-    base = TabularOracle.reacher_grid(n=n)
+    base = TabularLane.reacher_grid(n=n)
     J = base.returns - base.returns.min()  # worst configuration at 0, so ratios to W* mean something
-    return PerLane([TabularOracle(base.points, J) for _ in range(lanes)]), J
+    return PerLane([TabularLane(base.points, J) for _ in range(lanes)]), J
 
 
 def test_grid_oracle_attains_exact_bilevel_vi_value():
-    up = upper(max_shift=0.125, horizon=4, lambda_cost=0.3, start_target=(-0.25, -0.25),
-               inner_frames=0)
+    up = upper(max_shift=0.125, horizon=4, lambda_cost=0.3, start_config=(-0.25, -0.25),
+               phase_frames=0)
     oracle, J = tabular_lanes(2)
     tr = NestedTrainer(tcfg(outer_iterations=1, configurator="grid_oracle", oracle_every=1,
                             oracle_shifts=3), up, oracle, None)
-    assert isinstance(tr.configurator, GridOracleConfigurator)
+    assert isinstance(tr.configurator, GridOracle)
     stats = tr.run()[0]
     # Independent: K sweeps of upper VI from W = 0 give the K-step optimum.
-    res = upper_level_vi(tr.grid.next_index, J, 0.9, 4, cost=tr.grid.cost,
+    res = upper_level_vi(tr.oracle.next_index, J, 0.9, 4, cost=tr.oracle.cost,
                          W0=torch.zeros_like(J))
-    start = int(tr.grid.snap(torch.tensor([[-0.25, -0.25]]))[0])
+    start = int(tr.oracle.snap(torch.tensor([[-0.25, -0.25]]))[0])
     # J passes through float32 in the lane protocol
     assert stats["oracle_W_star"] == pytest.approx(float(res.values[start]), abs=1e-5)
     assert stats["episode_return"] == pytest.approx(float(res.values[start]), abs=1e-5)
@@ -145,8 +145,8 @@ def test_grid_oracle_attains_exact_bilevel_vi_value():
 
 def test_ppo_reaches_90_percent_of_bilevel_vi_on_the_tabular_oracle():
     L, K = 16, 5
-    up = upper(max_shift=0.125, horizon=K, lambda_cost=0.5, start_target=(-0.25, -0.25),
-               inner_frames=0)
+    up = upper(max_shift=0.125, horizon=K, lambda_cost=0.5, start_config=(-0.25, -0.25),
+               phase_frames=0)
     oracle, _ = tabular_lanes(L)
     ppo = PPOConfigurator(3, 0.125, PPOConfig(epochs=5, minibatch_size=40, lr=3e-3))
     tr = NestedTrainer(tcfg(outer_iterations=30, lanes=L, oracle_every=30), up, oracle, ppo)
@@ -161,10 +161,10 @@ def test_ppo_reaches_90_percent_of_bilevel_vi_on_the_tabular_oracle():
 
 def test_ppo_moves_the_target_toward_high_J_on_the_analytic_oracle():
     L = 8
-    up = upper(max_shift=0.05, horizon=5, lambda_cost=0.1, start_target=(-0.2, 0.0), inner_frames=0)
+    up = upper(max_shift=0.05, horizon=5, lambda_cost=0.1, start_config=(-0.2, 0.0), phase_frames=0)
     ppo = PPOConfigurator(3, 0.05, PPOConfig(epochs=5, minibatch_size=20, lr=3e-3))
     tr = NestedTrainer(tcfg(outer_iterations=20, lanes=L), up,
-                       PerLane([AnalyticOracle() for _ in range(L)]), ppo)
+                       PerLane([AnalyticLane() for _ in range(L)]), ppo)
     hist = tr.run()
     # J = -||(0.21, 0) - target||: the high-J region is to the right.
     assert hist[-1]["target_x_final"] > hist[0]["target_x_final"] + 0.03
@@ -195,10 +195,10 @@ def test_shift_grid():
 def make_ppo_trainer(run_dir, iterations):
     seed_everything(5)  # before anything is built, as factory.make_trainer does
     L = 4
-    up = upper(max_shift=0.05, horizon=3, lambda_cost=0.1, inner_frames=0, reset_mode="uniform")
+    up = upper(max_shift=0.05, horizon=3, lambda_cost=0.1, phase_frames=0, reset_mode="uniform")
     ppo = PPOConfigurator(3, 0.05, PPOConfig(epochs=2, minibatch_size=6))
     return NestedTrainer(tcfg(outer_iterations=iterations, lanes=L, seed=5, oracle_every=2), up,
-                         PerLane([AnalyticOracle() for _ in range(L)]), ppo, run_dir=str(run_dir))
+                         PerLane([AnalyticLane() for _ in range(L)]), ppo, run_dir=str(run_dir))
 
 
 def test_resume_gives_the_same_numbers_as_an_uninterrupted_run(tmp_path):
@@ -255,7 +255,7 @@ class ChunkedOracle(RecordingOracle):
 
 def test_a_stop_request_inside_an_inner_phase_checkpoints_and_resume_finishes_it(tmp_path):
     N, K, total = 50, 3, 3
-    up = upper(horizon=K, inner_frames=N)
+    up = upper(horizon=K, phase_frames=N)
     log = []
     oracle = ChunkedOracle(log, 2, stop_at=5 * K + 5 + 2)  # iteration 2, step 1, 2nd chunk
     tr = NestedTrainer(tcfg(outer_iterations=total), up, oracle, RecordingConfigurator(log),

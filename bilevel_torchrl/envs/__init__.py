@@ -11,7 +11,7 @@ MuJoCo fields, the batched TorchRL envs, and closed-form stand-ins of a lane.
   configurations of MuJoCo model parameters (masses, frictions, gravity, gears,
   positions, held joints) for any gymnasium MuJoCo env; Reacher's target is
   :func:`reacher_target_space`.
-- :class:`AnalyticOracle`, :class:`TabularOracle`: a lane whose J is closed form (no
+- :class:`AnalyticLane`, :class:`TabularLane`: a lane whose J is closed form (no
   learning), for exact tests of the upper level. (The upper MDP as a TorchRL env is
   ``trainer.ConfiguratorEnv``.)
 
@@ -36,11 +36,11 @@ from .spaces import (
     reacher_target_space,
 )
 from .standins import (
-    AnalyticOracle,
-    InnerOracle,
-    TabularOracle,
+    AnalyticLane,
+    SingleLane,
+    TabularLane,
     grid_points,
-    reacher_episode_oracle,
+    reacher_episode_lane,
     reacher_grid_mdp,
 )
 from .torchrl_envs import ReacherBatchEnv, get_targets, make_reacher_env, set_targets
@@ -63,17 +63,17 @@ __all__ = [
     "REACHER_RESET_NOISE",
     "SPACES",
     "SPARSE_ID",
-    "AnalyticOracle",
+    "AnalyticLane",
     "ConfigSpace",
     "ConfigurableMujocoEnv",
     "ConfigurableReacher",
     "GymBatchEnv",
     "InnerEnvConfig",
-    "InnerOracle",
+    "SingleLane",
     "Param",
     "ReacherBatchEnv",
     "ReacherConfig",
-    "TabularOracle",
+    "TabularLane",
     "check_env_id",
     "get_targets",
     "grid_points",
@@ -83,7 +83,7 @@ __all__ = [
     "make_space",
     "set_env_config",
     "make_reacher_env",
-    "reacher_episode_oracle",
+    "reacher_episode_lane",
     "reacher_target_space",
     "reacher_grid_mdp",
     "set_targets",

@@ -122,11 +122,6 @@ class ConfigurableReacher(ReacherEnv):
             return self._realized.copy()
         return self.data.qpos[2:4].copy()
 
-    @property
-    def is_configured(self) -> bool:
-        """False while the target is Reacher-v5's random one."""
-        return self._realized is not None
-
     def set_target(self, xy) -> np.ndarray | None:
         """Configure the target; it takes effect at the next reset.
 

@@ -1,17 +1,17 @@
-"""Inner oracles: what the configurator env asks of the lower level.
+"""Closed-form stand-ins of one lane's lower level.
 
-An oracle is seed 000's lower level seen from above: given a configuration
-(a target), it trains the agent for some inner frames and reports J, the
-agent's expected return in that configuration. :class:`InnerOracle` is the
-protocol; the nested trainer implements it with a SAC learner. Two oracles
-here need no deep learning:
+A lane's lower level, seen from above: given a configuration (a target), it trains the
+agent for some inner frames and reports J, the agent's expected return in that
+configuration. :class:`SingleLane` is the protocol of one lane (``lower.PerLane`` lays
+several side by side; a SAC learner serves many lanes at once, ``lower.SACLanes``). Two
+stand-ins here need no deep learning:
 
-- :class:`AnalyticOracle`: J in closed form (by default minus the distance from
+- :class:`AnalyticLane`: J in closed form (by default minus the distance from
   the fingertip's start to the target), for fast, exact tests of the upper level.
-- :class:`TabularOracle`: J from exact lower-level value iteration
+- :class:`TabularLane`: J from exact lower-level value iteration
   (:func:`bilevel_torchrl.tabular.lower_level_vi`) on a finite MDP whose
   configurations are the points of a grid over the target box. With
-  :func:`grid_upper_mdp` it gives the matching finite upper MDP, so a PPO
+  ``upper.grid_upper_mdp`` it gives the matching finite upper MDP, so a PPO
   configurator can be checked against exact bi-level value iteration.
 """
 
@@ -30,12 +30,12 @@ from .config import _int, _real
 from .reacher import check_xy
 
 __all__ = [
-    "AnalyticOracle",
+    "AnalyticLane",
     "FINGERTIP_START",
-    "InnerOracle",
-    "TabularOracle",
+    "SingleLane",
+    "TabularLane",
     "grid_points",
-    "reacher_episode_oracle",
+    "reacher_episode_lane",
     "reacher_grid_mdp",
 ]
 
@@ -44,7 +44,7 @@ FINGERTIP_START = (0.21, 0.0)
 
 
 @runtime_checkable
-class InnerOracle(Protocol):
+class SingleLane(Protocol):
     """The lower level, as the configurator env uses it.
 
     One outer step calls ``configure`` with the requested target, then
@@ -69,7 +69,7 @@ def _clip_box(xy: Tensor, bounds: float) -> Tensor:
     return xy.clamp(-bounds, bounds)
 
 
-class AnalyticOracle:
+class AnalyticLane:
     """J in closed form, no learning: ``J = j_fn(realized target)``.
 
     Args:
@@ -89,7 +89,7 @@ class AnalyticOracle:
 
     def __init__(self, bounds: float = 0.25, j_fn: Callable[[Tensor], float] | None = None,
                  config_noise: float = 0.0, seed: int | None = None, box=None):
-        o = "AnalyticOracle"
+        o = "AnalyticLane"
         self.box = box
         self.dim = 2 if box is None else box.dim
         self.bounds = _real(o, "bounds", bounds, low=0.0, low_open=True)
@@ -133,7 +133,7 @@ class AnalyticOracle:
         return xy.clone()
 
     def train(self, frames: int) -> dict:
-        frames = _int("AnalyticOracle.train", "frames", frames, 0)
+        frames = _int("AnalyticLane.train", "frames", frames, 0)
         self.frames_trained += frames
         return {"frames": frames}
 
@@ -214,7 +214,7 @@ def reacher_grid_mdp(n: int = 5, bounds: float = 0.25, reach: tuple[float, float
     return kernels, r, mu0, points
 
 
-class TabularOracle:
+class TabularLane:
     """J from exact lower-level value iteration on a finite configurable MDP.
 
     Args:
@@ -228,7 +228,7 @@ class TabularOracle:
     """
 
     def __init__(self, points: Tensor, returns: Tensor, bounds: float = 0.25):
-        o = "TabularOracle"
+        o = "TabularLane"
         points = torch.as_tensor(points, dtype=torch.float64)
         returns = torch.as_tensor(returns, dtype=torch.float64)
         if points.ndim != 2 or points.shape[-1] != 2 or points.shape[0] < 1:
@@ -252,19 +252,19 @@ class TabularOracle:
     def reacher_grid(cls, n: int = 5, bounds: float = 0.25, gamma: float = 0.9,
                      slip: float = 0.1, reach: tuple[float, float] = (0.0, 0.21),
                      iters: int = 1000, tol: float = 1e-10,
-                     start: tuple[float, float] | None = None) -> TabularOracle:
-        """The oracle of :func:`reacher_grid_mdp`, solved by ``lower_level_vi``.
+                     start: tuple[float, float] | None = None) -> TabularLane:
+        """The lane of :func:`reacher_grid_mdp`, solved by ``lower_level_vi``.
 
         ``gamma = 1 - 1 / reacher.max_episode_steps`` (0.98 for Reacher's 50 frames) with
         ``start=FINGERTIP_START`` gives J on the scale of a Reacher episode's return: an
         effective horizon of 50 steps of -distance from where the fingertip starts
-        (:func:`reacher_episode_oracle`)."""
+        (:func:`reacher_episode_lane`)."""
         kernels, r, mu0, points = reacher_grid_mdp(n, bounds, reach, slip, gamma, start)
         lower = lower_level_vi(kernels, r, gamma, iters, mu0=mu0, tol=tol)
-        oracle = cls(points, lower.returns, bounds=bounds)
-        oracle.lower = lower
-        oracle.mdp = dict(kernels=kernels, r=r, mu0=mu0, gamma=gamma)
-        return oracle
+        lane = cls(points, lower.returns, bounds=bounds)
+        lane.lower = lower
+        lane.mdp = dict(kernels=kernels, r=r, mu0=mu0, gamma=gamma)
+        return lane
 
     def snap(self, target) -> int:
         """Index of the configuration nearest ``target`` (after clipping to the box)."""
@@ -276,7 +276,7 @@ class TabularOracle:
         return self.points[self.index].clone()
 
     def train(self, frames: int) -> dict:
-        frames = _int("TabularOracle.train", "frames", frames, 0)
+        frames = _int("TabularLane.train", "frames", frames, 0)
         self.frames_trained += frames
         return {"frames": frames}
 
@@ -289,19 +289,19 @@ class TabularOracle:
         return self.returns[nearest(self.points, xy)]
 
 
-def reacher_episode_oracle(n: int, bounds: float = 0.25, max_episode_steps: int = 50,
-                           tol: float = 1e-12) -> TabularOracle:
+def reacher_episode_lane(n: int, bounds: float = 0.25, max_episode_steps: int = 50,
+                           tol: float = 1e-12) -> TabularLane:
     """The exact J landscape of :func:`reacher_grid_mdp` on the scale of a Reacher episode.
 
     The fingertip starts at :data:`FINGERTIP_START` and J is the optimal discounted sum of
     -distance with ``gamma = 1 - 1 / max_episode_steps``: the weights sum to
     ``max_episode_steps``, as those of one Reacher episode's undiscounted return do. This
     is the stand-in used to size ``upper.lambda_cost`` against J (docs/bilevel.md, "The
-    change cost"). Same values as ``TabularOracle.reacher_grid(n, bounds, gamma,
+    change cost"). Same values as ``TabularLane.reacher_grid(n, bounds, gamma,
     start=FINGERTIP_START)``, solved faster: the kernel is the same for every target, so
     one value-iteration sweep of all targets is one matrix product.
     """
-    o = "reacher_episode_oracle"
+    o = "reacher_episode_lane"
     steps = _int(o, "max_episode_steps", max_episode_steps, 2)
     tol = _real(o, "tol", tol, low=0.0, low_open=True)
     gamma = 1.0 - 1.0 / steps
@@ -318,4 +318,4 @@ def reacher_episode_oracle(n: int, bounds: float = 0.25, max_episode_steps: int 
         V = V_new
         if done:
             break
-    return TabularOracle(points, V @ mu0, bounds=bounds)
+    return TabularLane(points, V @ mu0, bounds=bounds)

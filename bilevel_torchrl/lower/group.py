@@ -36,8 +36,9 @@ class LaneGroup:
     """One lower level serving ``num_lanes`` lanes, with its own random streams.
 
     Args:
-        lanes: a :class:`~bilevel_torchrl.lanes.LaneOracle` (``configure``, ``train``,
-            ``evaluate``, ``evaluate_at``; ``state_dict`` when it has state).
+        lanes: the group's lower level (kept as ``lower``), a
+            :class:`~bilevel_torchrl.lower.GroupLanes` (``configure``, ``train``, ``evaluate``,
+            ``evaluate_at``; ``state_dict`` when it has state).
         index: the group's index g (its lanes are ``g * num_lanes ...``).
         rng: the group's RNG snapshot (:func:`~bilevel_torchrl.seeding.rng_state`);
             None takes the current global state.
@@ -52,7 +53,7 @@ class LaneGroup:
                  inner_reset: str = "none"):
         if inner_reset not in INNER_RESETS:
             raise ValueError(f"inner_reset: must be one of {INNER_RESETS}, got {inner_reset!r}")
-        self.lanes, self.index = lanes, index
+        self.lower, self.index = lanes, index
         self.num_lanes = int(lanes.num_lanes)
         self._rng = rng_state() if rng is None else rng
         self.inner_reset = inner_reset
@@ -94,8 +95,8 @@ class LaneGroup:
         with self._own_rng():
             if self.initial is not None:
                 self._restart()
-            self.targets = _as_targets(self.lanes.configure(targets), self.num_lanes, targets.shape[-1])
-            J = _as_J(self.lanes.evaluate(), self.num_lanes) if with_J else None
+            self.targets = _as_targets(self.lower.configure(targets), self.num_lanes, targets.shape[-1])
+            J = _as_J(self.lower.evaluate(), self.num_lanes) if with_J else None
         return self.targets.clone(), J
 
     def step(self, targets: Tensor | None, frames: int) -> InnerResult:
@@ -104,11 +105,11 @@ class LaneGroup:
         t0 = time.perf_counter()
         with self._own_rng():
             if targets is not None:
-                self.targets = _as_targets(self.lanes.configure(targets), self.num_lanes, targets.shape[-1])
+                self.targets = _as_targets(self.lower.configure(targets), self.num_lanes, targets.shape[-1])
             if self._stoppable:
-                info = self.lanes.train(frames, should_stop=self._stop.is_set)
+                info = self.lower.train(frames, should_stop=self._stop.is_set)
             else:
-                info = self.lanes.train(frames)
+                info = self.lower.train(frames)
             t1 = time.perf_counter()
             info = dict(info or {})
             ran = int(info.pop("lane_frames", frames))
@@ -124,10 +125,10 @@ class LaneGroup:
     def _evaluate(self) -> tuple[Tensor, Tensor]:
         """J at the realized targets and its standard error (0 where the lanes have no
         ``evaluate_stats``: a closed-form J)."""
-        if hasattr(self.lanes, "evaluate_stats"):
-            J, se = self.lanes.evaluate_stats()
+        if hasattr(self.lower, "evaluate_stats"):
+            J, se = self.lower.evaluate_stats()
             return _as_J(J, self.num_lanes), _as_J(se, self.num_lanes)
-        return _as_J(self.lanes.evaluate(), self.num_lanes), torch.zeros(self.num_lanes)
+        return _as_J(self.lower.evaluate(), self.num_lanes), torch.zeros(self.num_lanes)
 
     def restart(self) -> None:
         """Reload the learner's initial state (``inner_reset="per_episode"``; otherwise a
@@ -139,7 +140,7 @@ class LaneGroup:
     def _restart(self) -> None:
         outer = rng_state()  # the learner's load sets the streams it saved: undo that
         try:
-            _load_learner_state(self.lanes, copy.deepcopy(self.initial))
+            _load_learner_state(self.lower, copy.deepcopy(self.initial))
         finally:
             set_rng_state(outer)
 
@@ -153,10 +154,10 @@ class LaneGroup:
         episodes (0 for lanes without ``evaluate_at_stats``: a closed-form J)."""
         with self._own_rng():
             kw = {"episodes": episodes} if self._episodes_kw and episodes is not None else {}
-            if hasattr(self.lanes, "evaluate_at_stats"):
-                J, se = self.lanes.evaluate_at_stats(points, **kw)
+            if hasattr(self.lower, "evaluate_at_stats"):
+                J, se = self.lower.evaluate_at_stats(points, **kw)
             else:
-                J = self.lanes.evaluate_at(points, **kw)
+                J = self.lower.evaluate_at(points, **kw)
                 se = torch.zeros(len(points))
         return (torch.as_tensor(J, dtype=torch.float32).reshape(-1),
                 torch.as_tensor(se, dtype=torch.float32).reshape(-1))
@@ -166,7 +167,7 @@ class LaneGroup:
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
-        lanes = self.lanes.state_dict() if hasattr(self.lanes, "state_dict") else {}
+        lanes = self.lower.state_dict() if hasattr(self.lower, "state_dict") else {}
         return {"kind": "bilevel_torchrl.LaneGroup", "index": self.index,
                 "num_lanes": self.num_lanes, "lanes": lanes, "rng": self._rng,
                 "targets": self.targets, "initial": self.initial}
@@ -175,9 +176,9 @@ class LaneGroup:
         if int(state.get("num_lanes", self.num_lanes)) != self.num_lanes:
             raise CheckpointError(f"lane group {self.index}: the checkpoint's group serves "
                                   f"{state['num_lanes']} lanes, this one {self.num_lanes}")
-        if state.get("lanes") and hasattr(self.lanes, "load_state_dict"):
+        if state.get("lanes") and hasattr(self.lower, "load_state_dict"):
             with self._own_rng():  # a learner's load may set the global streams
-                self.lanes.load_state_dict(state["lanes"])
+                self.lower.load_state_dict(state["lanes"])
         self._rng = state["rng"]
         self.targets = state.get("targets")
         if self.initial is not None and state.get("initial") is not None:
@@ -196,7 +197,7 @@ class LaneGroup:
         self.load_state_dict(load_checkpoint(path))
 
     def close(self) -> None:
-        close = getattr(self.lanes, "close", None)
+        close = getattr(self.lower, "close", None)
         if callable(close):
             close()
 
@@ -220,7 +221,7 @@ def _as_targets(t, n: int, d: int) -> Tensor:
     """The realized configurations ``[n, d]`` a lower level returned, checked."""
     t = torch.as_tensor(t, dtype=torch.float32)
     if t.numel() != n * d or not bool(torch.isfinite(t).all()):
-        raise ValueError(f"oracle.configure: must return {n} finite configurations [{n}, {d}], "
+        raise ValueError(f"lanes.configure: must return {n} finite configurations [{n}, {d}], "
                          f"got {t.tolist()}")
     return t.reshape(n, d)
 

@@ -4,8 +4,8 @@ score they define."""
 
 from .baselines import FixedConfigurator, RandomConfigurator
 from .config import PPOConfig
-from .oracles import GridOracleConfigurator, SamplingOracle, normalized_score, shift_grid
+from .oracles import GridOracle, SamplingOracle, normalized_score, shift_grid
 from .ppo import PPOConfigurator
 
-__all__ = ["FixedConfigurator", "GridOracleConfigurator", "PPOConfig", "PPOConfigurator",
+__all__ = ["FixedConfigurator", "GridOracle", "PPOConfig", "PPOConfigurator",
            "RandomConfigurator", "SamplingOracle", "normalized_score", "shift_grid"]

@@ -26,11 +26,11 @@ def shift_grid(max_shift: float, n: int = 3, dim: int = 2) -> Tensor:
     return torch.stack([m.reshape(-1) for m in mesh], -1)
 
 
-class GridOracleConfigurator(FixedConfigurator):
+class GridOracle(FixedConfigurator):
     """Seed 000's bi-level VI as a configurator: the reference PPO is measured against.
 
     From J on a grid of targets (the current inner learner's, via
-    ``LaneOracle.evaluate_at``) it builds the discretized upper MDP: grid points
+    ``GroupLanes.evaluate_at``) it builds the discretized upper MDP: grid points
     as states, ``shifts`` as actions, the same clipping and the same cost
     lambda_cost ||shift||; it solves the K-step problem exactly with
     ``upper_level_vi`` (one sweep per remaining step, from W = 0) and acts with
@@ -96,31 +96,31 @@ class GridOracleConfigurator(FixedConfigurator):
         return W
 
     def values_at_reset(self, reset_mode: str = "fixed",
-                        start_target=None) -> tuple[float, float]:
+                        start_config=None) -> tuple[float, float]:
         """``(W*, W_fixed)`` at the upper MDP's reset configuration.
 
-        ``reset_mode="fixed"``: at the grid point nearest ``start_target``; ``"uniform"``:
+        ``reset_mode="fixed"``: at the grid point nearest ``start_config``; ``"uniform"``:
         the mean over the grid points (uniform resets over the box; draws no random
         numbers). The trainer's ``outer/oracle_W_star`` is the first of the two.
         """
         if self.W_star is None:
-            raise RuntimeError("GridOracleConfigurator.values_at_reset: call refresh(J) first")
+            raise RuntimeError("GridOracle.values_at_reset: call refresh(J) first")
         if reset_mode == "fixed":
-            if start_target is None:
-                raise ValueError("start_target: needed with reset_mode='fixed', got None")
-            p = self.snap(torch.as_tensor(start_target, dtype=torch.float64).reshape(1, self.dim))
+            if start_config is None:
+                raise ValueError("start_config: needed with reset_mode='fixed', got None")
+            p = self.snap(torch.as_tensor(start_config, dtype=torch.float64).reshape(1, self.dim))
             return float(self.W_star[p].mean()), float(self.W_fixed[p].mean())
         if reset_mode == "uniform":
             return float(self.W_star.mean()), float(self.W_fixed.mean())
         raise ValueError(f"reset_mode: must be one of ('fixed', 'uniform'), got {reset_mode!r}")
 
-    def reset_indices(self, reset_mode: str = "fixed", start_target=None) -> Tensor:
-        """The grid points of the reset configuration: the one nearest ``start_target``
+    def reset_indices(self, reset_mode: str = "fixed", start_config=None) -> Tensor:
+        """The grid points of the reset configuration: the one nearest ``start_config``
         (``"fixed"``) or all of them (``"uniform"``), ``[n]`` long."""
         if reset_mode == "fixed":
-            if start_target is None:
-                raise ValueError("start_target: needed with reset_mode='fixed', got None")
-            return self.snap(torch.as_tensor(start_target, dtype=torch.float64).reshape(1, self.dim))
+            if start_config is None:
+                raise ValueError("start_config: needed with reset_mode='fixed', got None")
+            return self.snap(torch.as_tensor(start_config, dtype=torch.float64).reshape(1, self.dim))
         if reset_mode == "uniform":
             return torch.arange(self.points.shape[0])
         raise ValueError(f"reset_mode: must be one of ('fixed', 'uniform'), got {reset_mode!r}")
@@ -129,7 +129,7 @@ class GridOracleConfigurator(FixedConfigurator):
         """The greedy policy's grid points from each start ``[n]``: ``[n, K + 1]`` indices
         (column 0 the start, column k the point after k outer steps)."""
         if self.policies is None:
-            raise RuntimeError("GridOracleConfigurator.paths: call refresh(J) first")
+            raise RuntimeError("GridOracle.paths: call refresh(J) first")
         p = torch.as_tensor(starts, dtype=torch.long).reshape(-1)
         out = [p]
         for k in range(self.horizon):
@@ -145,7 +145,7 @@ class GridOracleConfigurator(FixedConfigurator):
         of J (fresh evaluation episodes) it is an unbiased estimate of the chosen path's
         value, which ``W_star`` overstates: the max over paths also picks the noise."""
         if self.policies is None:
-            raise RuntimeError("GridOracleConfigurator.policy_values: call refresh(J) first")
+            raise RuntimeError("GridOracle.policy_values: call refresh(J) first")
         J = torch.as_tensor(J, dtype=torch.float64)
         sign = 1.0 if self.objective == "cooperative" else -1.0
         idx = torch.arange(self.points.shape[0])
@@ -158,7 +158,7 @@ class GridOracleConfigurator(FixedConfigurator):
 
     def act(self, td: TensorDictBase, deterministic: bool = False) -> TensorDictBase:
         if self.policies is None:
-            raise RuntimeError("GridOracleConfigurator.act: call refresh(J) first")
+            raise RuntimeError("GridOracle.act: call refresh(J) first")
         p = self.snap(td.get("target"))
         k = td.get("step").long().clamp(0, self.horizon - 1)
         b = self.policies[k, p]
@@ -299,7 +299,7 @@ def normalized_score(R: float, W_fixed: float, W_star: float) -> float:
     """S = (R - W_fixed) / (W* - W_fixed): 0 for the fixed configuration, 1 for the grid oracle.
 
     ``R`` is a configurator's discounted upper return, ``W_fixed`` and ``W_star`` the zero
-    shift's and the oracle's K-step returns under the same J (``GridOracleConfigurator``).
+    shift's and the oracle's K-step returns under the same J (``GridOracle``).
     Adding a constant to J moves all three by the same amount, so S does not change (a
     ratio of returns, R / W*, does). When ``W_star - W_fixed`` is at most 1e-9 times the
     larger magnitude (at least 1e-9), the oracle cannot beat staying put on this grid, there

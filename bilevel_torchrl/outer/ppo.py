@@ -8,7 +8,7 @@ by ``max_shift``.
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
@@ -103,12 +103,6 @@ class PPOConfigurator:
             td = td.to(self.device)
         with set_interaction_type(mode):
             return self.policy(td)
-
-    @torch.no_grad()
-    def shift(self, observation: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
-        """Shifts for a batch of observations ``[..., obs_dim]`` -> ``[..., act_dim]``."""
-        td = TensorDict({"observation": observation}, batch_size=observation.shape[:-1])
-        return self.act(td, deterministic)["action"]
 
     # ---------------------------------------------------------------- learning
     def update(self, batch: TensorDictBase, generator: torch.Generator | None = None) -> dict:

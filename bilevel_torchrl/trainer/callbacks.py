@@ -144,7 +144,7 @@ class DashboardLogger(Callback):
                      if not k.startswith("ppo/") and k not in _COUNTERS}, trainer.outer_steps)
         d.log_outer(trainer.last_update, trainer.outer_steps, prefix="outer/ppo/")
         if cfg.figure_every and (trainer.iteration - 1) % cfg.figure_every == 0 \
-                and (trainer.oracle_kind != "grid" or trainer.grid.J is not None):
+                and (trainer.oracle_kind != "grid" or trainer.oracle.J is not None):
             d.figure("outer/targets_over_J", trainer.trajectory_figure(trainer.last_batch),
                      trainer.outer_steps)
 

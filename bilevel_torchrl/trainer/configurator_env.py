@@ -1,15 +1,15 @@
 """ConfiguratorEnv: seed 000's upper-level MDP M_U over a configuration box, as a TorchRL env.
 
-It drives both levels (the upper MDP over a lane group of its oracle), so it lives beside
+It drives both levels (the upper MDP over a lane group of its one lane), so it lives beside
 the nested trainer.
 
 A TorchRL face of ``bilevel_torchrl.upper.UpperMDP``, the one definition of M_U that
-the nested trainer rolls out too: one lane (batch size ``[]``) over one inner oracle.
+the nested trainer rolls out too: one lane (batch size ``[]``) over one lane's lower level.
 State: the realized target (x, y) in [-bounds, bounds]^2 (plus optional features), or any
 d-dimensional configuration of a ``box.ConfigBox``. Action b = (dx, dy) (d entries), each
 component in [-max_shift, max_shift]. One outer step:
-requested target = clip(realized + b), the oracle configures it (returning the
-realized target), trains for ``inner_frames`` inner frames and evaluates J; the
+requested target = clip(realized + b), the lane configures it (returning the
+realized target), trains for N = ``phase_frames`` inner frames and evaluates J; the
 reward is
 
     R = J(new target) - lambda_cost * ||b||_2      ("cooperative")
@@ -27,7 +27,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from ..envs import InnerOracle
+from ..envs import SingleLane
 from ..lower import LaneGroup, PerLane, SerialExecutor
 from ..objective import configurator_reward
 from ..upper import UpperConfig, UpperMDP
@@ -36,11 +36,11 @@ __all__ = ["ConfiguratorEnv"]
 
 
 class ConfiguratorEnv(EnvBase):
-    """The upper-level MDP with a pluggable inner oracle (batch size ``[]``: one lane).
+    """The upper-level MDP over one pluggable lane (batch size ``[]``).
 
     Args:
         cfg: the configurator config.
-        oracle: an :class:`InnerOracle` (configure / train / evaluate).
+        lane: a :class:`~bilevel_torchrl.envs.SingleLane` (configure / train / evaluate).
         seed: seeds the uniform reset draws; ``set_seed`` re-seeds them.
         box: the configuration space (``box.ConfigBox``); None: the one of ``cfg``
             (``upper.default_box``: Reacher's target box unless ``cfg.low``/``cfg.high``).
@@ -50,38 +50,38 @@ class ConfiguratorEnv(EnvBase):
     ``target`` ``[d]`` (realized), ``inner_return`` ``[1]`` (J after the step; J of the
     start at a reset when the "return" feature is on, else 0), ``cost`` ``[1]``,
     ``action`` ``[d]``, ``reward`` ``[1]``, ``done`` / ``terminated`` / ``truncated``. All
-    float32. The last ``oracle.train`` output is in ``last_train_info``. Run several lanes
-    with ``SerialEnv``/``ParallelEnv``, one oracle per lane.
+    float32. The last ``lane.train`` output is in ``last_train_info``. Run several lanes
+    with ``SerialEnv``/``ParallelEnv``, one lane object per env.
 
     Actions outside the bounds are clipped to them, and the cost is that of
     the clipped (applied) shift; a NaN or inf action raises ValueError.
     """
 
-    def __init__(self, cfg: UpperConfig, oracle: InnerOracle, seed: int | None = None,
+    def __init__(self, cfg: UpperConfig, lane: SingleLane, seed: int | None = None,
                  box=None):
         if not isinstance(cfg, UpperConfig):
             raise ValueError(f"cfg: must be a UpperConfig, got {type(cfg).__name__}")
         missing = [m for m in ("configure", "train", "evaluate")
-                   if not callable(getattr(oracle, m, None))]
+                   if not callable(getattr(lane, m, None))]
         if missing:
-            raise ValueError(f"oracle: must implement configure/train/evaluate, "
-                             f"{type(oracle).__name__} lacks {missing}")
+            raise ValueError(f"lane: must implement configure/train/evaluate, "
+                             f"{type(lane).__name__} lacks {missing}")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
             raise ValueError(f"seed: must be an int or None, got {seed!r}")
         super().__init__(batch_size=torch.Size([]))
         self.cfg = cfg
-        self.oracle = oracle
+        self.lane = lane
         # Unseeded: drawn from torch's global generator, so torch.manual_seed
         # still makes runs repeat.
         self._gen = torch.Generator()
         self._gen.manual_seed(seed if seed is not None else int(torch.randint(2**62, ())))
-        # The oracle's calls share this process's random streams (rng=None is a snapshot
+        # The lane's calls share this process's random streams (rng=None is a snapshot
         # that the group then keeps as its own).
-        self.mdp = UpperMDP(cfg, SerialExecutor([LaneGroup(PerLane([oracle]),
+        self.mdp = UpperMDP(cfg, SerialExecutor([LaneGroup(PerLane([lane]),
                                                            inner_reset=cfg.inner_reset)]),
                             generator=self._gen, box=box)
         d = self.dim = self.mdp.dim
-        self._frames = 0  # inner frames the oracle has trained on (the "inner_frames" feature)
+        self._frames = 0  # inner frames the lane has trained on (the "frames_trained" feature)
         self._state = None
         self.last_train_info: dict = {}
         obs_dim = self.mdp.obs_dim

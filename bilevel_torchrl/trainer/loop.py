@@ -45,9 +45,9 @@ class NestedTrainer:
     Args:
         cfg: the nested loop's config.
         upper: the upper MDP (max_shift, K = horizon, lambda_cost, reset, bounds,
-            objective, inner_frames N, observation features).
+            objective, N = phase_frames, observation features).
         lower: an executor (``lower.SerialExecutor`` / ``lower.RayExecutor``) with ``cfg.lanes``
-            lanes, or one :class:`~bilevel_torchrl.lower.LaneOracle` (run as one group here).
+            lanes, or one :class:`~bilevel_torchrl.lower.GroupLanes` (run as one group here).
         configurator: a PPO configurator or a baseline (``act``/``update``/``state_dict``);
             None with ``cfg.configurator == "grid_oracle"`` uses the trainer's grid oracle.
         run_dir: where TensorBoard events and checkpoints go (None: nothing is written).
@@ -63,7 +63,7 @@ class NestedTrainer:
     def __init__(self, cfg: TrainerConfig, upper: UpperConfig, lower, configurator,
                  run_dir: str | None = None, resolved_config: dict | None = None,
                  callbacks: list | None = None, box: ConfigBox | None = None):
-        if not hasattr(lower, "step"):  # a lane oracle: one group in this process
+        if not hasattr(lower, "step"):  # GroupLanes: one group in this process
             lower = SerialExecutor([LaneGroup(lower, inner_reset=upper.inner_reset)])
         mismatched = [g.index for g in getattr(lower, "groups", [])
                       if getattr(g, "inner_reset", upper.inner_reset) != upper.inner_reset]
@@ -93,14 +93,14 @@ class NestedTrainer:
         self.last_checkpoint: str | None = None
         self.resumed_from: str | None = None  # the checkpoint a resume continued from
         start = self.mdp.start if upper.reset_mode == "fixed" else None
-        self.grid, self.oracle_kind, self.grid_sizes = make_reference_oracle(cfg, upper, self.box,
+        self.oracle, self.oracle_kind, self.grid_sizes = make_reference_oracle(cfg, upper, self.box,
                                                                               start)
         self.grid_n = None if self.grid_sizes is None else self.grid_sizes[0]
         if configurator is None:
             if cfg.configurator != "grid_oracle":
                 raise ValueError(f"configurator: None needs TrainerConfig.configurator='grid_oracle', "
                                  f"got {cfg.configurator!r}")
-            self.configurator = self.grid
+            self.configurator = self.oracle
         self.timings = {"inner": 0.0, "update": 0.0, "reference": 0.0}
         self.callbacks = default_callbacks(self) + list(callbacks or [])
 
@@ -139,7 +139,7 @@ class NestedTrainer:
                 done_before = 0
             else:  # resuming an inner phase that a stop request cut short
                 td, done_before = p["pending"], p["frames_done"]
-                out, res = mdp.finish(s, td["shift"], self.upper.inner_frames - done_before, where)
+                out, res = mdp.finish(s, td["shift"], self.upper.phase_frames - done_before, where)
             self.timings["inner"] += time.perf_counter() - t0
             self.inner_frames += res.frames * L
             if out is None:  # stopped inside the phase
@@ -181,7 +181,7 @@ class NestedTrainer:
             # the learner every episode starts from, as the next reset reloads it anyway
             self.executor.restart()
         episodes = self.cfg.reference_episodes or self.cfg.eval_episodes
-        out = measure(self.grid, self.oracle_kind, self.grid_sizes, self.executor, self.upper,
+        out = measure(self.oracle, self.oracle_kind, self.grid_sizes, self.executor, self.upper,
                       episodes)
         self.timings["reference"] += time.perf_counter() - t0
         return out
@@ -198,8 +198,10 @@ class NestedTrainer:
         """Run outer iterations until ``cfg.outer_iterations`` (or a stop signal)."""
         self._fire("on_run_start")
         try:
+            # Only an executor that can replace a dead group re-runs an iteration from here.
+            can_restore = hasattr(self.executor, "restore")
             while self.iteration < self.cfg.outer_iterations and not self._stop:
-                restore = self._driver_state()
+                restore = self._driver_state() if can_restore else None
                 try:
                     stats = self.run_iteration()
                 except Interrupted:  # mid-iteration: checkpoint the episode so far
@@ -233,7 +235,8 @@ class NestedTrainer:
         if self.partial is not None:  # resuming this iteration: its reference is done
             ref = self.partial.get("ref", {})
         # The grid oracle acts on the reference, so it needs one before its first step.
-        elif refresh or (self.configurator is self.grid and not has_solution(self.grid, self.oracle_kind)):
+        elif refresh or (self.configurator is self.oracle
+                         and not has_solution(self.oracle, self.oracle_kind)):
             ref = self.reference()
         else:
             ref = {}
@@ -286,25 +289,28 @@ class NestedTrainer:
 
     def trajectory_figure(self, batch: TensorDict):
         """Each lane's configurations over the outer episode ``batch`` (``figures``)."""
-        return trajectory_figure(self.box, self.grid, self.oracle_kind, self.grid_sizes, batch,
+        return trajectory_figure(self.box, self.oracle, self.oracle_kind, self.grid_sizes, batch,
                                  self.iteration)
 
     # --------------------------------------------------------------- checkpoints
     def _driver_state(self) -> dict:
-        """The driver's side of the run (everything but the lane groups), copied."""
-        return copy.deepcopy({
+        """The driver's side of the run (everything but the lane groups), copied. The history's
+        records are never changed once written, so its list is copied, not each record: a
+        deep copy of it at every iteration grew with the run."""
+        state = copy.deepcopy({
             "iteration": self.iteration,
             "outer_steps": self.outer_steps,
             "inner_frames": self.inner_frames,
             "configurator": self.configurator.state_dict(),
-            "grid_J": getattr(self.grid, "J", None),
-            "sampling": self.grid.state_dict() if self.oracle_kind == "sampling" else None,
+            "grid_J": getattr(self.oracle, "J", None),
+            "sampling": self.oracle.state_dict() if self.oracle_kind == "sampling" else None,
             "rng": rng_state(),
             "trainer_gen": self.gen.get_state(),
-            "history": self.history,
             "timings": dict(self.timings),
             "partial": self.partial,  # an outer iteration cut short by a stop request
         })
+        state["history"] = list(self.history)
+        return state
 
     def _load_driver_state(self, state: dict) -> None:
         self.iteration = int(state["iteration"])
@@ -312,9 +318,9 @@ class NestedTrainer:
         self.inner_frames = int(state["inner_frames"])
         self.configurator.load_state_dict(state["configurator"])
         if state.get("grid_J") is not None:
-            self.grid.refresh(state["grid_J"])
+            self.oracle.refresh(state["grid_J"])
         if state.get("sampling") is not None and self.oracle_kind == "sampling":
-            self.grid.load_state_dict(state["sampling"])
+            self.oracle.load_state_dict(state["sampling"])
         set_rng_state(state["rng"])
         self.gen.set_state(state["trainer_gen"])
         self.history = list(state["history"])

@@ -12,7 +12,7 @@ from __future__ import annotations
 import torch
 
 from ..box import GRID_ORACLE_MAX_DIM, ConfigBox
-from ..outer import GridOracleConfigurator, SamplingOracle
+from ..outer import GridOracle, SamplingOracle
 
 
 def oracle_grid_size(cfg, upper) -> int:
@@ -38,7 +38,7 @@ def make_reference_oracle(cfg, upper, box: ConfigBox, start: torch.Tensor | None
     configuration ``start`` (fixed resets) or a fixed sample of uniform ones."""
     if box.dim <= GRID_ORACLE_MAX_DIM:
         sizes = box.grid_sizes(cfg.oracle_grid)
-        oracle = GridOracleConfigurator(
+        oracle = GridOracle(
             box.grid(sizes), box.shift_grid(cfg.oracle_shifts), None, None, upper.lambda_cost,
             upper.upper_discount, upper.horizon, upper.objective, box=box)
         return oracle, "grid", sizes
@@ -76,7 +76,7 @@ def measure(oracle, kind: str, grid_sizes, executor, upper, episodes: int) -> di
     else:
         J_grid, se = evaluate(points, episodes)
     oracle.refresh(J_grid)
-    mode, start = upper.reset_mode, upper.start_target
+    mode, start = upper.reset_mode, upper.start_config
     w_star, w_fixed = oracle.values_at_reset(mode, start)
     # The chosen path, re-evaluated on fresh episodes at the points it visits.
     starts = oracle.reset_indices(mode, start)

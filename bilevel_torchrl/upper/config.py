@@ -17,7 +17,7 @@ J_ESTIMATORS = ("undiscounted", "discounted")
 #: What the lower level does at an upper reset (``UpperConfig.inner_reset``).
 INNER_RESETS = ("none", "per_episode")
 #: Observation features after the configuration (``UpperConfig.features``).
-FEATURES = ("time", "return", "inner_frames")
+FEATURES = ("time", "return", "frames_trained")
 
 
 def _real(owner: str, name: str, value, **bounds) -> float:
@@ -81,11 +81,11 @@ class UpperConfig:
     """Weight of the change cost C = lambda_cost * ||(dx, dy)||_2."""
 
     reset_mode: str = "fixed"
-    """Reset configuration: "fixed" (``start_target``) or "uniform" over the box."""
+    """Reset configuration: "fixed" (``start_config``) or "uniform" over the box."""
 
-    start_target: tuple[float, ...] | None = None
+    start_config: tuple[float, ...] | None = None
     """Reset configuration for ``reset_mode="fixed"`` (d numbers); must lie in the box.
-    null: the box's center ((0, 0) on Reacher's target box)."""
+    null: the box's center ((0, 0) on Reacher's target box). Formerly ``start_target``."""
 
     bounds: float = 0.25
     """Targets live in [-bounds, bounds]^2 (seed 000: 0.25), unless ``low`` / ``high`` give
@@ -109,12 +109,13 @@ class UpperConfig:
     """The seed's upper-level discount lambda: the weight of later outer steps in the
     configurator's return sum_k lambda^k R_k (GAE's gamma in PPO; not GAE's lambda)."""
 
-    inner_frames: int = 1000
-    """Inner frames the oracle trains for after each configuration change."""
+    phase_frames: int = 1000
+    """N: inner frames per lane of the inner phase that follows each configuration change
+    (formerly ``inner_frames``)."""
 
     features: tuple[str, ...] = ()
-    """Extra observation features after the target: "time" (fraction of the K steps
-    done), "return" (J of the current configuration) and/or "inner_frames" (the learner's
+    """Extra observation features after the configuration: "time" (fraction of the K steps
+    done), "return" (J of the current configuration) and/or "frames_trained" (the learner's
     state in the continual case: log(1 + F / (K N)) for the F inner frames per lane it has
     trained on since the run's start, or since the episode's start with ``inner_reset:
     per_episode``; K N is one outer episode's inner frames)."""
@@ -147,9 +148,9 @@ class UpperConfig:
                              f"high={self.high!r}")
         if self.low is None:
             d = 2
-            if self.start_target is None:
-                self.start_target = (0.0, 0.0)
-            self.start_target = _point(o, "start_target", self.start_target, self.bounds)
+            if self.start_config is None:
+                self.start_config = (0.0, 0.0)
+            self.start_config = _point(o, "start_config", self.start_config, self.bounds)
         else:
             self.low = _vector(o, "low", self.low)
             d = len(self.low)
@@ -157,9 +158,9 @@ class UpperConfig:
             for i, (a, b) in enumerate(zip(self.low, self.high, strict=True)):
                 if not a < b:
                     raise ValueError(f"{o}.high[{i}]: must be > low[{i}] = {a}, got {b}")
-            if self.start_target is None:
-                self.start_target = tuple((a + b) / 2 for a, b in zip(self.low, self.high, strict=True))
-            self.start_target = _vector(o, "start_target", self.start_target, self.low,
+            if self.start_config is None:
+                self.start_config = tuple((a + b) / 2 for a, b in zip(self.low, self.high, strict=True))
+            self.start_config = _vector(o, "start_config", self.start_config, self.low,
                                         self.high, size=d)
         if isinstance(self.max_shift, int | float) and not isinstance(self.max_shift, bool):
             self.max_shift = _real(o, "max_shift", self.max_shift, low=0.0, low_open=True)
@@ -171,7 +172,7 @@ class UpperConfig:
         self.objective = _choice(o, "objective", self.objective, OBJECTIVES)
         self.upper_discount = _real(o, "upper_discount", self.upper_discount, low=0.0, high=1.0,
                                     high_open=True)
-        self.inner_frames = _int(o, "inner_frames", self.inner_frames, 0)
+        self.phase_frames = _int(o, "phase_frames", self.phase_frames, 0)
         if isinstance(self.features, str):
             raise ValueError(f"{o}.features: must be a tuple of names, got {self.features!r}")
         feats = tuple(self.features)

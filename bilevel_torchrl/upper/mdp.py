@@ -17,7 +17,7 @@ Observation ``[lanes, d + len(features)]``: theta scaled to [-1, 1]^d (target / 
 Reacher), then the
 features in ``cfg.features`` order: "time" = k / K, "return" = J * ``return_scale``
 (the trainer passes its reward scale, so that the configurator sees J and R alike),
-"inner_frames" = log(1 + F / (K N)) for the F inner frames per lane the learner has trained
+"frames_trained" = log(1 + F / (K N)) for the F inner frames per lane the learner has trained
 on (since the run's start; since the episode's start with ``inner_reset: per_episode``).
 """
 
@@ -39,7 +39,7 @@ from .result import InnerResult, LowerLevel
 @dataclass
 class UpperState:
     """Where each lane of M_U is: realized configurations ``[L, d]``, J of them ``[L]``, step k, and
-    the inner frames per lane the learner has trained on (the "inner_frames" feature)."""
+    the inner frames per lane the learner has trained on (the "frames_trained" feature)."""
 
     targets: Tensor
     J: Tensor
@@ -85,7 +85,7 @@ class UpperMDP:
         if not isinstance(self.box, ConfigBox):
             raise ValueError(f"box: must be a ConfigBox, got {type(self.box).__name__}")
         if cfg.reset_mode == "fixed":
-            self.start = self.box.check(cfg.start_target, "upper.start_target").float()
+            self.start = self.box.check(cfg.start_config, "upper.start_config").float()
         self.cfg, self.lower = cfg, lower
         self.dim = self.box.dim
         self.num_lanes = int(lower.num_lanes)
@@ -103,13 +103,13 @@ class UpperMDP:
     def reset(self, frames: int = 0) -> UpperState:
         """Start an outer episode: configure the reset targets (J of them with "return").
         ``frames``: inner frames per lane the lower level has trained on so far (the
-        "inner_frames" feature; 0 with ``inner_reset: per_episode``, which restarts it)."""
+        "frames_trained" feature; 0 with ``inner_reset: per_episode``, which restarts it)."""
         with_J = "return" in self.cfg.features
         targets, J = self.lower.reset(self.start_targets(), with_J)
         if J is None:
             J = torch.zeros(self.num_lanes)
         else:
-            self._check_J(J, "reset (oracle.evaluate)")
+            self._check_J(J, "reset (lower level's J)")
         frames = 0 if self.cfg.inner_reset == "per_episode" else int(frames)
         return UpperState(targets.float(), J.float(), 0, frames)
 
@@ -121,8 +121,8 @@ class UpperMDP:
                 feats.append(torch.full((L, 1), s.k / self.cfg.horizon))
             elif f == "return":
                 feats.append(s.J.reshape(-1, 1) * self.return_scale)
-            else:  # "inner_frames": outer episodes' worth of inner training, log-scaled
-                episode = max(1, self.cfg.horizon * self.cfg.inner_frames)
+            else:  # "frames_trained": outer episodes' worth of inner training, log-scaled
+                episode = max(1, self.cfg.horizon * self.cfg.phase_frames)
                 feats.append(torch.full((L, 1), math.log1p(s.frames / episode)))
         return torch.cat(feats, -1).float()
 
@@ -144,21 +144,21 @@ class UpperMDP:
         None when a stop request cut the inner phase short (finish it with :meth:`finish`).
         ``where`` names the step in a non-finite-J error."""
         requested, shift = self.propose(s, action)
-        res = self.lower.step(requested, self.cfg.inner_frames)
+        res = self.lower.step(requested, self.cfg.phase_frames)
         return (None if res.stopped else self.transition(s, shift, res, where)), res, shift
 
     def finish(self, s: UpperState, shift: Tensor, frames_left: int, where: str | None = None):
         """The rest of an inner phase that a stop request cut short, then the transition."""
         res = self.lower.step(None, frames_left)
         # the frames the cut phase ran before the stop count towards the learner's frames
-        s = UpperState(s.targets, s.J, s.k, s.frames + self.cfg.inner_frames - int(frames_left))
+        s = UpperState(s.targets, s.J, s.k, s.frames + self.cfg.phase_frames - int(frames_left))
         return (None if res.stopped else self.transition(s, shift, res, where)), res
 
     def transition(self, s: UpperState, shift: Tensor, res: InnerResult,
                    where: str | None = None) -> UpperStep:
         """R and the next state from the lower level's result (realized targets and J)."""
         J = res.J.float()
-        self._check_J(J, where or f"outer step {s.k} (oracle.evaluate)")
+        self._check_J(J, where or f"outer step {s.k} (lower level's J)")
         cost = self.box.cost(shift, self.cfg.lambda_cost)
         R = configurator_reward(J, cost, self.cfg.objective)
         nxt = UpperState(res.targets.float(), J, s.k + 1, s.frames + int(res.frames))

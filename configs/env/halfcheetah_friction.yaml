@@ -11,5 +11,5 @@ upper:
   low: [0.1]
   high: [1.2]
   max_shift: [0.11]          # the oracle's grid of 11 points
-  start_target: [0.4]        # the nominal friction
+  start_config: [0.4]        # the nominal friction
   cost_weights: null

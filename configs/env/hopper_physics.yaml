@@ -15,5 +15,5 @@ upper:
   low: [1.5, 0.3]            # the box is the space's bounds
   high: [7.5, 2.0]
   max_shift: [1.0, 0.34]     # per outer step: 1 kg, 0.34 friction (the oracle's 7 x 6 grid spacing)
-  start_target: [3.5, 0.98]  # a grid point next to the nominal physics (3.665 kg, 0.9-1.0)
+  start_config: [3.5, 0.98]  # a grid point next to the nominal physics (3.665 kg, 0.9-1.0)
   cost_weights: [0.34, 1.0]  # one mass step costs as much as one friction step

@@ -17,7 +17,8 @@ sys.path.insert(0, ROOT)
 from bilevel_torchrl.config import compose  # noqa: E402
 from bilevel_torchrl.factory import make_trainer  # noqa: E402
 
-#: name -> overrides of configs/smoke.yaml
+#: name -> overrides of configs/smoke.yaml (as the reference ran them: upper.start_target is the
+#: former name of upper.start_config, still read)
 RUNS = {
     "sac_ppo": ["trainer.outer_iterations=2"],
     "analytic_ppo_uniform": ["inner.kind=analytic", "trainer.outer_iterations=4", "upper.horizon=3",

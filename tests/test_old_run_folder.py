@@ -1,0 +1,58 @@
+"""A run folder written by the code before the package's layers (commit 1cdcb69: checkpoint
+format 2, the former key names upper.start_target and upper.inner_frames in its config)
+resumes and evaluates with today's code, and the resumed run gives the numbers of an
+uninterrupted run of today's code: the layering changed no result."""
+
+import json
+import os
+import shutil
+import sys
+
+import _script  # tests/_script.py: scripts as forked processes
+
+from bilevel_torchrl.checkpoint import load_checkpoint
+from bilevel_torchrl.config import compose, load_config
+from bilevel_torchrl.factory import make_trainer
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# scripts/train_bilevel.py --config-name smoke inner=analytic trainer.outer_iterations=2
+#   trainer.progress=false trainer.tensorboard=false  (at commit 1cdcb69)
+OLD = os.path.join(ROOT, "tests", "data", "run_1cdcb69")
+OVER = ["inner=analytic", "trainer.progress=false", "trainer.tensorboard=false"]
+
+
+def _run(cfg, resume=None):
+    tr = make_trainer(cfg, resume=resume)
+    try:
+        return tr, tr.run()
+    finally:
+        tr.close()
+
+
+def test_the_old_checkpoint_holds_the_former_key_names():
+    state = load_checkpoint(os.path.join(OLD, "checkpoints", "ckpt_00000002.pt"))
+    assert state["iteration"] == 2
+    assert {"start_target", "inner_frames"} <= set(state["config"]["upper"])
+
+
+def test_an_old_run_resumes_to_the_numbers_of_an_uninterrupted_run(tmp_path):
+    old = tmp_path / "old"
+    shutil.copytree(OLD, old)
+    cfg = load_config(compose("smoke", OVER + [f"run_dir={old}", "trainer.outer_iterations=3"]))
+    tr, resumed = _run(cfg, resume=str(old))
+    assert tr.resumed_from.endswith("ckpt_00000002.pt") and tr.iteration == 3
+    new = load_config(compose("smoke", OVER + [f"run_dir={tmp_path / 'new'}",
+                                               "trainer.outer_iterations=3"]))
+    _, fresh = _run(new)
+    keys = ("episode_return", "J_mean", "J_final", "cost_mean", "oracle_W_star")
+    assert [[h[k] for k in keys] for h in resumed] == [[h[k] for k in keys] for h in fresh]
+
+
+def test_evaluate_reads_an_old_run(tmp_path):
+    old = tmp_path / "old"
+    shutil.copytree(OLD, old)
+    r = _script.run([sys.executable, os.path.join(ROOT, "scripts", "evaluate.py"), str(old),
+                     "--json", "--no-plot"], cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout)
+    assert out["iteration"] == 2 and "FutureWarning" not in r.stderr
