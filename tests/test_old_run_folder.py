@@ -5,8 +5,8 @@ uninterrupted run of today's code: the layering changed no result."""
 
 import json
 import os
-import shutil
 import sys
+import tarfile
 
 import _script  # tests/_script.py: scripts as forked processes
 
@@ -17,7 +17,8 @@ from bilevel_torchrl.factory import make_trainer
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # scripts/train_bilevel.py --config-name smoke inner=analytic trainer.outer_iterations=2
 #   trainer.progress=false trainer.tensorboard=false  (at commit 1cdcb69)
-OLD = os.path.join(ROOT, "tests", "data", "run_1cdcb69")
+# (the run folder as a tar file: the repository tracks no checkpoints of its own)
+TAR = os.path.join(ROOT, "tests", "data", "run_1cdcb69.tar")
 OVER = ["inner=analytic", "trainer.progress=false", "trainer.tensorboard=false"]
 
 
@@ -29,17 +30,22 @@ def _run(cfg, resume=None):
         tr.close()
 
 
-def test_the_old_checkpoint_holds_the_former_key_names():
-    state = load_checkpoint(os.path.join(OLD, "checkpoints", "ckpt_00000002.pt"))
+def old_run(tmp_path) -> str:
+    with tarfile.open(TAR) as t:
+        t.extractall(tmp_path, filter="data")
+    return str(tmp_path / "run_1cdcb69")
+
+
+def test_the_old_checkpoint_holds_the_former_key_names(tmp_path):
+    state = load_checkpoint(os.path.join(old_run(tmp_path), "checkpoints", "ckpt_00000002.pt"))
     assert state["iteration"] == 2
     assert {"start_target", "inner_frames"} <= set(state["config"]["upper"])
 
 
 def test_an_old_run_resumes_to_the_numbers_of_an_uninterrupted_run(tmp_path):
-    old = tmp_path / "old"
-    shutil.copytree(OLD, old)
+    old = old_run(tmp_path)
     cfg = load_config(compose("smoke", OVER + [f"run_dir={old}", "trainer.outer_iterations=3"]))
-    tr, resumed = _run(cfg, resume=str(old))
+    tr, resumed = _run(cfg, resume=old)
     assert tr.resumed_from.endswith("ckpt_00000002.pt") and tr.iteration == 3
     new = load_config(compose("smoke", OVER + [f"run_dir={tmp_path / 'new'}",
                                                "trainer.outer_iterations=3"]))
@@ -49,9 +55,7 @@ def test_an_old_run_resumes_to_the_numbers_of_an_uninterrupted_run(tmp_path):
 
 
 def test_evaluate_reads_an_old_run(tmp_path):
-    old = tmp_path / "old"
-    shutil.copytree(OLD, old)
-    r = _script.run([sys.executable, os.path.join(ROOT, "scripts", "evaluate.py"), str(old),
+    r = _script.run([sys.executable, os.path.join(ROOT, "scripts", "evaluate.py"), old_run(tmp_path),
                      "--json", "--no-plot"], cwd=ROOT)
     assert r.returncode == 0, r.stderr[-2000:]
     out = json.loads(r.stdout)
