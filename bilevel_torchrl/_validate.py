@@ -27,6 +27,21 @@ def real(name: str, value: Any, *, low: float | None = None, high: float | None 
     return value
 
 
+def owned_real(owner: str, name: str, value: Any, **bounds) -> float:
+    """:func:`real` of the field ``<owner>.<name>`` (a dataclass's own field)."""
+    return real(f"{owner}.{name}", value, **bounds)
+
+
+def owned_integer(owner: str, name: str, value: Any, low: int | None = None) -> int:
+    """:func:`integer` of the field ``<owner>.<name>``."""
+    return integer(f"{owner}.{name}", value, low)
+
+
+def owned_choice(owner: str, name: str, value: Any, options: tuple[str, ...]) -> str:
+    """:func:`choice` of the field ``<owner>.<name>``."""
+    return choice(f"{owner}.{name}", value, options)
+
+
 def integer(name: str, value: Any, low: int | None = None) -> int:
     """An int (an integral float such as Hydra's ``1e5`` is accepted) >= ``low``."""
     if isinstance(value, float) and value.is_integer():

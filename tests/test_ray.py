@@ -96,9 +96,18 @@ class KillGroup(Callback):
             os.kill(self.killed, signal.SIGKILL)
 
 
-def test_a_killed_actor_is_replaced_and_the_run_ends_as_an_uninterrupted_one(tmp_path):
+@pytest.fixture(scope="module")
+def serial_reference(tmp_path_factory):
+    """The history of a serial run of 2 lane groups for 3 iterations: what an interrupted
+    Ray run must end at (shared by the tests below)."""
+    return run(smoke(tmp_path_factory.mktemp("ref"), "inner.lane_groups=2",
+                     "trainer.outer_iterations=3"))[1]
+
+
+def test_a_killed_actor_is_replaced_and_the_run_ends_as_an_uninterrupted_one(tmp_path,
+                                                                             serial_reference):
     over = ["inner.lane_groups=2", "trainer.outer_iterations=3"]
-    _, h_ref = run(smoke(tmp_path / "ref", *over))
+    h_ref = serial_reference
     kill = KillGroup(at=(1, 0))  # the second iteration's first outer step
     tr, h = run(smoke(tmp_path / "ray", *over, "executor=ray"), [kill])
     assert kill.killed is not None and kill.killed not in tr.executor.pids  # replaced
@@ -121,9 +130,9 @@ def test_a_group_that_keeps_dying_stops_the_run(tmp_path):
         run(cfg, [KillGroup(at=(0, 0))])
 
 
-def test_checkpoints_cross_executors_both_ways(tmp_path):
+def test_checkpoints_cross_executors_both_ways(tmp_path, serial_reference):
     over = ["inner.lane_groups=2"]
-    _, h_ref = run(smoke(tmp_path / "ref", *over, "trainer.outer_iterations=3"))
+    h_ref = serial_reference
     # serial for one iteration, then ray, then serial again: the same numbers
     run(smoke(tmp_path / "x", *over, "trainer.outer_iterations=1"))
     for executor, its in (("ray", 2), ("serial", 3)):

@@ -8,25 +8,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .. import _validate as v
+from .._validate import owned_integer as _int
+from .._validate import owned_real as _real
 
 #: Range of Reacher's target slide joints in ``reacher.xml``: a target outside
 #: it would be pushed back by the joint limit, so no box may extend past it.
 TARGET_JOINT_LIMIT = 0.27
 
-
-
-# Thin wrappers that name the field "<Owner>.<field>" (the shared validators do the work).
-def _real(owner: str, name: str, value, **bounds) -> float:
-    return v.real(f"{owner}.{name}", value, **bounds)
-
-
-def _int(owner: str, name: str, value, low: int) -> int:
-    return v.integer(f"{owner}.{name}", value, low)
-
-
-def _choice(owner: str, name: str, value, choices: tuple[str, ...]) -> str:
-    return v.choice(f"{owner}.{name}", value, choices)
 
 
 @dataclass

@@ -9,7 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from .. import _validate as v
+from .._validate import owned_choice as _choice
+from .._validate import owned_integer as _int
+from .._validate import owned_real as _real
 from ..objective import OBJECTIVES
 
 #: What an evaluation episode contributes to J (``UpperConfig.j_estimator``).
@@ -18,18 +20,6 @@ J_ESTIMATORS = ("undiscounted", "discounted")
 INNER_RESETS = ("none", "per_episode")
 #: Observation features after the configuration (``UpperConfig.features``).
 FEATURES = ("time", "return", "frames_trained")
-
-
-def _real(owner: str, name: str, value, **bounds) -> float:
-    return v.real(f"{owner}.{name}", value, **bounds)
-
-
-def _int(owner: str, name: str, value, low: int) -> int:
-    return v.integer(f"{owner}.{name}", value, low)
-
-
-def _choice(owner: str, name: str, value, choices: tuple[str, ...]) -> str:
-    return v.choice(f"{owner}.{name}", value, choices)
 
 
 def _vector(owner: str, name: str, value, low=None, high=None, size: int | None = None,
