@@ -197,6 +197,13 @@ def _weights_only_load(source, path: str, map_location, allow=()):
             raise UnsafeCheckpointError(
                 f"{path}: refused to load {name}: a checkpoint may hold only tensors and plain "
                 f"data, and nothing in this file was run") from None
+        if isinstance(err, pickle.UnpicklingError) and "Weights only load failed" in str(err):
+            # a pickle that is not plain data (a plain pickle.dump file, say): refused as
+            # unsafe, never read as damage that an older checkpoint could stand in for
+            raise UnsafeCheckpointError(
+                f"{path}: refused: the weights-only loader cannot read it as tensors and plain "
+                f"data (not a file this project wrote), and nothing in this file was run"
+            ) from None
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(err).__name__}: "
                               f"{str(err).strip().splitlines()[0] if str(err).strip() else ''})"
                               ) from None
@@ -267,6 +274,19 @@ def file_sha256(path: str) -> str:
     return h.hexdigest()
 
 
+def inside(run_dir: str, rel, what: str = "a file") -> str:
+    """``run_dir/rel`` when it resolves (symlinks included) inside the run folder ``run_dir``;
+    a path read from a file is data, and may not lead out of its run folder."""
+    if not isinstance(rel, str) or not rel:
+        raise CheckpointError(f"{run_dir}: {what} path must be a non-empty string, got {rel!r}")
+    root = os.path.realpath(run_dir)
+    path = os.path.realpath(os.path.join(run_dir, rel))
+    if os.path.commonpath([root, path]) != root or path == root:
+        raise CheckpointError(f"{run_dir}: refused {what} {rel!r}: it resolves to {path}, outside "
+                              f"the run folder")
+    return path
+
+
 def checkpoint_path(run_dir: str, iteration: int, partial: bool = False) -> str:
     return os.path.join(run_dir, "checkpoints", (_PARTIAL if partial else _NAME).format(iteration))
 
@@ -282,7 +302,8 @@ def save_run_checkpoint(state: dict, run_dir: str, iteration: int, keep: int = 3
     """Write ``ckpt_<iteration>.pt`` (``...p.pt`` when ``partial``) under ``run_dir/checkpoints``
     and keep the last ``keep``."""
     path = save_checkpoint(state, checkpoint_path(run_dir, iteration, partial))
-    for old in list_checkpoints(run_dir)[:-keep] if keep > 0 else []:
+    # never the one just written, whatever sorts after it
+    for old in [f for f in (list_checkpoints(run_dir)[:-keep] if keep > 0 else []) if f != path]:
         try:
             os.unlink(old)
         except OSError:
@@ -306,6 +327,7 @@ def load_latest(run_dir: str, map_location="cpu") -> tuple[dict, str, list[str]]
         raise FileNotFoundError(f"{run_dir}: no checkpoints (expected {run_dir}/checkpoints/ckpt_*.pt)")
     skipped = []
     for path in reversed(files):
+        inside(run_dir, os.path.relpath(path, run_dir), "checkpoint")  # a symlink out: refused
         try:
             return load_checkpoint(path, map_location), path, skipped
         except (UnsafeCheckpointError, NewerFormatError):

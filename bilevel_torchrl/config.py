@@ -79,6 +79,11 @@ class BilevelConfig:
     inner_init: str | None = None
     """A scripts/train_sac.py checkpoint whose weights warm-start the inner learner(s)."""
 
+    overwrite: bool = False
+    """true: a run_dir that holds another run is cleared first (its checkpoints, lane-group
+    files, TensorBoard events and summary); false: such a run_dir stops the run before any
+    work, naming the two ways on (``resume=DIR``, or a new run_dir)."""
+
     executor: str = "serial"
     """Where the lane groups run: "serial" (in this process, one after another) or "ray"
     (one Ray actor per group, all groups of an outer step at once; see ``ray``)."""
@@ -118,6 +123,7 @@ def load_config(d: Mapping | None = None, warn_renamed: bool = True) -> BilevelC
         "executor": lambda x: v.choice("executor", x, EXECUTORS),
         "device": lambda x: (v.device("device", x), x)[1],  # kept as given; resolved when built
         "run_dir": lambda x: v.path("run_dir", x, what="a folder path", optional=False),
+        "overwrite": lambda x: v.boolean("overwrite", x),
         "resume": lambda x: v.path("resume", x),
         "inner_init": lambda x: v.path("inner_init", x),
     }
@@ -304,7 +310,7 @@ RESUME_FIXED = (
     "trainer.reference_episodes",  # the grid reference's J (the grid oracle acts on it)
 )
 RESUME_ALLOWED = (
-    "run_dir", "resume", "inner_init", "device",
+    "run_dir", "resume", "inner_init", "device", "overwrite",
     "executor", "ray",         # where the groups run: a checkpoint resumes under either
     "trainer.outer_iterations", "trainer.keep_checkpoints", "trainer.progress",
     "trainer.tensorboard", "trainer.figure_every", "trainer.max_group_restarts",

@@ -17,10 +17,11 @@ from .device import resolve_device
 from .envs import SPACES, AnalyticLane, ConfigSpace, TabularLane, make_gym_env, make_space
 from .envs import set_env_config as _set_env_config
 from .inner import sac_from_env_config
-from .lower import PerLane, RayExecutor, SACLanes, SerialExecutor
+from .lower import PerLane, RayExecutor, SACLanes, SerialExecutor, connect_ray
 from .outer import FixedConfigurator, PPOConfigurator, RandomConfigurator
 from .seeding import seed_everything
 from .trainer import NestedTrainer, read_checkpoint
+from .trainer.run_folder import claim
 from .upper import default_box, observation_dim
 
 
@@ -154,10 +155,15 @@ def make_executor(cfg: BilevelConfig):
     return SerialExecutor.build(functools.partial(make_lanes, cfg), seeds, inner_reset=reset)
 
 
-def make_trainer(cfg: BilevelConfig, resume: str | None = None) -> NestedTrainer:
+def make_trainer(cfg: BilevelConfig, resume: str | None = None, write: bool = True
+                 ) -> NestedTrainer:
     """Everything of a run, wired: the executor of the lane groups (lower level), the
     configurator (upper level), the trainer; with ``resume`` (a run folder or a checkpoint
     file), continued from it, its config checked against ``cfg`` before anything is built.
+
+    With ``write`` the trainer writes into ``cfg.run_dir``, which it claims first (one run
+    per folder, one writer: ``trainer.run_folder.claim``; ``cfg.overwrite`` clears a folder
+    that holds another run); without, it writes nothing (an evaluation).
 
     Seeds Python, NumPy and torch from ``trainer.seed`` first: this is the one place for
     the driver's streams; each lane group seeds and keeps its own (``lower.group``).
@@ -166,12 +172,24 @@ def make_trainer(cfg: BilevelConfig, resume: str | None = None) -> NestedTrainer
     if resume:
         point = read_checkpoint(resume)
         check_resume(point.state.get("config") or {}, cfg, point.path)
-    seed_everything(cfg.trainer.seed)
-    executor = make_executor(cfg)
-    box = make_box(cfg)
-    configurator = make_configurator(cfg, observation_dim(cfg.upper, box.dim), box)
-    trainer = NestedTrainer(cfg.trainer, cfg.upper, executor, configurator, run_dir=cfg.run_dir,
-                            resolved_config=cfg.to_dict(), box=box)
+    # resumed in its own folder: the run's files there are its own
+    own = point is not None and os.path.realpath(point.run_dir) == os.path.realpath(cfg.run_dir)
+    if cfg.executor == "ray":  # an unreachable cluster stops the run before its folder exists
+        connect_ray(cfg.ray)
+    lock = claim(cfg.run_dir, resumed=own, overwrite=cfg.overwrite) if write else None
+    try:
+        seed_everything(cfg.trainer.seed)
+        executor = make_executor(cfg)
+        box = make_box(cfg)
+        configurator = make_configurator(cfg, observation_dim(cfg.upper, box.dim), box)
+        trainer = NestedTrainer(cfg.trainer, cfg.upper, executor, configurator,
+                                run_dir=cfg.run_dir if write else None,
+                                resolved_config=cfg.to_dict(), box=box)
+    except BaseException:
+        if lock is not None:
+            lock.release()
+        raise
+    trainer.run_lock = lock
     if point is not None:
         try:
             trainer.resume(point)

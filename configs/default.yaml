@@ -12,7 +12,9 @@ defaults:
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
 
-run_dir: runs/bilevel       # tb/ (TensorBoard) and checkpoints/ go here
+run_dir: runs/bilevel       # tb/ (TensorBoard) and checkpoints/ go here; unless named on the
+                            #   command line, the first free of runs/bilevel, runs/bilevel_1, ...
+overwrite: false            # true: clear a run_dir that holds another run
 resume: null                # a run folder or checkpoint file to continue from
 inner_init: null            # a scripts/train_sac.py checkpoint to warm-start the inner SAC
 executor: serial            # serial (this process) | ray (one Ray actor per lane group)
@@ -113,6 +115,12 @@ trainer:
 hydra:
   run:
     dir: .
+  sweep:                    # -m: each job runs in <run_dir>/<job number>_<its overrides>;
+    dir: ${run_dir}         #   the sweep's multirun.yaml goes to <run_dir>
+    subdir: .
   output_subdir: null
   job:
     chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [run_dir, resume, overwrite, inner_init, trainer.progress]

@@ -40,12 +40,16 @@ from bilevel_torchrl.trainer import read_checkpoint
 
 
 def evaluate(path: str, grid: int | None = None, phase_frames: int = 0, plot: bool = True,
-             episodes: int | None = None) -> dict:
+             episodes: int | None = None, executor: str = "serial",
+             ray_address: str | None = None) -> dict:
     """``grid`` None: the run's own grid (the trainer's ``oracle_grid_size``); ``episodes``
     None: the run's ``trainer.reference_episodes`` per grid point."""
     point = read_checkpoint(path)
     state, used, run_dir = point.state, point.path, point.run_dir
     raw = state["config"]
+    # Where the groups run is the command line's, never the file's: a checkpoint is data
+    # and names no Ray cluster to connect to (docs/security.md).
+    raw["executor"], raw["ray"] = executor, {"address": ray_address}
     raw["trainer"] = dict(raw["trainer"], progress=False, tensorboard=False)
     if grid is not None:
         raw["trainer"]["oracle_grid"] = grid
@@ -55,8 +59,7 @@ def evaluate(path: str, grid: int | None = None, phase_frames: int = 0, plot: bo
     raw["upper"] = {**{k: v for k, v in raw["upper"].items() if k != "inner_frames"},
                     "phase_frames": phase_frames}
     cfg = load_config(raw, warn_renamed=False)  # the checkpoint's own config
-    trainer = make_trainer(dataclasses.replace(cfg, run_dir=run_dir))
-    trainer.run_dir = None  # evaluation writes no checkpoints
+    trainer = make_trainer(dataclasses.replace(cfg, run_dir=run_dir), write=False)
     # The grid is re-evaluated below, so its J (and the grid oracle configurator's, which
     # is the same grid) is not loaded: with --grid it may have another size.
     own = trainer.configurator is trainer.oracle
@@ -162,6 +165,10 @@ def main(argv=None) -> int:
     ap.add_argument("--phase-frames", "--inner-frames", dest="phase_frames", type=int, default=0,
                     help="N: inner frames per lane per outer step along the path "
                          "(--inner-frames: its former name)")
+    ap.add_argument("--executor", choices=("serial", "ray"), default="serial",
+                    help="where the lane groups run (default serial; never the checkpoint's)")
+    ap.add_argument("--ray-address", default=None,
+                    help='with --executor ray: null (a local Ray), "auto" or HOST:PORT')
     ap.add_argument("--json", action="store_true", help="print JSON")
     ap.add_argument("--no-plot", action="store_true")
     a = ap.parse_args(argv)
@@ -172,8 +179,9 @@ def main(argv=None) -> int:
             raise ValueError(f"--episodes: must be >= 1, got {a.episodes}")
         if a.phase_frames < 0:
             raise ValueError(f"--phase-frames: must be >= 0, got {a.phase_frames}")
-        out = evaluate(a.path, a.grid, a.phase_frames, not a.no_plot, a.episodes)
-    except (ValueError, ConfigError, CheckpointError, FileNotFoundError) as err:
+        out = evaluate(a.path, a.grid, a.phase_frames, not a.no_plot, a.episodes, a.executor,
+                       a.ray_address)
+    except (ValueError, ConfigError, CheckpointError, FileNotFoundError, ConnectionError) as err:
         print(f"evaluate.py: error: {err}", file=sys.stderr)
         return 2
     if a.json:

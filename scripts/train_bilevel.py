@@ -7,29 +7,67 @@
     python scripts/train_bilevel.py inner_init=runs/sac/ckpt.pt       # warm-start the inner SAC
 
 Writes under run_dir: tb/outer and tb/inner (TensorBoard), checkpoints/ckpt_*.pt
-(one per outer iteration, atomic), summary.json.
+(one per outer iteration, atomic), groups/ (the lane groups' files), summary.json.
+
+A run folder holds one run: a run_dir that holds another stops the run (exit 2) unless
+resumed (resume=DIR continues in DIR) or overwrite=true; a run_dir not named on the command
+line is the first free of the config's, its _1, _2, ...; a -m sweep gives each job its own
+folder, <run_dir>/<job number>_<the job's overrides>.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 
 import hydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from bilevel_torchrl.checkpoint import CheckpointError
 from bilevel_torchrl.config import ConfigError, load_config
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.guards import NonFiniteError
+from bilevel_torchrl.trainer.run_folder import RunFolderError, next_free
 
 
-def run(raw: dict) -> dict:
+def run_folder(cfg, named: bool, job: tuple[int, str] | None = None) -> str:
+    """Where this run writes: the resumed run's own folder (a checkpoint file elsewhere starts
+    a new folder); a sweep job's
+    ``<run_dir>/<number>_<overrides>``; ``run_dir`` as named; or the first free folder of
+    the config's ``run_dir`` (``runs/bilevel``, ``runs/bilevel_1``, ...)."""
+    if cfg.resume:
+        r = os.path.abspath(cfg.resume)
+        if os.path.isdir(r):
+            return r
+        if os.path.basename(os.path.dirname(r)) == "checkpoints":  # a run's own checkpoint
+            return os.path.dirname(os.path.dirname(r))
+    if job is not None:
+        number, overrides = job
+        return os.path.join(cfg.run_dir, f"{number}_{overrides}" if overrides else str(number))
+    return cfg.run_dir if named else next_free(cfg.run_dir)
+
+
+def _json_safe(x):
+    """NaN and infinities as null: summary.json is strict JSON."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_json_safe(v) for v in x]
+    return x
+
+
+def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> dict:
     cfg = load_config(raw)
-    if cfg.resume and os.path.isdir(cfg.resume) and raw.get("run_dir") in (None, "runs/bilevel"):
-        cfg.run_dir = cfg.resume  # resume=DIR continues the run in DIR
-    # A resume is read and checked against cfg before anything is built.
+    cfg.run_dir = run_folder(cfg, named, job)
+    print(f"run folder: {cfg.run_dir}")
+    # A resume is read and checked against cfg, and the folder claimed, before anything is
+    # built.
     trainer = make_trainer(cfg, resume=cfg.resume or None)
     try:
         if trainer.resumed_from:
@@ -51,7 +89,7 @@ def run(raw: dict) -> dict:
         "timings_s": trainer.timings,
     }
     with open(os.path.join(cfg.run_dir, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=2)
+        json.dump(_json_safe(summary), f, indent=2, allow_nan=False)
     if trainer.partial is not None:
         p = trainer.partial
         print(f"stopped during outer iteration {trainer.iteration + 1}: outer step {p['k'] + 1} of "
@@ -66,9 +104,12 @@ def run(raw: dict) -> dict:
 
 @hydra.main(version_base=None, config_path="../configs", config_name="default")
 def main(cfg: DictConfig) -> None:
+    hc = HydraConfig.get()
+    named = any(o.split("=", 1)[0].lstrip("+~") == "run_dir" for o in hc.overrides.task)
+    job = (hc.job.num, hc.job.override_dirname) if hc.mode == RunMode.MULTIRUN else None
     try:
-        run(OmegaConf.to_container(cfg, resolve=True))
-    except ConfigError as err:
+        run(OmegaConf.to_container(cfg, resolve=True), named=named, job=job)
+    except (ConfigError, RunFolderError) as err:
         print(f"train_bilevel.py: {err}", file=sys.stderr)
         sys.exit(2)
     except (CheckpointError, FileNotFoundError, ConnectionError) as err:  # resume / inner_init / ray

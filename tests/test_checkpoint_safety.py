@@ -204,3 +204,62 @@ def test_a_crafted_lane_group_file_is_refused_on_resume(tmp_path):
     assert out.returncode == 2, out.stderr
     assert "refused to load posix.system" in out.stderr and "group000_" in out.stderr
     assert not marker.exists()
+
+
+def test_a_plain_pickle_as_the_newest_checkpoint_is_refused_not_taken_for_damage(tmp_path):
+    import pickle
+
+    save_run_checkpoint({"i": 1}, str(tmp_path), 1)
+    with open(tmp_path / "checkpoints" / "ckpt_00000002.pt", "wb") as f:
+        pickle.dump({"i": 2}, f)
+    with pytest.raises(UnsafeCheckpointError, match="ckpt_00000002.pt: refused") as err:
+        load_latest(str(tmp_path))
+    assert "weights_only" not in str(err.value)  # no advice to turn the safety off
+
+
+def _smoke_run(tmp_path):
+    run = tmp_path / "run"
+    fast = ["--config-name", "smoke", "inner=analytic", "trainer.outer_iterations=1",
+            "trainer.progress=false"]
+    assert script("train_bilevel.py", *fast, f"run_dir={run}").returncode == 0
+    return run, fast
+
+
+@pytest.mark.parametrize("where", ["/etc/passwd", "../../outside.pt", "link"])
+def test_group_file_paths_read_from_a_checkpoint_stay_inside_its_run_folder(tmp_path, where):
+    run, fast = _smoke_run(tmp_path)
+    state, path, _ = load_latest(str(run))
+    if where == "link":  # a symlink inside the folder to a file outside it
+        os.symlink("/etc/passwd", run / "groups" / "link.pt")
+        where = "groups/link.pt"
+    state["groups"][0]["file"] = where
+    save_checkpoint(state, path)
+    out = script("train_bilevel.py", *fast, f"resume={run}", "trainer.outer_iterations=2")
+    assert out.returncode == 2, out.stderr
+    assert "outside the run folder" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_a_checkpoint_symlinked_out_of_its_run_folder_is_refused(tmp_path):
+    run, fast = _smoke_run(tmp_path)
+    os.symlink("/etc/passwd", run / "checkpoints" / "ckpt_00000009.pt")
+    out = script("train_bilevel.py", *fast, f"resume={run}", "trainer.outer_iterations=2")
+    assert out.returncode == 2, out.stderr
+    assert "ckpt_00000009.pt" in out.stderr and "outside the run folder" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_evaluate_ignores_the_executor_and_ray_address_a_checkpoint_names(tmp_path):
+    run, _ = _smoke_run(tmp_path)
+    state, path, _ = load_latest(str(run))
+    state["config"]["executor"] = "ray"
+    state["config"]["ray"] = dict(state["config"]["ray"], address="127.0.0.1:9")
+    save_checkpoint(state, path)
+    out = script("evaluate.py", str(run), "--no-plot", "--json")
+    assert out.returncode == 0, out.stderr[-2000:]  # serial: no cluster was asked for
+    assert "ray.address" not in out.stderr
+    # asked for on the command line, an unreachable head is one clear line, exit 2
+    out = _script.run([sys.executable, os.path.join(ROOT, "scripts", "evaluate.py"), str(run),
+                       "--no-plot", "--executor", "ray", "--ray-address", "127.0.0.1:9"],
+                      cwd=ROOT, fork=False)  # Ray: a fresh interpreter
+    assert out.returncode == 2 and "no Ray cluster answers at '127.0.0.1:9'" in out.stderr
+    assert "Traceback" not in out.stderr

@@ -138,9 +138,8 @@ def test_checkpoints_cross_executors_both_ways(tmp_path, serial_reference):
     for executor, its in (("ray", 2), ("serial", 3)):
         cfg = smoke(tmp_path / "x", *over, f"trainer.outer_iterations={its}",
                     f"executor={executor}")
-        tr = make_trainer(cfg)
+        tr = make_trainer(cfg, resume=str(tmp_path / "x"))
         try:
-            tr.resume(str(tmp_path / "x"))
             h = tr.run()
         finally:
             tr.close()

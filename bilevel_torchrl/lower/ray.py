@@ -11,7 +11,7 @@ from torch import Tensor
 
 from ..upper import InnerResult
 from .group import GroupFailure, LaneGroup
-from .serial import _check_entries, combine_stats, group_file, reference_episodes, split_targets
+from .serial import combine_stats, group_file, group_paths, reference_episodes, split_targets
 
 
 class _GroupActor:
@@ -208,9 +208,9 @@ class RayExecutor:
                 for p, s in zip(paths, shas, strict=True)]
 
     def load(self, run_dir: str, entries: list[dict]) -> None:
-        _check_entries(entries, len(self.actors))
-        self._get([a.load.remote(os.path.abspath(os.path.join(run_dir, e["file"])), e["sha256"])
-                   for a, e in zip(self.actors, entries, strict=True)])
+        paths = group_paths(run_dir, entries, len(self.actors))
+        self._get([a.load.remote(path, sha) for a, (path, sha) in
+                   zip(self.actors, paths, strict=True)])
 
     def load_states(self, states: list[dict]) -> None:
         self._get([a.load_state_dict.remote(s) for a, s in zip(self.actors, states, strict=True)])

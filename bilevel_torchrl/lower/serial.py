@@ -9,7 +9,7 @@ import os
 import torch
 from torch import Tensor
 
-from ..checkpoint import CheckpointError, file_sha256, load_checkpoint
+from ..checkpoint import CheckpointError, file_sha256, inside, load_checkpoint
 from ..upper import InnerResult
 from .group import LaneGroup
 
@@ -89,9 +89,9 @@ class SerialExecutor:
                 for g in self.groups for path in [group_file(run_dir, g.index, tag)]]
 
     def load(self, run_dir: str, entries: list[dict]) -> None:
-        _check_entries(entries, len(self.groups))
-        for g, e in zip(self.groups, entries, strict=True):
-            g.load(os.path.join(run_dir, e["file"]), e["sha256"])
+        for g, (path, sha) in zip(self.groups, group_paths(run_dir, entries, len(self.groups)),
+                                  strict=True):
+            g.load(path, sha)
 
     def load_states(self, states: list[dict]) -> None:
         for g, s in zip(self.groups, states, strict=True):
@@ -102,19 +102,26 @@ class SerialExecutor:
             g.close()
 
 
-def _check_entries(entries: list[dict], groups: int) -> None:
-    if len(entries) != groups:
+def group_paths(run_dir: str, entries, groups: int | None = None) -> list[tuple[str, str]]:
+    """``(path, sha256)`` of each lane-group file a checkpoint lists, each path kept inside
+    the run folder (``checkpoint.inside``: a path read from a file is data); ``groups``: the
+    number this run has."""
+    if not isinstance(entries, list) or not all(
+            isinstance(e, dict) and isinstance(e.get("sha256"), str) for e in entries):
+        raise CheckpointError(f"{run_dir}: the checkpoint's list of lane-group files is "
+                              f"malformed")
+    if groups is not None and len(entries) != groups:
         raise CheckpointError(f"the checkpoint holds {len(entries)} lane group file(s), this run "
                               f"has inner.lane_groups={groups}")
+    return [(inside(run_dir, e.get("file"), "lane-group file"), e["sha256"]) for e in entries]
 
 
 def read_group_states(run_dir: str, state: dict) -> list[dict]:
     """The lane groups' states that a trainer checkpoint ``state`` lists (files checked
     against their SHA-256), in group order."""
     out = []
-    for e in state.get("groups") or []:
-        path = os.path.join(run_dir, e["file"])
-        if file_sha256(path) != e["sha256"]:
+    for path, sha in group_paths(run_dir, state.get("groups") or []):
+        if file_sha256(path) != sha:
             raise CheckpointError(f"{path}: SHA-256 differs from the one the run's checkpoint lists")
         out.append(load_checkpoint(path))
     return out

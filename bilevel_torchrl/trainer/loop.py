@@ -92,6 +92,7 @@ class NestedTrainer:
         self.group_restarts = 0
         self.last_checkpoint: str | None = None
         self.resumed_from: str | None = None  # the checkpoint a resume continued from
+        self.run_lock = None  # the run folder's lock (trainer.run_folder), released by close
         start = self.mdp.start if upper.reset_mode == "fixed" else None
         self.oracle, self.oracle_kind, self.grid_sizes = make_reference_oracle(cfg, upper, self.box,
                                                                               start)
@@ -368,5 +369,10 @@ class NestedTrainer:
         self.executor.request_stop()
 
     def close(self) -> None:
-        """Release the lower level (the executor's groups: envs, actors)."""
-        self.executor.close()
+        """Release the lower level (the executor's groups: envs, actors) and the run folder."""
+        try:
+            self.executor.close()
+        finally:
+            if self.run_lock is not None:
+                self.run_lock.release()
+                self.run_lock = None

@@ -1,0 +1,109 @@
+"""A run folder is the user's data: it holds one run, and one process writes to it.
+
+:func:`claim` is called before anything is built: it creates the folder (a clear error when
+it cannot be), takes its lock (a second process on the folder stops at once, naming the
+process that holds it; a lock of a killed process is released by the system, so it is
+taken over), and refuses a folder that already holds a run unless the run is resumed or
+``overwrite`` clears it. :func:`next_free` is the habit of Stable-Baselines3's run names
+(``runs/bilevel``, ``runs/bilevel_1``, ...) for a run folder the user did not name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import glob
+import os
+import shutil
+
+LOCK = ".lock"
+#: What a run writes into its folder (``overwrite`` removes these, and nothing else).
+RUN_FILES = ("checkpoints", "groups", "tb", "summary.json")
+
+
+class RunFolderError(RuntimeError):
+    """A run folder cannot be used: it holds another run, another process writes to it, or
+    it cannot be created."""
+
+
+def holds_run(run_dir: str) -> bool:
+    """Whether ``run_dir`` holds a run's files (checkpoints, lane-group files, TensorBoard
+    events or a summary)."""
+    return any(glob.glob(os.path.join(run_dir, p)) for p in
+               ("checkpoints/ckpt_*.pt", "groups/*.pt", "tb/**/events.out.tfevents*",
+                "summary.json"))
+
+
+def next_free(run_dir: str) -> str:
+    """``run_dir`` when it holds no run, else the first of ``run_dir_1``, ``run_dir_2``, ...
+    that does not."""
+    path, n = run_dir.rstrip(os.sep) or run_dir, 0
+    candidate = path
+    while holds_run(candidate) or os.path.exists(os.path.join(candidate, LOCK)):
+        n += 1
+        candidate = f"{path}_{n}"
+    return candidate
+
+
+class RunLock:
+    """The exclusive lock of a run folder (``flock`` on ``<run_dir>/.lock``, which records
+    the holder's process id); released by :meth:`release` or by the process's end."""
+
+    def __init__(self, run_dir: str, fd: int):
+        self.run_dir, self._fd = run_dir, fd
+
+    def release(self) -> None:
+        if self._fd is None:
+            return
+        with contextlib.suppress(OSError):
+            os.unlink(os.path.join(self.run_dir, LOCK))
+        os.close(self._fd)
+        self._fd = None
+
+
+def _lock(run_dir: str) -> RunLock:
+    path = os.path.join(run_dir, LOCK)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = "?"
+        with contextlib.suppress(OSError, ValueError):
+            holder = os.pread(fd, 32, 0).decode().strip() or "?"
+        os.close(fd)
+        raise RunFolderError(
+            f"run_dir: {run_dir} is in use by process {holder} (one "
+            f"process writes to a run folder; wait for it, or give this run another run_dir)"
+        ) from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    return RunLock(run_dir, fd)
+
+
+def claim(run_dir: str, *, resumed: bool = False, overwrite: bool = False) -> RunLock:
+    """Make ``run_dir`` this run's: create it, lock it, and refuse it when it holds another
+    run (``resumed``: it is this run's own; ``overwrite``: its run files are removed first).
+    Raises :class:`RunFolderError`, before any work."""
+    if os.path.exists(run_dir) and not os.path.isdir(run_dir):
+        raise RunFolderError(f"run_dir: {run_dir} is a file, not a folder")
+    try:
+        os.makedirs(run_dir, exist_ok=True)
+        lock = _lock(run_dir)
+    except RunFolderError:
+        raise
+    except OSError as err:
+        raise RunFolderError(f"run_dir: cannot write to {run_dir} "
+                             f"({err.strerror or err})") from None
+    if holds_run(run_dir) and not resumed:
+        if not overwrite:
+            lock.release()
+            raise RunFolderError(
+                f"run_dir: {run_dir} already holds a run; continue it with resume={run_dir}, "
+                f"or give a new run_dir (overwrite=true clears it)")
+        for name in RUN_FILES:
+            p = os.path.join(run_dir, name)
+            if os.path.isdir(p):
+                shutil.rmtree(p)
+            elif os.path.exists(p):
+                os.unlink(p)
+    return lock

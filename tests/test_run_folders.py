@@ -1,0 +1,166 @@
+"""A run folder is the user's data: one run per folder, one writer, never overwritten by a
+second run or a sweep job; resume=DIR continues in DIR; each as a user does it, through
+scripts/train_bilevel.py."""
+
+import hashlib
+import json
+import os
+import signal
+import sys
+import time
+
+import _script  # tests/_script.py: scripts as forked processes
+import pytest
+import torch
+
+from bilevel_torchrl.checkpoint import list_checkpoints, load_latest, save_run_checkpoint
+from bilevel_torchrl.trainer.run_folder import RunFolderError, claim
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TRAIN = os.path.join(ROOT, "scripts", "train_bilevel.py")
+FAST = ["--config-name", "smoke", "inner=analytic", "trainer.progress=false",
+        "trainer.figure_every=0"]
+
+
+def train(*args, cwd=ROOT):
+    return _script.run([sys.executable, TRAIN, *FAST, *args], cwd=cwd)
+
+
+def digest(folder) -> dict:
+    out = {}
+    for d, _, fs in os.walk(folder):
+        for f in fs:
+            p = os.path.join(d, f)
+            with open(p, "rb") as fh:
+                out[os.path.relpath(p, folder)] = hashlib.sha256(fh.read()).hexdigest()
+    return out
+
+
+def test_a_second_run_into_a_folder_that_holds_a_run_stops_before_any_work(tmp_path):
+    run = tmp_path / "run"
+    assert train(f"run_dir={run}").returncode == 0
+    before = digest(run)
+    r = train(f"run_dir={run}", "upper.lambda_cost=3")
+    assert r.returncode == 2
+    assert f"run_dir: {run} already holds a run; continue it with resume={run}" in r.stderr
+    assert "Traceback" not in r.stderr
+    after = {k: v for k, v in digest(run).items() if k != ".lock"}
+    assert after == {k: v for k, v in before.items() if k != ".lock"}  # nothing written
+    # overwrite=true clears it: one run, the new one
+    assert train(f"run_dir={run}", "upper.lambda_cost=3", "overwrite=true").returncode == 0
+    state = load_latest(str(run))[0]
+    assert state["config"]["upper"]["lambda_cost"] == 3.0 and state["iteration"] == 2
+    assert len(os.listdir(run / "tb" / "outer")) == 1  # one run's events
+
+
+def test_an_unnamed_run_folder_is_the_first_free_one(tmp_path):
+    for _ in range(2):
+        assert train(cwd=tmp_path).returncode == 0
+    assert sorted(os.listdir(tmp_path / "runs")) == ["smoke", "smoke_1"]
+    r = train(cwd=tmp_path)
+    assert f"run folder: {os.path.join('runs', 'smoke_2')}" in r.stdout
+    for name in ("smoke", "smoke_1", "smoke_2"):
+        assert load_latest(str(tmp_path / "runs" / name))[0]["iteration"] == 2
+
+
+def test_a_sweep_gives_each_job_its_own_folder(tmp_path):
+    sweep = tmp_path / "sweep"
+    r = _script.run([sys.executable, TRAIN, "-m", *FAST, f"run_dir={sweep}",
+                     "upper.lambda_cost=0,25", "trainer.seed=0,1"], cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-2000:]
+    jobs = sorted(p for p in os.listdir(sweep) if os.path.isdir(sweep / p))
+    assert len(jobs) == 4
+    seen = set()
+    for j in jobs:
+        state = load_latest(str(sweep / j))[0]
+        c = state["config"]
+        seen.add((c["upper"]["lambda_cost"], c["trainer"]["seed"]))
+        assert f"upper.lambda_cost={c['upper']['lambda_cost']:g}" in j
+        assert len(os.listdir(sweep / j / "tb" / "outer")) == 1
+    assert seen == {(0.0, 0), (0.0, 1), (25.0, 0), (25.0, 1)}
+
+
+def test_a_second_process_on_a_run_folder_stops_naming_the_holder(tmp_path):
+    run = tmp_path / "run"
+    first = _script.popen([sys.executable, TRAIN, *FAST, f"run_dir={run}",
+                           "trainer.outer_iterations=100000"], cwd=ROOT)
+    try:
+        t0 = time.time()
+        while not list_checkpoints(str(run)):
+            assert time.time() - t0 < 60 and first.poll() is None
+            time.sleep(0.05)
+        r = train(f"run_dir={run}", f"resume={run}")
+        assert r.returncode == 2
+        assert f"run_dir: {run} is in use by process {first.pid}" in r.stderr
+    finally:
+        first.kill()
+        first.wait()
+    # the lock of the killed process is taken over by a resume
+    done = load_latest(str(run))[0]["iteration"]
+    r = train(f"resume={run}", f"trainer.outer_iterations={done + 1}")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert load_latest(str(run))[0]["iteration"] == done + 1
+
+
+def test_resume_continues_in_its_folder_whatever_run_dir_the_config_names(tmp_path):
+    run, other = tmp_path / "run", tmp_path / "other"
+    assert train(f"run_dir={run}").returncode == 0
+    r = train(f"run_dir={other}", f"resume={run}", "trainer.outer_iterations=3")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert f"run folder: {run}" in r.stdout and not other.exists()
+    assert load_latest(str(run))[0]["iteration"] == 3
+
+
+def test_summary_json_is_strict_json(tmp_path):
+    run = tmp_path / "run"
+    assert train(f"run_dir={run}").returncode == 0
+
+    def refuse(x):
+        raise ValueError(f"not strict JSON: {x}")
+
+    summary = json.loads((run / "summary.json").read_text(), parse_constant=refuse)
+    assert summary["iterations"] == 2
+
+
+def test_pruning_keeps_the_checkpoint_just_written(tmp_path):
+    run = str(tmp_path)
+    os.makedirs(os.path.join(run, "checkpoints"))
+    foreign = os.path.join(run, "checkpoints", "ckpt_00000009.pt")
+    torch.save({}, foreign)  # sorts after the run's own
+    path = save_run_checkpoint({"i": 1}, run, 1, keep=1)
+    assert os.path.exists(path)
+
+
+def test_claim_errors_name_the_folder(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(RunFolderError, match=f"run_dir: {f} is a file"):
+        claim(str(f))
+    if os.geteuid() != 0:  # root writes anywhere
+        ro = tmp_path / "ro"
+        ro.mkdir(mode=0o500)
+        with pytest.raises(RunFolderError, match="cannot write to"):
+            claim(str(ro / "run"))
+    lock = claim(str(tmp_path / "a"))
+    with pytest.raises(RunFolderError, match=f"in use by process {os.getpid()}"):
+        claim(str(tmp_path / "a"))
+    lock.release()
+    claim(str(tmp_path / "a")).release()
+
+
+def test_a_killed_holders_lock_is_taken_over(tmp_path):
+    run = tmp_path / "run"
+    child = os.fork()
+    if child == 0:
+        claim(str(run))
+        time.sleep(60)
+        os._exit(0)
+    t0 = time.time()
+    while not (run / ".lock").exists() or not (run / ".lock").read_text().strip():
+        assert time.time() - t0 < 10
+        time.sleep(0.01)
+    with pytest.raises(RunFolderError, match=f"in use by process {child}"):
+        claim(str(run))
+    os.kill(child, signal.SIGKILL)
+    os.waitpid(child, 0)
+    claim(str(run)).release()
