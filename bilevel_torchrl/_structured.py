@@ -218,3 +218,33 @@ def build_sections(d: Mapping, sections: Mapping[str, type], errors: list[str],
     for k in sorted(set(d) - known, key=str):
         errors.append(f"{k}: unknown field (known: {', '.join(sorted(known - set(ignore)))})")
     return {name: build(cls, name, d.get(name), errors) for name, cls in sections.items()}
+
+
+def field_names(cls: type, prefix: str = "") -> list[str]:
+    """Every field of a config dataclass as a dotted name, nested sections walked."""
+    out = []
+    for f in fields(cls):
+        sub = _dataclass_field(cls, f.name)
+        out += field_names(sub, f"{prefix}{f.name}.") if sub else [f"{prefix}{f.name}"]
+    return out
+
+
+def unknown_keys(overrides: list[str], known: list[str], also: tuple[str, ...] = ()) -> list[str]:
+    """A message for each command-line override whose key is no config field, naming the
+    nearest valid one (Hydra's own error names neither). ``+key=...`` (an added key),
+    ``hydra.*`` and config groups (``also``) are left to Hydra; so are flags."""
+    import difflib
+
+    names = set(known) | set(also)
+    sections = {n.rsplit(".", 1)[0] for n in known if "." in n}
+    out = []
+    for o in overrides:
+        if o.startswith(("-", "+", "~")) or "=" not in o:
+            continue
+        key = o.split("=", 1)[0]
+        if key in names or key in sections or key.startswith("hydra."):
+            continue
+        near = difflib.get_close_matches(key, sorted(names), n=1, cutoff=0.6)
+        hint = f" (did you mean {near[0]!r}?)" if near else ""
+        out.append(f"{key}: not a config field{hint}; docs/config.md lists them")
+    return out

@@ -182,6 +182,23 @@ def _refused(err: Exception) -> str | None:
     return None  # another unpickling failure (damage): not a refusal
 
 
+def _is_raw_pickle(source) -> bool:
+    """Whether ``source`` (a path or a binary buffer) starts like a pickle stream (its PROTO
+    opcode, protocol 2 to 5) rather than torch's zip format or garbage."""
+    try:
+        if isinstance(source, str | os.PathLike):
+            with open(source, "rb") as f:
+                head = f.read(2)
+        else:
+            pos = source.tell()
+            source.seek(0)
+            head = source.read(2)
+            source.seek(pos)
+    except (OSError, AttributeError, ValueError):
+        return False
+    return len(head) == 2 and head[0] == 0x80 and 2 <= head[1] <= 5
+
+
 def _weights_only_load(source, path: str, map_location, allow=()):
     """``torch.load(source, weights_only=True)``; a refused type gives
     :class:`UnsafeCheckpointError` naming ``path`` and the type, other failures
@@ -197,8 +214,8 @@ def _weights_only_load(source, path: str, map_location, allow=()):
             raise UnsafeCheckpointError(
                 f"{path}: refused to load {name}: a checkpoint may hold only tensors and plain "
                 f"data, and nothing in this file was run") from None
-        if isinstance(err, pickle.UnpicklingError) and "Weights only load failed" in str(err):
-            # a pickle that is not plain data (a plain pickle.dump file, say): refused as
+        if _is_raw_pickle(source):
+            # a pickle stream, not torch's format (a plain pickle.dump file, say): refused as
             # unsafe, never read as damage that an older checkpoint could stand in for
             raise UnsafeCheckpointError(
                 f"{path}: refused: the weights-only loader cannot read it as tensors and plain "

@@ -71,7 +71,11 @@ class BilevelConfig:
     """A bi-level run: which inner learner, where it writes, and every part's config."""
 
     run_dir: str = "runs/bilevel"
-    """Folder of TensorBoard events (tb/) and checkpoints (checkpoints/)."""
+    """Folder of TensorBoard events (tb/), checkpoints (checkpoints/), the lane groups' files
+    (groups/) and summary.json: one run's, locked while it runs. scripts/train_bilevel.py
+    takes it as named on the command line (a folder that holds another run stops it, exit
+    2), else the first free of this, this_1, this_2, ...; a -m sweep job writes to
+    ``<run_dir>/<job number>_<its overrides>``; ``resume=DIR`` writes to DIR."""
 
     resume: str | None = None
     """A run folder (its newest good checkpoint) or a checkpoint file to continue from."""

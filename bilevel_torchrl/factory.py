@@ -28,7 +28,7 @@ from .upper import default_box, observation_dim
 def make_sac_learner(cfg: BilevelConfig, num_envs: int, seed: int):
     """A SAC learner with ``num_envs`` sub-envs on the run's env (ConfigurableReacher, or the
     gymnasium env of ``env.id`` configurable through ``env.space``), by the builder that
-    scripts/train_sac.py uses too (``SACLearner.from_env_config``)."""
+    scripts/train_sac.py uses too (``inner.sac_from_env_config``)."""
     device = str(resolve_device(cfg.device))
     sac = dataclasses.replace(cfg.sac, num_envs=num_envs, seed=seed, device=device,
                               frames_per_batch=_round_up(cfg.sac.frames_per_batch, num_envs))
@@ -155,6 +155,10 @@ def make_executor(cfg: BilevelConfig):
     return SerialExecutor.build(functools.partial(make_lanes, cfg), seeds, inner_reset=reset)
 
 
+def _check_saved(cfg: BilevelConfig, saved: dict, source: str) -> None:
+    check_resume(saved, cfg, source)
+
+
 def make_trainer(cfg: BilevelConfig, resume: str | None = None, write: bool = True
                  ) -> NestedTrainer:
     """Everything of a run, wired: the executor of the lane groups (lower level), the
@@ -190,6 +194,7 @@ def make_trainer(cfg: BilevelConfig, resume: str | None = None, write: bool = Tr
             lock.release()
         raise
     trainer.run_lock = lock
+    trainer.resume_check = functools.partial(_check_saved, cfg)
     if point is not None:
         try:
             trainer.resume(point)

@@ -42,6 +42,8 @@ reacher:
   reward_dist_weight: 1.0
   reward_control_weight: 1.0
   max_episode_steps: 50
+  num_envs: 1               # set by the factory (trainer.lanes x inner.envs_per_lane)
+  device: cpu               # set by the factory (device)
 
 upper:
   # The change cost is sized against J (docs/bilevel.md, "The change cost"). J is a 50-frame
@@ -94,6 +96,38 @@ sac:
   backend: fused
   num_threads: 1
   buffer_size: 200000
+  seed: 0  # set by the factory in a bi-level run
+  device: cpu  # set by the factory in a bi-level run
+  num_envs: 1  # set by the factory in a bi-level run
+  activation: relu
+  tau: 0.005
+  actor_lr: 0.0003
+  critic_lr: 0.0003
+  alpha_lr: 0.0003
+  alpha_init: 1.0
+  fixed_alpha: false
+  target_entropy: auto
+  loss_function: l2
+  updates_per_batch: null
+  eval_episodes: 10
+  nonfinite: raise
+  hurl:                     # heuristic-guided RL of the inner learner (docs/inner.md)
+    enabled: false
+    heuristic: zero
+    lam0: 0.9
+    schedule: constant
+    alpha: 1.0
+    num_iters: 100
+    iter_frames: 1000
+    tanh_constant: arctanh
+    reset_on_configure: true
+    distance_scale: 100.0
+    mc_path: null
+    mc_hidden: [256, 256]
+    mc_activation: relu
+    mc_epochs: 30
+    mc_lr: 0.001
+    mc_batch_size: 128
 
 trainer:
   outer_iterations: 30

@@ -56,6 +56,7 @@ sac:
   backend: fused               # fused (fast) or torchrl (SACLoss reference)
   eval_episodes: 10
   num_threads: 1               # 1 is fastest on a shared 2-core CPU; 0 keeps torch's default
+  nonfinite: raise
   hurl:
     enabled: false
     heuristic: zero            # zero, distance, mc, prev_critic

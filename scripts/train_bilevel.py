@@ -27,8 +27,9 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
+from bilevel_torchrl._structured import field_names, unknown_keys
 from bilevel_torchrl.checkpoint import CheckpointError
-from bilevel_torchrl.config import ConfigError, load_config
+from bilevel_torchrl.config import RENAMED_UPPER, BilevelConfig, ConfigError, load_config
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.guards import NonFiniteError
 from bilevel_torchrl.trainer.run_folder import RunFolderError, next_free
@@ -123,4 +124,10 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    # Unknown keys, each with the nearest field, before Hydra's own one-key error.
+    bad = unknown_keys(sys.argv[1:], field_names(BilevelConfig) + [f"upper.{k}" for k in RENAMED_UPPER],
+                       also=("env", "inner", "inner_sharing", "envs_per_lane"))
+    if bad:
+        print("train_bilevel.py: invalid config:\n  - " + "\n  - ".join(bad), file=sys.stderr)
+        sys.exit(2)
     main()

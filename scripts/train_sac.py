@@ -27,7 +27,7 @@ from omegaconf import DictConfig
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from bilevel_torchrl._structured import ConfigError
+from bilevel_torchrl._structured import ConfigError, field_names, unknown_keys
 from bilevel_torchrl.checkpoint import CheckpointError, save_data
 from bilevel_torchrl.inner import SACLearner, behavior_clone, sac_from_env_config
 from bilevel_torchrl.inner.hurl import load_offline
@@ -183,4 +183,8 @@ def _next(frames: int, every: int) -> int | None:
 
 
 if __name__ == "__main__":
+    bad = unknown_keys(sys.argv[1:], field_names(SACRunConfig), also=("env",))
+    if bad:
+        print("train_sac.py: invalid config:\n  - " + "\n  - ".join(bad), file=sys.stderr)
+        sys.exit(2)
     main()

@@ -8,7 +8,10 @@ stderr, working directory and environment) that runs SCRIPT as ``__main__``, as
 
 A script that starts Ray must not be forked from a process that may hold a Ray of its
 own: pass ``fork=False`` (a real ``python`` process), as for any other reason to want one.
-``BILEVEL_TEST_SUBPROCESS=1`` runs every script as a real process.
+A script is also run as a real process whenever this process holds a Ray or has started
+CUDA (neither survives a fork), and for every script with ``BILEVEL_TEST_SUBPROCESS=1``.
+The fork inherits this process's torch thread count (one: tests/conftest.py; a fork of a
+process with a torch thread pool running could hang in its first parallel op).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ def _child(argv: list[str], cwd: str | None, env: dict | None, out: int, err: in
     """In the forked child: become ``python argv[1] argv[2:]`` and never return."""
     code = 1
     atexit._clear()  # the parent's exit handlers (Ray's, pytest's) are not this process's
+    multiprocessing.process._children.clear()  # nor are its worker processes
     try:
         os.dup2(out, 1)
         os.dup2(err, 2)
@@ -63,8 +67,8 @@ def _child(argv: list[str], cwd: str | None, env: dict | None, out: int, err: in
         else:
             print(e.code, file=sys.stderr)
             code = 1
-    except KeyboardInterrupt:
-        code = 128 + signal.SIGINT
+    except KeyboardInterrupt:  # python dies of the signal: return code -SIGINT
+        code = -signal.SIGINT
     except BaseException:  # noqa: BLE001 -- reported as python reports an uncaught error
         traceback.print_exc()
         code = 1
@@ -75,6 +79,9 @@ def _child(argv: list[str], cwd: str | None, env: dict | None, out: int, err: in
             sys.stdout.flush()
             sys.stderr.flush()
         finally:
+            if code < 0:
+                signal.signal(-code, signal.SIG_DFL)
+                os.kill(os.getpid(), -code)
             os._exit(code)
 
 
@@ -130,11 +137,21 @@ class Forked:
         return out[0], out[1]
 
 
+def _must_spawn(argv: list[str], fork: bool) -> bool:
+    """Whether to run a real interpreter instead of a fork."""
+    if not fork or os.environ.get("BILEVEL_TEST_SUBPROCESS") == "1" or argv[0] != sys.executable:
+        return True
+    ray = sys.modules.get("ray")
+    if ray is not None and ray.is_initialized():
+        return True
+    return torch.cuda.is_initialized()
+
+
 def popen(argv: list[str], cwd: str | None = None, env: dict | None = None, fork: bool = True,
           **_ignored):
     """``subprocess.Popen(argv, stdout=PIPE, stderr=PIPE, text=True, cwd=cwd)`` of a project
     script, run in a fork (:class:`Forked`) unless ``fork=False``."""
-    if not fork or os.environ.get("BILEVEL_TEST_SUBPROCESS") == "1" or argv[0] != sys.executable:
+    if _must_spawn(argv, fork):
         return subprocess.Popen(argv, cwd=cwd, env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
     return Forked(argv, cwd, env)
@@ -145,11 +162,17 @@ def run(argv: list[str], cwd: str | None = None, env: dict | None = None,
         **_ignored) -> subprocess.CompletedProcess:
     """``subprocess.run(argv, capture_output=True, text=True, cwd=cwd, env=env, ...)`` of a
     project script (``argv[0]`` is ``sys.executable``), run in a fork (see the module)."""
-    if not fork or os.environ.get("BILEVEL_TEST_SUBPROCESS") == "1" or argv[0] != sys.executable:
+    if _must_spawn(argv, fork):
         return subprocess.run(argv, cwd=cwd, env=env, timeout=timeout, check=check,
                               capture_output=True, text=True)
     p = Forked(argv, cwd, env)
-    out, err = p.communicate(timeout)
+    try:
+        out, err = p.communicate(timeout)
+    except BaseException:  # a failed test (pytest-timeout, ...) leaves no child behind
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        raise
     code = p.returncode
     proc = subprocess.CompletedProcess(argv, code, out, err)
     if check:

@@ -218,15 +218,14 @@ def test_trainer_uses_the_sampling_oracle_above_three_dimensions():
 
 def test_config_route_builds_a_box_run_with_ppo():
     cfg = load_config({
-        "inner": {"kind": "analytic"}, "run_dir": "unused",
+        "inner": {"kind": "analytic"}, "run_dir": "never-written",
         "upper": {"low": [1.5, 0.3, 0.0], "high": [7.5, 2.0, 1.0], "max_shift": [1.0, 0.25, 0.2],
                   "start_config": [3.5, 1.0, 0.5], "horizon": 2, "phase_frames": 0,
                   "cost_weights": [0.2, 1.0, 1.0]},
         "trainer": {"outer_iterations": 1, "lanes": 2, "progress": False, "tensorboard": False,
                     "figure_every": 0},
         "ppo": {"epochs": 1, "minibatch_size": 2}})
-    tr = make_trainer(cfg)
-    tr.run_dir = None
+    tr = make_trainer(cfg, write=False)
     assert tr.box.dim == 3 and tr.configurator.act_dim == 3
     hist = tr.run()
     assert tr.last_batch["next", "target"].shape == (2, 2, 3)

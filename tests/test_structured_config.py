@@ -71,7 +71,7 @@ def test_fields_checked_against_each_other_are_judged_together():
 
 
 def test_a_config_round_trips_through_its_dict():
-    for over in ([], ["env=hopper_physics"], ["env=halfcheetah_friction", "+sac.hurl.enabled=true"]):
+    for over in ([], ["env=hopper_physics"], ["env=halfcheetah_friction", "sac.hurl.enabled=true"]):
         cfg = load_config(compose("default", over))
         assert load_config(cfg.to_dict()) == cfg
     errors = []

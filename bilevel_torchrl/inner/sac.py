@@ -25,6 +25,7 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
 from ..checkpoint import load_checkpoint, save_checkpoint
 from ..device import resolve_device
+from ..envs import set_targets as reacher_set_targets
 from ..seeding import rng_state, seed_everything, set_rng_state
 from . import hurl as hurl_mod
 from .backends import finite_or_skip, make_backend
@@ -51,7 +52,7 @@ class SACLearner:
         set_targets: ``set_targets(env, targets[num_envs, d])``, in place, effective at
             each sub-env's next reset (``bilevel_torchrl.envs.set_targets``, Reacher's target,
             or ``set_env_config``, a configuration space's parameters); needed only by
-            ``configure`` (``inner.build``'s builders pass the env's own).
+            ``configure``; ``bilevel_torchrl.envs.set_targets`` (Reacher's target) when None.
         max_episode_steps: the env's time limit, the length of an evaluation rollout.
         success_radius: fingertip-target distance counted as success in ``evaluate``.
         heuristic: a custom HuRL heuristic ``h(obs) -> [B]``; overrides
@@ -292,8 +293,7 @@ class SACLearner:
         Returns the realized targets of the training env ``[num_envs, d]``.
         """
         if self._set_targets is None:
-            raise ValueError("configure: this learner was built without set_targets (build it "
-                             "with inner.build's sac_for_reacher / sac_for_gym)")
+            self._set_targets = reacher_set_targets
         t, d = torch.as_tensor(target, dtype=torch.float32), self.config_dim
         if t.shape[-1:] != (d,) or t.ndim > 2 or not torch.isfinite(t).all():
             raise ValueError(f"target: must be finite with shape ({d},) or (n, {d}), got {target!r}")

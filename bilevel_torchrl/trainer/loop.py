@@ -93,6 +93,9 @@ class NestedTrainer:
         self.last_checkpoint: str | None = None
         self.resumed_from: str | None = None  # the checkpoint a resume continued from
         self.run_lock = None  # the run folder's lock (trainer.run_folder), released by close
+        # check(saved_config, source): raises when a checkpoint's config is not this run's
+        # experiment (the factory sets config.check_resume against the run's config)
+        self.resume_check = None
         start = self.mdp.start if upper.reset_mode == "fixed" else None
         self.oracle, self.oracle_kind, self.grid_sizes = make_reference_oracle(cfg, upper, self.box,
                                                                               start)
@@ -358,6 +361,8 @@ class NestedTrainer:
         config, as ``factory.make_trainer(cfg, resume=...)`` does). Returns its path."""
         if isinstance(point, str):
             point = read_checkpoint(point)
+        if self.resume_check is not None:
+            self.resume_check(point.state.get("config") or {}, point.path)
         self.load_state_dict(point.state, point.run_dir)
         self.resumed_from = point.path
         return point.path

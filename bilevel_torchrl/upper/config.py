@@ -114,7 +114,7 @@ class UpperConfig:
     """What an inner evaluation episode contributes to J: "undiscounted" (its return, the
     sum of its rewards) or "discounted" (sum_t gamma^t r_t with the inner ``sac.gamma``:
     seed 000's J = mu0^T V, the discounted value from the start-state distribution,
-    estimated by the episodes). Closed-form oracles (inner kind analytic, tabular) keep
+    estimated by the episodes). Closed-form lanes (inner kind analytic, tabular) keep
     their own J."""
 
     inner_reset: str = "none"

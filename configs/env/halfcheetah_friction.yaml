@@ -6,6 +6,10 @@ env:
   id: HalfCheetah-v5
   space: halfcheetah_friction
   config: null
+  # sparse, success_radius, target: scripts/train_sac.py's Reacher only (env.id null)
+  sparse: false
+  success_radius: 0.01
+  target: null
   max_episode_steps: 200     # of HalfCheetah-v5's 1000, for this CPU's budget
 upper:
   low: [0.1]

@@ -10,6 +10,10 @@ env:
   id: Hopper-v5
   space: hopper_physics
   config: null
+  # sparse, success_radius, target: scripts/train_sac.py's Reacher only (env.id null)
+  sparse: false
+  success_radius: 0.01
+  target: null
   max_episode_steps: 200     # of Hopper-v5's 1000: episodes this CPU can afford in J's evaluations
 upper:
   low: [1.5, 0.3]            # the box is the space's bounds

@@ -6,3 +6,8 @@ env:
   id: null
   space: null
   config: null
+  # sparse, success_radius, target: scripts/train_sac.py's Reacher only (env.id null)
+  sparse: false
+  success_radius: 0.01
+  target: null
+  max_episode_steps: null
