@@ -8,6 +8,7 @@ defaults:
   - env: reacher_target        # or hopper_physics, halfcheetah_friction (configs/env/)
 
 run_dir: runs/sac              # TensorBoard events, checkpoints and the final evaluation
+overwrite: false               # true: clear a run_dir that holds another run
 
 env:
   id: null                     # null: ConfigurableReacher; else a gymnasium id, e.g. Hopper-v5

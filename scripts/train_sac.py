@@ -28,20 +28,67 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from bilevel_torchrl._structured import ConfigError, field_names, unknown_keys
-from bilevel_torchrl.checkpoint import CheckpointError, save_data
+from bilevel_torchrl.checkpoint import CheckpointError, load_checkpoint, save_data
 from bilevel_torchrl.inner import SACLearner, behavior_clone, sac_from_env_config
 from bilevel_torchrl.inner.hurl import load_offline
 from bilevel_torchrl.inner.run_config import SACRunConfig, load_sac_config
+from bilevel_torchrl.trainer import TRAINER_KIND
+from bilevel_torchrl.trainer.run_folder import SAC_FILES, SAC_PATTERNS, RunFolderError, claim
 
 TRAIN_KEYS = ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy", "lam",
               "episode_return")
 
 
-def build(cfg: DictConfig) -> tuple[SACLearner, SACRunConfig]:
-    """The learner and the validated run config of a Hydra config (every bad field of the
-    env, sac and train sections in one ConfigError, before any work)."""
+#: SAC fields a resumed run may change (where and how fast it runs, how it is evaluated);
+#: every other field of the checkpoint's ``sac`` must be the requested one.
+RESUME_ALLOWED = ("device", "num_threads", "eval_episodes")
+
+
+def resume_state(resume: str, run: SACRunConfig) -> dict:
+    """The learner state of a train_sac.py checkpoint, read as data and checked against the
+    requested ``sac`` section before anything is built: every changed fixed field is listed
+    with both values (one ConfigError)."""
+    if not os.path.isfile(resume):
+        raise CheckpointError(f"train.resume: no checkpoint file at {resume!r}")
+    state = load_checkpoint(resume)
+    if state.get("kind") == TRAINER_KIND or not {"actor", "backend", "config"} <= set(state):
+        raise CheckpointError(f"train.resume: {resume} is not a train_sac.py checkpoint (a "
+                              f"bi-level run resumes with train_bilevel.py resume=...)")
+    saved, want = state["config"], run.sac.to_dict()
+    errors = [f"sac.{k}: {saved[k]!r} in the checkpoint, {want[k]!r} requested"
+              for k in sorted(set(saved) & set(want))
+              if k not in RESUME_ALLOWED and _plain(saved[k]) != _plain(want[k])]
+    if errors:
+        raise ConfigError(errors, title=f"train.resume: {resume} was made with other values of "
+                                        f"fields that a resumed run cannot change (start a new "
+                                        f"run to change them)")
+    return state
+
+
+def _plain(x):
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    return list(x) if isinstance(x, list | tuple) else x
+
+
+def build(cfg: DictConfig):
+    """The learner, the validated run config, the resumed state (or None) and the run
+    folder's lock of a Hydra config: every bad field of the env, sac and train sections in
+    one ConfigError, a resume checked and the folder claimed, before any work."""
     run = load_sac_config(cfg)
-    return sac_from_env_config(run.sac, run.env), run
+    ckpt = os.path.join(run.run_dir, "ckpt.pt")
+    resume = run.train.resume
+    if resume == "auto":
+        resume = ckpt if os.path.exists(ckpt) else None
+    state = resume_state(str(resume), run) if resume else None
+    own = bool(resume) and os.path.realpath(str(resume)) == os.path.realpath(ckpt)
+    lock = claim(run.run_dir, resumed=own, overwrite=run.overwrite, patterns=SAC_PATTERNS,
+                 files=SAC_FILES, resume_hint="train.resume=auto")
+    try:
+        return sac_from_env_config(run.sac, run.env), run, state, resume, lock
+    except BaseException:
+        lock.release()
+        raise
 
 
 def _save_policy(learner: SACLearner, folder: str, env_id: str | None) -> None:
@@ -54,23 +101,24 @@ def _save_policy(learner: SACLearner, folder: str, env_id: str | None) -> None:
 def main(cfg: DictConfig) -> dict:
     try:
         return train(cfg)
-    except (ConfigError, CheckpointError) as err:  # the config; train.resume, train.bc_path,
+    except (ConfigError, CheckpointError, RunFolderError) as err:  # train.resume, train.bc_path,
         print(f"train_sac.py: error: {err}", file=sys.stderr)  # sac.hurl.mc_path
         sys.exit(2)
 
 
 def train(cfg: DictConfig) -> dict:
-    learner, run = build(cfg)
+    learner, run, state, resume, lock = build(cfg)
+    try:
+        return _train(learner, run, state, resume)
+    finally:
+        lock.release()
+
+
+def _train(learner: SACLearner, run: SACRunConfig, state: dict | None, resume) -> dict:
     run_dir, t, env_id = run.run_dir, run.train, run.env.id
-    os.makedirs(run_dir, exist_ok=True)
     ckpt = os.path.join(run_dir, "ckpt.pt")
-    resume = t.resume
-    if resume == "auto":
-        resume = ckpt if os.path.exists(ckpt) else None
-    if resume:
-        if not os.path.exists(str(resume)):
-            raise ValueError(f"train.resume: no checkpoint at {resume!r}")
-        learner.load(str(resume))
+    if state is not None:
+        learner.load_state_dict(state)
         print(f"resumed from {resume} at {learner.frames} frames")
     elif t.bc_path:
         data = load_offline(str(t.bc_path))

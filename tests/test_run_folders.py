@@ -164,3 +164,39 @@ def test_a_killed_holders_lock_is_taken_over(tmp_path):
     os.kill(child, signal.SIGKILL)
     os.waitpid(child, 0)
     claim(str(run)).release()
+
+
+SAC = os.path.join(ROOT, "scripts", "train_sac.py")
+
+
+def train_sac(*args):
+    return _script.run([sys.executable, SAC, "--config-name", "sac_smoke", "train.progress=false",
+                        *args], cwd=ROOT)
+
+
+def test_train_sac_keeps_one_run_per_folder_and_checks_its_resume(tmp_path):
+    run = tmp_path / "sac"
+    assert train_sac(f"run_dir={run}").returncode == 0
+    before = (run / "ckpt.pt").read_bytes()
+    r = train_sac(f"run_dir={run}")
+    assert r.returncode == 2 and "continue it with train.resume=auto" in r.stderr
+    assert (run / "ckpt.pt").read_bytes() == before
+    # a resume that changes a fixed field lists each, with both values, before any work
+    r = train_sac(f"run_dir={run}", "train.resume=auto", "sac.gamma=0.9", "sac.batch_size=32",
+                  "train.total_frames=800")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "sac.gamma: 0.99 in the checkpoint, 0.9 requested" in r.stderr
+    assert "sac.batch_size: 64 in the checkpoint, 32 requested" in r.stderr
+    assert (run / "ckpt.pt").read_bytes() == before
+    r = train_sac(f"run_dir={run}", "train.resume=auto", "train.total_frames=600")
+    assert r.returncode == 0 and "resumed from" in r.stdout
+
+
+def test_train_sac_refuses_a_resume_it_cannot_read(tmp_path):
+    bilevel = tmp_path / "bilevel"
+    assert train(f"run_dir={bilevel}").returncode == 0
+    ckpt = load_latest(str(bilevel))[1]
+    for resume, said in ((ckpt, "is not a train_sac.py checkpoint"),
+                         (str(tmp_path / "none.pt"), "no checkpoint file at")):
+        r = train_sac(f"run_dir={tmp_path / 'new'}", f"train.resume={resume}")
+        assert r.returncode == 2 and said in r.stderr and "Traceback" not in r.stderr

@@ -89,6 +89,8 @@ def pretrain_inner(cfg, folder: str, frames: int, root: str, config=None) -> str
                f"env.config={hydra_value(None if config is None else list(config))}"]
     args = [f"++sac.{k}={hydra_value(v)}" for k, v in sac.items()] + [
         f"run_dir={folder}", f"train.total_frames={frames}", "train.resume=auto",
+        # a cut run with no checkpoint yet has nothing to keep: start it again
+        f"overwrite={hydra_value(not os.path.exists(ckpt))}",
         "train.progress=false", f"train.checkpoint_every={max(1000, frames // 10)}",
         f"train.eval_every={max(1000, frames // 4)}", "sac.num_threads=1", *env]
     print(f"pretraining the inner SAC ({frames} frames) into {folder}", flush=True)

@@ -59,6 +59,9 @@ class SACRunConfig:
 
     run_dir: str = "runs/sac"
     """TensorBoard events, checkpoints, evaluations and the final evaluation."""
+    overwrite: bool = False
+    """true: a run_dir that holds another run is cleared first; false: it stops the run,
+    exit 2 (continue it with ``train.resume=auto``, or give a new run_dir)."""
     env: InnerEnvConfig = field(default_factory=InnerEnvConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     train: InnerTrainConfig = field(default_factory=InnerTrainConfig)
@@ -78,12 +81,17 @@ def load_sac_config(d: Any) -> SACRunConfig:
         d = OmegaConf.to_container(d, resolve=True)
     errors: list[str] = []
     parts = build_sections(d, {"env": InnerEnvConfig, "sac": SACConfig, "train": InnerTrainConfig},
-                           errors, top=("run_dir",), ignore=BILEVEL_ONLY)
+                           errors, top=("run_dir", "overwrite"), ignore=BILEVEL_ONLY)
     run_dir = d.get("run_dir", SACRunConfig.run_dir)
     try:
         _v.path("run_dir", run_dir, what="a folder path", optional=False)
     except ValueError as err:
         errors.append(str(err))
+    overwrite = d.get("overwrite", False)
+    try:
+        _v.boolean("overwrite", overwrite)
+    except ValueError as err:
+        errors.append(str(err))
     if errors:
         raise ConfigError(errors)
-    return SACRunConfig(run_dir=run_dir, **parts)
+    return SACRunConfig(run_dir=run_dir, overwrite=overwrite, **parts)

@@ -17,8 +17,14 @@ import os
 import shutil
 
 LOCK = ".lock"
-#: What a run writes into its folder (``overwrite`` removes these, and nothing else).
+#: What a bi-level run writes into its folder: the files that show it holds a run, and
+#: what ``overwrite`` removes (and nothing else).
+RUN_PATTERNS = ("checkpoints/ckpt_*.pt", "groups/*.pt", "tb/*/events.out.tfevents*",
+                "summary.json")
 RUN_FILES = ("checkpoints", "groups", "tb", "summary.json")
+#: The same for a stand-alone inner run (scripts/train_sac.py).
+SAC_PATTERNS = ("ckpt.pt", "final_eval.json", "evals.jsonl", "tb/events.out.tfevents*")
+SAC_FILES = ("ckpt.pt", "final_eval.json", "evals.jsonl", "tb", "policies")
 
 
 class RunFolderError(RuntimeError):
@@ -26,12 +32,10 @@ class RunFolderError(RuntimeError):
     it cannot be created."""
 
 
-def holds_run(run_dir: str) -> bool:
-    """Whether ``run_dir`` holds a run's files (checkpoints, lane-group files, TensorBoard
-    events or a summary)."""
-    return any(glob.glob(os.path.join(run_dir, p)) for p in
-               ("checkpoints/ckpt_*.pt", "groups/*.pt", "tb/**/events.out.tfevents*",
-                "summary.json"))
+def holds_run(run_dir: str, patterns: tuple[str, ...] = RUN_PATTERNS) -> bool:
+    """Whether ``run_dir`` holds a run's files (a bi-level run's checkpoints, lane-group
+    files, TensorBoard events or summary; ``patterns``: another kind of run's)."""
+    return any(glob.glob(os.path.join(run_dir, p)) for p in patterns)
 
 
 def next_free(run_dir: str) -> str:
@@ -80,10 +84,13 @@ def _lock(run_dir: str) -> RunLock:
     return RunLock(run_dir, fd)
 
 
-def claim(run_dir: str, *, resumed: bool = False, overwrite: bool = False) -> RunLock:
+def claim(run_dir: str, *, resumed: bool = False, overwrite: bool = False,
+          patterns: tuple[str, ...] = RUN_PATTERNS, files: tuple[str, ...] = RUN_FILES,
+          resume_hint: str = "resume") -> RunLock:
     """Make ``run_dir`` this run's: create it, lock it, and refuse it when it holds another
     run (``resumed``: it is this run's own; ``overwrite``: its run files are removed first).
-    Raises :class:`RunFolderError`, before any work."""
+    ``patterns``, ``files`` and ``resume_hint`` (the key that resumes) are a bi-level run's
+    by default. Raises :class:`RunFolderError`, before any work."""
     if os.path.exists(run_dir) and not os.path.isdir(run_dir):
         raise RunFolderError(f"run_dir: {run_dir} is a file, not a folder")
     try:
@@ -94,13 +101,14 @@ def claim(run_dir: str, *, resumed: bool = False, overwrite: bool = False) -> Ru
     except OSError as err:
         raise RunFolderError(f"run_dir: cannot write to {run_dir} "
                              f"({err.strerror or err})") from None
-    if holds_run(run_dir) and not resumed:
+    if holds_run(run_dir, patterns) and not resumed:
         if not overwrite:
             lock.release()
+            how = f"{resume_hint}={run_dir}" if resume_hint == "resume" else resume_hint
             raise RunFolderError(
-                f"run_dir: {run_dir} already holds a run; continue it with resume={run_dir}, "
+                f"run_dir: {run_dir} already holds a run; continue it with {how}, "
                 f"or give a new run_dir (overwrite=true clears it)")
-        for name in RUN_FILES:
+        for name in files:
             p = os.path.join(run_dir, name)
             if os.path.isdir(p):
                 shutil.rmtree(p)
