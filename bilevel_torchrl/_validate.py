@@ -95,7 +95,14 @@ def device(name: str, value: Any) -> str:
     if value == "auto":
         return "cuda" if torch.cuda.is_available() else "cpu"
     try:
-        torch.device(value)
+        dev = torch.device(value)
     except RuntimeError:
         raise ValueError(f"{name}: not a torch device, got {value!r}") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"{name}: this machine has no CUDA device (use cpu or auto), got "
+                             f"{value!r}")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(f"{name}: this machine has {torch.cuda.device_count()} CUDA "
+                             f"device(s), got {value!r}")
     return value

@@ -48,6 +48,11 @@ class CheckpointError(RuntimeError):
     """A checkpoint file that cannot be used (truncated, corrupted, wrong format)."""
 
 
+class CheckpointWriteError(CheckpointError):
+    """A file could not be written (a full disk, a read-only folder): nothing half-written
+    is left, and the files written before it are as they were."""
+
+
 class UnsafeCheckpointError(CheckpointError):
     """A file that needs a type the weights-only unpickler refuses (nothing of it ran)."""
 
@@ -74,26 +79,43 @@ def atomic_write(path: str, write, binary: bool = True) -> str:
     ``path`` (and the folder fsynced): a reader sees the old file or the new one, never half
     of one. Returns ``path``."""
     folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=os.path.splitext(path)[1], dir=folder)
+    tmp = None
     try:
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=os.path.splitext(path)[1], dir=folder)
         with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as f:
             write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as err:  # ENOSPC, EROFS, EACCES, ...
+        _drop(tmp)
+        raise CheckpointWriteError(f"{path}: cannot write it ({err.strerror or err})") from None
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        _drop(tmp)
         raise
     _fsync_dir(folder)
     return path
 
 
+def _drop(tmp: str | None) -> None:
+    if tmp is not None and os.path.exists(tmp):
+        os.unlink(tmp)
+
+
+def _torch_bytes(obj) -> bytes:
+    """``torch.save(obj)`` in memory: writing the bytes then reports a full disk as the
+    OSError it is (torch's own writer turns it into an opaque RuntimeError)."""
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    return buf.getvalue()
+
+
 def save_data(obj, path: str) -> str:
     """``torch.save(obj)`` to ``path`` atomically (plain format, for data files read with
     ``load_data``); returns ``path``."""
-    return atomic_write(path, lambda f: torch.save(obj, f))
+    data = _torch_bytes(obj)
+    return atomic_write(path, lambda f: f.write(data))
 
 
 def atomic_write_json(obj, path: str, indent: int = 1) -> str:

@@ -6,6 +6,8 @@
 defaults:
   - _self_
   - env: reacher_target        # or hopper_physics, halfcheetah_friction (configs/env/)
+  - override hydra/job_logging: none    # the console says it all; no log file before the
+  - override hydra/hydra_logging: none  #   run folder is claimed
 
 run_dir: runs/sac              # TensorBoard events, checkpoints and the final evaluation
 overwrite: false               # true: clear a run_dir that holds another run
@@ -78,7 +80,7 @@ sac:
 
 hydra:
   run:
-    dir: ${run_dir}
+    dir: .                     # the script claims run_dir itself: a failed start writes nothing
   output_subdir: null
   job:
     chdir: false

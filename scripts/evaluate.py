@@ -33,6 +33,7 @@ import torch
 
 from bilevel_torchrl.checkpoint import CheckpointError
 from bilevel_torchrl.config import ConfigError, load_config
+from bilevel_torchrl.console import quiet_libraries
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.outer import normalized_score
 from bilevel_torchrl.plotting import save_figure
@@ -172,6 +173,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print JSON")
     ap.add_argument("--no-plot", action="store_true")
     a = ap.parse_args(argv)
+    quiet_libraries()
     try:
         if a.grid is not None and a.grid < 2:
             raise ValueError(f"--grid: must be >= 2, got {a.grid}")

@@ -30,6 +30,7 @@ from omegaconf import DictConfig, OmegaConf
 from bilevel_torchrl._structured import field_names, unknown_keys
 from bilevel_torchrl.checkpoint import CheckpointError
 from bilevel_torchrl.config import RENAMED_UPPER, BilevelConfig, ConfigError, load_config
+from bilevel_torchrl.console import quiet_libraries
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.guards import NonFiniteError
 from bilevel_torchrl.trainer.run_folder import RunFolderError, next_free
@@ -105,6 +106,7 @@ def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> di
 
 @hydra.main(version_base=None, config_path="../configs", config_name="default")
 def main(cfg: DictConfig) -> None:
+    quiet_libraries()
     hc = HydraConfig.get()
     named = any(o.split("=", 1)[0].lstrip("+~") == "run_dir" for o in hc.overrides.task)
     job = (hc.job.num, hc.job.override_dirname) if hc.mode == RunMode.MULTIRUN else None

@@ -29,6 +29,7 @@ from tqdm import tqdm
 
 from bilevel_torchrl._structured import ConfigError, field_names, unknown_keys
 from bilevel_torchrl.checkpoint import CheckpointError, load_checkpoint, save_data
+from bilevel_torchrl.console import quiet_libraries
 from bilevel_torchrl.inner import SACLearner, behavior_clone, sac_from_env_config
 from bilevel_torchrl.inner.hurl import load_offline
 from bilevel_torchrl.inner.run_config import SACRunConfig, load_sac_config
@@ -99,6 +100,7 @@ def _save_policy(learner: SACLearner, folder: str, env_id: str | None) -> None:
 
 @hydra.main(version_base=None, config_path="../configs", config_name="sac")
 def main(cfg: DictConfig) -> dict:
+    quiet_libraries()
     try:
         return train(cfg)
     except (ConfigError, CheckpointError, RunFolderError) as err:  # train.resume, train.bc_path,

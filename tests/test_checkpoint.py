@@ -7,6 +7,7 @@ import torch
 
 from bilevel_torchrl.checkpoint import (
     CheckpointError,
+    CheckpointWriteError,
     list_checkpoints,
     load_checkpoint,
     load_latest,
@@ -73,7 +74,7 @@ def test_a_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", boom)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(CheckpointWriteError, match=r"c\.pt: cannot write it \(disk full\)"):
         save_checkpoint({"v": 2}, p)
     monkeypatch.undo()
     assert load_checkpoint(p) == {"v": 1}

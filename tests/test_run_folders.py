@@ -200,3 +200,53 @@ def test_train_sac_refuses_a_resume_it_cannot_read(tmp_path):
                          (str(tmp_path / "none.pt"), "no checkpoint file at")):
         r = train_sac(f"run_dir={tmp_path / 'new'}", f"train.resume={resume}")
         assert r.returncode == 2 and said in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 900 kB tmpfs (skipped where this process cannot mount one)."""
+    import subprocess
+
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=900k", "tmpfs", str(mnt)],
+                       capture_output=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.decode().strip()}")
+    yield mnt
+    subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+def test_a_full_disk_is_one_line_naming_the_file_and_the_last_good_checkpoint(small_disk):
+    run = small_disk / "run"
+    r = train(f"run_dir={run}", "trainer.outer_iterations=30")
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    last = load_latest(str(run))[1]
+    assert "No space left on device" in lines[0]
+    assert f"the last good checkpoint is {last}" in lines[0]
+    # every lane-group file left belongs to a checkpoint that was written
+    tags = {os.path.basename(c)[len("ckpt_"):-3] for c in list_checkpoints(str(run))}
+    groups = {f.rsplit("_", 1)[-1][:-3] for f in os.listdir(run / "groups")}
+    assert groups <= tags
+
+
+@pytest.mark.parametrize("over,said", [
+    (["device=cuda"], "device: this machine has no CUDA device"),
+    (["upper.lambda_cost=1e308"], "upper.lambda_cost: must be <= 1000000.0"),
+    (["upper.max_shift=1e30"], "upper.max_shift: must be at most the box's width 0.5"),
+])
+def test_absurd_values_stop_before_any_work(tmp_path, over, said):
+    if over == ["device=cuda"] and torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    run = tmp_path / "run"
+    r = train(f"run_dir={run}", *over)
+    assert r.returncode == 2 and said in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and not run.exists()
+
+
+def test_a_run_dir_name_too_long_is_one_clear_error(tmp_path):
+    run = tmp_path / ("x" * 300)
+    r = train(f"run_dir={run}")
+    assert r.returncode == 2 and "cannot write to" in r.stderr and "Traceback" not in r.stderr

@@ -101,7 +101,7 @@ def test_train_sac_script_reports_every_bad_field_before_any_work(tmp_path):
     assert proc.returncode == 2, proc.stderr[-2000:]
     for needle in ("train.log_every: must be >= 1, got 0", "sac.gamma:", "train.typo: unknown"):
         assert needle in proc.stderr, proc.stderr[-2000:]
-    assert not {"ckpt.pt", "tb"} & set(os.listdir(tmp_path / "r"))  # Hydra's log only
+    assert not (tmp_path / "r").exists()  # a failed start writes nothing, not even a log
 
 
 def test_the_train_sections_defaults_are_configs_sac_yaml():

@@ -9,7 +9,13 @@ import os
 import sys
 from dataclasses import dataclass
 
-from ..checkpoint import CheckpointError, list_checkpoints, load_latest, save_run_checkpoint
+from ..checkpoint import (
+    CheckpointError,
+    CheckpointWriteError,
+    list_checkpoints,
+    load_latest,
+    save_run_checkpoint,
+)
 
 #: The ``kind`` of ``NestedTrainer.state_dict``.
 TRAINER_KIND = "bilevel_torchrl.NestedTrainer"
@@ -42,10 +48,16 @@ def write_checkpoint(trainer, partial: bool = False) -> str | None:
         return None
     run_dir, it = trainer.run_dir, trainer.iteration
     tag = f"{it:08d}" + ("p" if partial else "")
-    files = trainer.executor.save(run_dir, tag)
+    try:
+        files = trainer.executor.save(run_dir, tag)
+        path = save_run_checkpoint(trainer.state_dict(files), run_dir, it,
+                                   trainer.cfg.keep_checkpoints, partial=partial)
+    except CheckpointWriteError as err:  # a full disk: the last good checkpoint stands
+        _prune_group_files(run_dir)  # no group file without its checkpoint
+        raise CheckpointWriteError(f"{err}; the last good checkpoint is "
+                                   f"{trainer.last_checkpoint or 'none (no iteration saved)'}"
+                                   ) from None
     trainer.group_files = files
-    path = save_run_checkpoint(trainer.state_dict(files), run_dir, it,
-                               trainer.cfg.keep_checkpoints, partial=partial)
     _prune_group_files(run_dir)
     trainer.last_checkpoint = path
     return path

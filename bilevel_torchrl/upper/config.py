@@ -20,6 +20,8 @@ J_ESTIMATORS = ("undiscounted", "discounted")
 INNER_RESETS = ("none", "per_episode")
 #: Observation features after the configuration (``UpperConfig.features``).
 FEATURES = ("time", "return", "frames_trained")
+#: The largest ``UpperConfig.lambda_cost`` (see its field doc).
+LAMBDA_COST_MAX = 1e6
 
 
 def _vector(owner: str, name: str, value, low=None, high=None, size: int | None = None,
@@ -62,13 +64,16 @@ class UpperConfig:
     max_shift: Any = 0.05
     """Bound of each component of the action (dx, dy), in m; a list gives one bound per
     configuration dimension (in each dimension's units). A float or a list (typed ``Any``
-    for OmegaConf, which has no unions of a number and a list; checked here)."""
+    for OmegaConf, which has no unions of a number and a list; checked here). At most the
+    box's width in each dimension (a larger shift moves no further)."""
 
     horizon: int = 10
     """K: outer steps per outer episode."""
 
     lambda_cost: float = 0.1
-    """Weight of the change cost C = lambda_cost * ||(dx, dy)||_2."""
+    """Weight of the change cost C = lambda_cost * ||(dx, dy)||_2; at most
+    ``LAMBDA_COST_MAX`` (1e6: far above any J this project measures, and below where the
+    upper rewards overflow float32)."""
 
     reset_mode: str = "fixed"
     """Reset configuration: "fixed" (``start_config``) or "uniform" over the box."""
@@ -130,7 +135,8 @@ class UpperConfig:
     def __post_init__(self):
         o = "UpperConfig"
         self.horizon = _int(o, "horizon", self.horizon, 1)
-        self.lambda_cost = _real(o, "lambda_cost", self.lambda_cost, low=0.0)
+        self.lambda_cost = _real(o, "lambda_cost", self.lambda_cost, low=0.0,
+                                 high=LAMBDA_COST_MAX)
         self.reset_mode = _choice(o, "reset_mode", self.reset_mode, ("fixed", "uniform"))
         self.bounds = _real(o, "bounds", self.bounds, low=0.0, low_open=True)
         if (self.low is None) != (self.high is None):
@@ -156,6 +162,14 @@ class UpperConfig:
             self.max_shift = _real(o, "max_shift", self.max_shift, low=0.0, low_open=True)
         else:
             self.max_shift = _vector(o, "max_shift", self.max_shift, size=d, positive=True)
+        lows = self.low if self.low is not None else (-self.bounds,) * d
+        highs = self.high if self.high is not None else (self.bounds,) * d
+        shifts = (self.max_shift,) * d if isinstance(self.max_shift, float) else self.max_shift
+        for i, (m, a, b) in enumerate(zip(shifts, lows, highs, strict=True)):
+            if m > b - a:
+                where = "max_shift" if isinstance(self.max_shift, float) else f"max_shift[{i}]"
+                raise ValueError(f"{o}.{where}: must be at most the box's width {b - a:g} "
+                                 f"(dimension {i}), got {m:g}")
         if self.cost_weights is not None:
             self.cost_weights = _vector(o, "cost_weights", self.cost_weights, [0.0] * d,
                                         [float("inf")] * d, size=d)
