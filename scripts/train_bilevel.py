@@ -64,9 +64,20 @@ def _json_safe(x):
     return x
 
 
+_RUN_DIR: list[str] = []  # the run folder in use, for the messages of main
+
+
+def _last_checkpoint() -> str:
+    from bilevel_torchrl.checkpoint import list_checkpoints
+
+    found = list_checkpoints(_RUN_DIR[-1]) if _RUN_DIR else []
+    return found[-1] if found else "none (no iteration saved)"
+
+
 def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> dict:
     cfg = load_config(raw)
     cfg.run_dir = run_folder(cfg, named, job)
+    _RUN_DIR.append(cfg.run_dir)
     print(f"run folder: {cfg.run_dir}")
     # A resume is read and checked against cfg, and the folder claimed, before anything is
     # built.
@@ -117,6 +128,11 @@ def main(cfg: DictConfig) -> None:
         sys.exit(2)
     except (CheckpointError, FileNotFoundError, ConnectionError) as err:  # resume / inner_init / ray
         print(f"train_bilevel.py: error: {err}", file=sys.stderr)
+        sys.exit(2)
+    except OSError as err:  # a write outside the checkpoints (TensorBoard's events, the summary)
+        where = err.filename or "a file of the run"
+        print(f"train_bilevel.py: error: cannot write {where} ({err.strerror or err}); the "
+              f"last good checkpoint is {_last_checkpoint()}", file=sys.stderr)
         sys.exit(2)
     except NonFiniteError as err:  # the last checkpoint on disk is the last good state
         print(f"train_bilevel.py: stopped: {err}", file=sys.stderr)
