@@ -42,7 +42,7 @@ from bilevel_torchrl.trainer import read_checkpoint
 
 def evaluate(path: str, grid: int | None = None, phase_frames: int = 0, plot: bool = True,
              episodes: int | None = None, executor: str = "serial",
-             ray_address: str | None = None) -> dict:
+             ray_address: str | None = None, device: str = "auto") -> dict:
     """``grid`` None: the run's own grid (the trainer's ``oracle_grid_size``); ``episodes``
     None: the run's ``trainer.reference_episodes`` per grid point."""
     point = read_checkpoint(path)
@@ -51,6 +51,10 @@ def evaluate(path: str, grid: int | None = None, phase_frames: int = 0, plot: bo
     # Where the groups run is the command line's, never the file's: a checkpoint is data
     # and names no Ray cluster to connect to (docs/security.md).
     raw["executor"], raw["ray"] = executor, {"address": ray_address}
+    # Nor does it name files to read or a device: the group files hold the weights.
+    raw["inner_init"], raw["device"] = None, device
+    raw["sac"] = {**raw.get("sac", {}), "hurl": {**raw.get("sac", {}).get("hurl", {}),
+                                                 "mc_path": None}}
     raw["trainer"] = dict(raw["trainer"], progress=False, tensorboard=False)
     if grid is not None:
         raw["trainer"]["oracle_grid"] = grid
@@ -170,6 +174,8 @@ def main(argv=None) -> int:
                     help="where the lane groups run (default serial; never the checkpoint's)")
     ap.add_argument("--ray-address", default=None,
                     help='with --executor ray: null (a local Ray), "auto" or HOST:PORT')
+    ap.add_argument("--device", default="auto",
+                    help="device of the learners (default auto: CUDA when present)")
     ap.add_argument("--json", action="store_true", help="print JSON")
     ap.add_argument("--no-plot", action="store_true")
     a = ap.parse_args(argv)
@@ -182,7 +188,7 @@ def main(argv=None) -> int:
         if a.phase_frames < 0:
             raise ValueError(f"--phase-frames: must be >= 0, got {a.phase_frames}")
         out = evaluate(a.path, a.grid, a.phase_frames, not a.no_plot, a.episodes, a.executor,
-                       a.ray_address)
+                       a.ray_address, a.device)
     except (ValueError, ConfigError, CheckpointError, FileNotFoundError, ConnectionError) as err:
         print(f"evaluate.py: error: {err}", file=sys.stderr)
         return 2

@@ -17,6 +17,7 @@ folder, <run_dir>/<job number>_<the job's overrides>.
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -28,7 +29,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from bilevel_torchrl._structured import field_names, unknown_keys
-from bilevel_torchrl.checkpoint import CheckpointError
+from bilevel_torchrl.checkpoint import CheckpointError, atomic_write, list_checkpoints
 from bilevel_torchrl.config import RENAMED_UPPER, BilevelConfig, ConfigError, load_config
 from bilevel_torchrl.console import quiet_libraries
 from bilevel_torchrl.factory import make_trainer
@@ -46,6 +47,11 @@ def run_folder(cfg, named: bool, job: tuple[int, str] | None = None) -> str:
         if os.path.isdir(r):
             return r
         if os.path.basename(os.path.dirname(r)) == "checkpoints":  # a run's own checkpoint
+            found = list_checkpoints(os.path.dirname(os.path.dirname(r)))
+            if found and os.path.abspath(found[-1]) != r:  # going on from it would overwrite
+                raise RunFolderError(f"resume: {cfg.resume} is not the newest checkpoint of its "
+                                     f"run folder ({found[-1]}); resume the folder, or copy it "
+                                     f"and resume the copy from there")
             return os.path.dirname(os.path.dirname(r))
     if job is not None:
         number, overrides = job
@@ -64,12 +70,12 @@ def _json_safe(x):
     return x
 
 
+#: The errors of a write that failed for want of room or rights (not of a missing file).
+WRITE_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)
 _RUN_DIR: list[str] = []  # the run folder in use, for the messages of main
 
 
 def _last_checkpoint() -> str:
-    from bilevel_torchrl.checkpoint import list_checkpoints
-
     found = list_checkpoints(_RUN_DIR[-1]) if _RUN_DIR else []
     return found[-1] if found else "none (no iteration saved)"
 
@@ -86,23 +92,25 @@ def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> di
         if trainer.resumed_from:
             print(f"resumed from {trainer.resumed_from} at outer iteration {trainer.iteration}")
         history = trainer.run()
+        last = history[-1] if history else {}
+        summary = {
+            "run_dir": cfg.run_dir,
+            "iterations": trainer.iteration,
+            "outer_steps": trainer.outer_steps,
+            "inner_frames": trainer.inner_frames,
+            "stopped_early": trainer.iteration < cfg.trainer.outer_iterations,
+            "partial": None if trainer.partial is None else
+            {k: trainer.partial[k] for k in ("k", "frames_done")},
+            "checkpoint": getattr(trainer, "last_checkpoint", None),
+            "final": {k: val for k, val in last.items() if isinstance(val, int | float)},
+            "timings_s": trainer.timings,
+        }
+        # atomically, while the run folder is still this run's
+        atomic_write(os.path.join(cfg.run_dir, "summary.json"),
+                     lambda f: json.dump(_json_safe(summary), f, indent=2, allow_nan=False),
+                     binary=False)
     finally:
         trainer.close()
-    last = history[-1] if history else {}
-    summary = {
-        "run_dir": cfg.run_dir,
-        "iterations": trainer.iteration,
-        "outer_steps": trainer.outer_steps,
-        "inner_frames": trainer.inner_frames,
-        "stopped_early": trainer.iteration < cfg.trainer.outer_iterations,
-        "partial": None if trainer.partial is None else
-        {k: trainer.partial[k] for k in ("k", "frames_done")},
-        "checkpoint": getattr(trainer, "last_checkpoint", None),
-        "final": {k: val for k, val in last.items() if isinstance(val, int | float)},
-        "timings_s": trainer.timings,
-    }
-    with open(os.path.join(cfg.run_dir, "summary.json"), "w") as f:
-        json.dump(_json_safe(summary), f, indent=2, allow_nan=False)
     if trainer.partial is not None:
         p = trainer.partial
         print(f"stopped during outer iteration {trainer.iteration + 1}: outer step {p['k'] + 1} of "
@@ -130,13 +138,15 @@ def main(cfg: DictConfig) -> None:
         print(f"train_bilevel.py: error: {err}", file=sys.stderr)
         sys.exit(2)
     except OSError as err:  # a write outside the checkpoints (TensorBoard's events, the summary)
+        if err.errno not in WRITE_ERRORS:
+            raise
         where = err.filename or "a file of the run"
         print(f"train_bilevel.py: error: cannot write {where} ({err.strerror or err}); the "
               f"last good checkpoint is {_last_checkpoint()}", file=sys.stderr)
         sys.exit(2)
     except NonFiniteError as err:  # the last checkpoint on disk is the last good state
         print(f"train_bilevel.py: stopped: {err}", file=sys.stderr)
-        print(f"train_bilevel.py: the last good checkpoint is in {cfg.get('run_dir')}/checkpoints",
+        print(f"train_bilevel.py: the last good checkpoint is {_last_checkpoint()}",
               file=sys.stderr)
         sys.exit(3)
 

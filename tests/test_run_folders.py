@@ -250,3 +250,35 @@ def test_a_run_dir_name_too_long_is_one_clear_error(tmp_path):
     run = tmp_path / ("x" * 300)
     r = train(f"run_dir={run}")
     assert r.returncode == 2 and "cannot write to" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_run_cut_before_its_first_checkpoint_is_started_again(tmp_path):
+    run = tmp_path / "run"
+    (run / "tb" / "outer").mkdir(parents=True)
+    (run / "tb" / "outer" / "events.out.tfevents.1.x").write_text("old events")
+    r = train(f"run_dir={run}")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert not (run / "tb" / "outer" / "events.out.tfevents.1.x").exists()  # not mixed in
+    assert load_latest(str(run))[0]["iteration"] == 2
+
+
+def test_resuming_from_an_older_checkpoint_of_a_folder_is_refused(tmp_path):
+    run = tmp_path / "run"
+    assert train(f"run_dir={run}", "trainer.outer_iterations=3").returncode == 0
+    old = list_checkpoints(str(run))[0]
+    before = digest(run)
+    r = train(f"resume={old}", "trainer.outer_iterations=5")
+    assert r.returncode == 2 and "is not the newest checkpoint of its run folder" in r.stderr
+    assert {k: v for k, v in digest(run).items() if k != ".lock"} == \
+        {k: v for k, v in before.items() if k != ".lock"}
+
+
+def test_a_killed_runs_lock_file_does_not_make_its_folder_busy(tmp_path):
+    from bilevel_torchrl.trainer.run_folder import next_free
+
+    run = tmp_path / "x"
+    run.mkdir()
+    (run / ".lock").write_text("12345\n")  # left by a process that died before any work
+    assert next_free(str(run)) == str(run)
+    claim(str(run)).release()
+    assert (run / ".lock").exists()  # the lock file stays; the flock is what holds

@@ -75,6 +75,7 @@ def pretrain_inner(cfg, folder: str, frames: int, root: str, config=None) -> str
     import subprocess
     import sys
 
+    folder = os.path.abspath(folder)  # train_sac.py runs in root, the caller maybe elsewhere
     ckpt = os.path.join(folder, "ckpt.pt")
     if os.path.exists(os.path.join(folder, "final_eval.json")) and os.path.exists(ckpt):
         return ckpt

@@ -38,7 +38,14 @@ def read_checkpoint(path: str) -> ResumePoint:
         print(f"warning: skipped checkpoint: {s}", file=sys.stderr)
     if not isinstance(state, dict) or state.get("kind") != TRAINER_KIND:
         raise CheckpointError(f"{used}: not a train_bilevel.py checkpoint")
-    return ResumePoint(state, used, os.path.dirname(os.path.dirname(os.path.abspath(used))))
+    return ResumePoint(state, used, run_folder_of(used))
+
+
+def run_folder_of(path: str) -> str:
+    """The run folder of a checkpoint file: ``RUN/checkpoints/ckpt_*.pt`` is RUN's; a file
+    anywhere else is its own folder's (the paths it lists stay inside that)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    return os.path.dirname(folder) if os.path.basename(folder) == "checkpoints" else folder
 
 
 def write_checkpoint(trainer, partial: bool = False) -> str | None:

@@ -19,11 +19,12 @@ import shutil
 LOCK = ".lock"
 #: What a bi-level run writes into its folder: the files that show it holds a run, and
 #: what ``overwrite`` removes (and nothing else).
-RUN_PATTERNS = ("checkpoints/ckpt_*.pt", "groups/*.pt", "tb/*/events.out.tfevents*",
-                "summary.json")
+#: A run is there once it has saved something to continue from (or finished); a folder
+#: with only the events of a run cut before its first checkpoint is started again.
+RUN_PATTERNS = ("checkpoints/ckpt_*.pt", "groups/*.pt", "summary.json")
 RUN_FILES = ("checkpoints", "groups", "tb", "summary.json")
 #: The same for a stand-alone inner run (scripts/train_sac.py).
-SAC_PATTERNS = ("ckpt.pt", "final_eval.json", "evals.jsonl", "tb/events.out.tfevents*")
+SAC_PATTERNS = ("ckpt.pt", "final_eval.json")
 SAC_FILES = ("ckpt.pt", "final_eval.json", "evals.jsonl", "tb", "policies")
 
 
@@ -43,15 +44,31 @@ def next_free(run_dir: str) -> str:
     that does not."""
     path, n = run_dir.rstrip(os.sep) or run_dir, 0
     candidate = path
-    while holds_run(candidate) or os.path.exists(os.path.join(candidate, LOCK)):
+    while holds_run(candidate) or _in_use(candidate):
         n += 1
         candidate = f"{path}_{n}"
     return candidate
 
 
+def _in_use(run_dir: str) -> bool:
+    """Whether a live process holds ``run_dir``'s lock (a killed one's is free)."""
+    try:
+        fd = os.open(os.path.join(run_dir, LOCK), os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)  # closing releases a lock taken here
+
+
 class RunLock:
     """The exclusive lock of a run folder (``flock`` on ``<run_dir>/.lock``, which records
-    the holder's process id); released by :meth:`release` or by the process's end."""
+    the holder's process id); released by :meth:`release` or by the process's end. The lock
+    file stays: unlinking it would let two processes lock two different files."""
 
     def __init__(self, run_dir: str, fd: int):
         self.run_dir, self._fd = run_dir, fd
@@ -59,8 +76,6 @@ class RunLock:
     def release(self) -> None:
         if self._fd is None:
             return
-        with contextlib.suppress(OSError):
-            os.unlink(os.path.join(self.run_dir, LOCK))
         os.close(self._fd)
         self._fd = None
 
@@ -91,6 +106,7 @@ def claim(run_dir: str, *, resumed: bool = False, overwrite: bool = False,
     run (``resumed``: it is this run's own; ``overwrite``: its run files are removed first).
     ``patterns``, ``files`` and ``resume_hint`` (the key that resumes) are a bi-level run's
     by default. Raises :class:`RunFolderError`, before any work."""
+    run_dir = os.path.abspath(run_dir)
     if os.path.exists(run_dir) and not os.path.isdir(run_dir):
         raise RunFolderError(f"run_dir: {run_dir} is a file, not a folder")
     try:
@@ -101,8 +117,10 @@ def claim(run_dir: str, *, resumed: bool = False, overwrite: bool = False,
     except OSError as err:
         raise RunFolderError(f"run_dir: cannot write to {run_dir} "
                              f"({err.strerror or err})") from None
-    if holds_run(run_dir, patterns) and not resumed:
-        if not overwrite:
+    cut = not holds_run(run_dir, patterns) and any(
+        os.path.exists(os.path.join(run_dir, f)) for f in files)
+    if holds_run(run_dir, patterns) and not resumed or cut:
+        if not overwrite and not cut:
             lock.release()
             how = f"{resume_hint}={run_dir}" if resume_hint == "resume" else resume_hint
             raise RunFolderError(
