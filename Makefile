@@ -29,7 +29,7 @@ demo: $(STAMP)
 	$(PY) scripts/bilevel_vi.py
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist worksteal $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n $(PYTEST_WORKERS) $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(PY) scripts/bench_tabular.py

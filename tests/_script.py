@@ -141,10 +141,13 @@ def _must_spawn(argv: list[str], fork: bool) -> bool:
     """Whether to run a real interpreter instead of a fork."""
     if not fork or os.environ.get("BILEVEL_TEST_SUBPROCESS") == "1" or argv[0] != sys.executable:
         return True
+    if os.environ.get("BILEVEL_TEST_RAY_USED") == "1":  # set by tests/conftest.py
+        return True
     ray = sys.modules.get("ray")
     if ray is not None and ray.is_initialized():
         return True
-    return torch.cuda.is_initialized()
+    # a torch thread pool of more than one thread does not survive a fork
+    return torch.cuda.is_initialized() or torch.get_num_threads() != 1
 
 
 def popen(argv: list[str], cwd: str | None = None, env: dict | None = None, fork: bool = True,

@@ -6,3 +6,29 @@ import torch
 # only adds synchronisation (measured: 25-configuration VI 0.8 s with 2 threads,
 # 0.016 s with 1, under load). Benchmarks and training scripts keep torch's default.
 torch.set_num_threads(1)
+
+
+# A process that has run Ray (its gRPC threads and state) cannot be forked safely: once a
+# test starts Ray here, tests/_script.py runs scripts as fresh interpreters. The tests that
+# start Ray in this process run last, so that most scripts still run as cheap forks.
+def _flag_ray() -> None:
+    import os
+
+    import ray
+
+    init = ray.init
+
+    def flagged(*args, **kwargs):
+        os.environ["BILEVEL_TEST_RAY_USED"] = "1"
+        return init(*args, **kwargs)
+
+    ray.init = flagged
+
+
+_flag_ray()
+RAY_IN_PROCESS = ("test_ray.py", "test_ray_cluster.py", "under_the_ray_executor",
+                  "test_the_sweep_is_resumable")
+
+
+def pytest_collection_modifyitems(items):
+    items.sort(key=lambda it: any(k in it.nodeid for k in RAY_IN_PROCESS))
