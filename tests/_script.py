@@ -8,8 +8,9 @@ stderr, working directory and environment) that runs SCRIPT as ``__main__``, as
 
 A script that starts Ray must not be forked from a process that may hold a Ray of its
 own: pass ``fork=False`` (a real ``python`` process), as for any other reason to want one.
-A script is also run as a real process whenever this process holds a Ray or has started
-CUDA (neither survives a fork), and for every script with ``BILEVEL_TEST_SUBPROCESS=1``.
+A script is also run as a real process once this process has run Ray (tests/conftest.py
+flags it), has started CUDA or runs torch on more than one thread (none of them survives a
+fork), and for every script with ``BILEVEL_TEST_SUBPROCESS=1``.
 The fork inherits this process's torch thread count (one: tests/conftest.py; a fork of a
 process with a torch thread pool running could hang in its first parallel op).
 """
