@@ -359,10 +359,10 @@ class NestedTrainer:
         """Continue from a checkpoint: a run folder (its newest good checkpoint) or a file, or
         a :class:`~.persistence.ResumePoint` already read (and checked against the run's
         config, as ``factory.make_trainer(cfg, resume=...)`` does). Returns its path."""
-        if isinstance(point, str):
+        if isinstance(point, str):  # a ResumePoint was checked by whoever read it
             point = read_checkpoint(point)
-        if self.resume_check is not None:
-            self.resume_check(point.state.get("config") or {}, point.path)
+            if self.resume_check is not None:
+                self.resume_check(point.state.get("config") or {}, point.path)
         self.load_state_dict(point.state, point.run_dir)
         self.resumed_from = point.path
         return point.path
