@@ -312,12 +312,15 @@ RESUME_FIXED = (
     "trainer.lanes", "trainer.configurator", "trainer.eval_episodes", "trainer.reward_scale",
     "trainer.oracle_grid", "trainer.oracle_shifts", "trainer.oracle_every", "trainer.seed",
     "trainer.reference_episodes",  # the grid reference's J (the grid oracle acts on it)
+    "trainer.warmup_frames",   # the learner every outer iteration started from
+    "trainer.reference_phase_frames",  # the grid reference's J
 )
 RESUME_ALLOWED = (
     "run_dir", "resume", "inner_init", "device", "overwrite",
     "executor", "ray",         # where the groups run: a checkpoint resumes under either
     "trainer.outer_iterations", "trainer.keep_checkpoints", "trainer.progress",
     "trainer.tensorboard", "trainer.figure_every", "trainer.max_group_restarts",
+    "trainer.final_evaluation",
     "reacher.num_envs", "reacher.device", "sac.num_envs", "sac.device", "sac.seed",  # set by
     "sac.num_threads",                                                   # the factory
     "sac.hurl.mc_path",  # where the offline data lie (a moved copy of the same file)

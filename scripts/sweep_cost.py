@@ -52,6 +52,7 @@ if ROOT not in sys.path:  # run as a script from anywhere
 from bilevel_torchrl.checkpoint import atomic_write_csv, atomic_write_json  # noqa: E402
 from bilevel_torchrl.config import compose, split_overrides  # noqa: E402
 from bilevel_torchrl.experiments.inner_init import resolve_inner_init  # noqa: E402
+from bilevel_torchrl.trainer.final import final_evaluation  # noqa: E402
 
 METHODS = ("ppo", "grid_oracle")
 LABELS = {"ppo": "PPO configurator", "grid_oracle": "grid oracle (bi-level VI)"}
@@ -74,42 +75,6 @@ def task_folder(runs: str, variant: str, lam: float, method: str, seed: int) -> 
 def write_json(obj, path: str) -> None:
     """``obj`` as JSON at ``path``, atomically."""
     atomic_write_json(obj, path, indent=2)
-
-
-def final_evaluation(trainer) -> dict:
-    """The trained configurator on the final inner learner: the grid reference (W*, W*_fresh,
-    W_fixed and the grid oracle's own plan), then one deterministic outer episode per lane."""
-    from bilevel_torchrl.outer import normalized_score
-
-    up = trainer.upper
-    ref = trainer.reference()
-    g = trainer.oracle
-    starts = g.reset_indices(up.reset_mode, up.start_config)
-    plan = g.paths(starts)  # [starts, K + 1]
-    plan_shift = sum(g.shifts[g.policies[k, plan[:, k]]].norm(dim=-1) for k in range(up.horizon))
-    batch = trainer.collect(deterministic=True)
-    R = float(trainer.discounted_return(batch, up.upper_discount).mean())
-    end = batch["next", "target"][:, -1].mean(0)
-    out = {
-        "upper_return": R,
-        "shift_distance": float(batch["next", "shift"].norm(dim=-1).sum(1).mean()),
-        "J_final": float(batch["next", "J"][:, -1].mean()),
-        "J_mean": float(batch["next", "J"].mean()),
-        "cost": float(batch["next", "cost"].sum(1).mean()),
-        "target_x_final": float(end[0]),
-        "target_y_final": float(end[1]),
-        "J_stderr": float(batch["next", "J_stderr"].nanmean()),
-        "oracle_plan_shift_distance": float(plan_shift.mean()),
-        "oracle_plan_x_final": float(g.points[plan[:, -1]][:, 0].mean()),
-        "oracle_plan_y_final": float(g.points[plan[:, -1]][:, 1].mean()),
-        "W_star_bias": ref["oracle_W_star"] - ref["oracle_W_star_fresh"],
-        "normalized_score": normalized_score(R, ref["oracle_W_fixed"], ref["oracle_W_star"]),
-        "normalized_score_fresh": normalized_score(R, ref["oracle_W_fixed"],
-                                                   ref["oracle_W_star_fresh"]),
-    }
-    out.update({k: ref[k] for k in ("oracle_W_star", "oracle_W_star_fresh", "oracle_W_fixed",
-                                     "J_grid_neighbour_diff", "J_grid_stderr") if k in ref})
-    return out
 
 
 def run_task(spec: dict) -> dict:

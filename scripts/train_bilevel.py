@@ -34,6 +34,7 @@ from bilevel_torchrl.config import RENAMED_UPPER, BilevelConfig, ConfigError, lo
 from bilevel_torchrl.console import quiet_libraries
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.guards import NonFiniteError
+from bilevel_torchrl.trainer import final_evaluation
 from bilevel_torchrl.trainer.run_folder import RunFolderError, next_free
 
 
@@ -93,6 +94,8 @@ def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> di
             print(f"resumed from {trainer.resumed_from} at outer iteration {trainer.iteration}")
         history = trainer.run()
         last = history[-1] if history else {}
+        done = trainer.iteration >= cfg.trainer.outer_iterations and trainer.partial is None
+        final = final_evaluation(trainer) if done and cfg.trainer.final_evaluation else None
         summary = {
             "run_dir": cfg.run_dir,
             "iterations": trainer.iteration,
@@ -104,6 +107,7 @@ def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> di
             "checkpoint": getattr(trainer, "last_checkpoint", None),
             "final": {k: val for k, val in last.items() if isinstance(val, int | float)},
             "timings_s": trainer.timings,
+            "final_evaluation": final,
         }
         # atomically, while the run folder is still this run's
         atomic_write(os.path.join(cfg.run_dir, "summary.json"),
@@ -119,6 +123,17 @@ def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> di
     if history:
         print(f"outer iterations: {trainer.iteration}, episode return "
               f"{last['episode_return']:.4f}, J_final {last['J_final']:.4f}")
+        scored = [h for h in history if "normalized_score" in h]
+        if scored:
+            h = scored[-1]
+            print(f"normalized score S at the last reference (iteration {h['iteration']}, its "
+                  f"training episode): {h['normalized_score']:.3f} (against W*_fresh "
+                  f"{h.get('normalized_score_fresh', float('nan')):.3f}); wall time "
+                  f"{h['time/wall_s']:.0f} s")
+    if final is not None:
+        print(f"final evaluation (the configurator's mean shifts on the final learner): "
+              f"S {final['normalized_score']:.3f} (against W*_fresh "
+              f"{final['normalized_score_fresh']:.3f}), upper return {final['upper_return']:.3f}")
     print(f"checkpoint: {summary['checkpoint']}")
     return summary
 

@@ -122,6 +122,25 @@ class LaneGroup:
         return InnerResult(self.targets.clone(), J, ran, stopped, warnings, metrics, timings,
                            J_stderr=se)
 
+    def warm_up(self, targets: Tensor, frames: int) -> int:
+        """Train ``frames`` inner frames per lane at each of ``targets`` ``[chunks, l, d]`` in
+        turn, without evaluating J (the learner's warm-up before the first outer iteration);
+        with ``inner_reset="per_episode"`` the warmed-up learner becomes the initial state.
+        Returns the frames per lane it ran (fewer after a stop request)."""
+        ran = 0
+        with self._own_rng():
+            for chunk in targets:
+                if self._stop.is_set():
+                    break
+                self.targets = _as_targets(self.lower.configure(chunk), self.num_lanes,
+                                           chunk.shape[-1])
+                info = self.lower.train(frames, should_stop=self._stop.is_set) \
+                    if self._stoppable else self.lower.train(frames)
+                ran += int(dict(info or {}).get("lane_frames", frames))
+            if self.initial is not None:
+                self.initial = copy.deepcopy(_learner_state(self.lower))
+        return ran
+
     def _evaluate(self) -> tuple[Tensor, Tensor]:
         """J at the realized targets and its standard error (0 where the lanes have no
         ``evaluate_stats``: a closed-form J)."""
@@ -138,11 +157,7 @@ class LaneGroup:
                 self._restart()
 
     def _restart(self) -> None:
-        outer = rng_state()  # the learner's load sets the streams it saved: undo that
-        try:
-            _load_learner_state(self.lower, copy.deepcopy(self.initial))
-        finally:
-            set_rng_state(outer)
+        self._load(self.initial)
 
     def evaluate_at(self, points: Tensor, episodes: int | None = None) -> Tensor:
         """J of this group's learner at ``points`` ``[n, 2]`` (no training)."""
@@ -161,6 +176,54 @@ class LaneGroup:
                 se = torch.zeros(len(points))
         return (torch.as_tensor(J, dtype=torch.float32).reshape(-1),
                 torch.as_tensor(se, dtype=torch.float32).reshape(-1))
+
+    def evaluate_after_phase_stats(self, points: Tensor, frames: int,
+                                   episodes: int | None = None) -> tuple[Tensor, Tensor]:
+        """J at ``points`` ``[n, d]`` after the inner phase an outer step would run there:
+        from the learner every outer episode starts from (``inner_reset="per_episode"``; else
+        the learner as it is now), its lanes configured at up to ``num_lanes`` points at a
+        time, ``frames`` inner frames trained, then J evaluated at each lane's point. The
+        learner is put back afterwards; the random streams go on."""
+        l = self.num_lanes
+        J, se = [], []
+        with self._own_rng():
+            now = copy.deepcopy(_learner_state(self.lower))
+            start = self.initial if self.initial is not None else now
+            targets = self.targets
+            try:
+                for i in range(0, len(points), l):
+                    chunk = points[i:i + l]
+                    pad = torch.cat([chunk, chunk[-1:].expand(l - len(chunk), -1)])
+                    self._load(start)
+                    self.lower.configure(pad)
+                    self.lower.train(frames)
+                    j, s = self._evaluate_episodes(episodes)
+                    J.append(j[:len(chunk)])
+                    se.append(s[:len(chunk)])
+            finally:
+                self._load(now)
+                if targets is not None:
+                    self.targets = _as_targets(self.lower.configure(targets), l,
+                                               targets.shape[-1])
+        return torch.cat(J).float(), torch.cat(se).float()
+
+    def _load(self, state: dict) -> None:
+        outer = rng_state()  # the learner's load sets the streams it saved: undo that
+        try:
+            _load_learner_state(self.lower, copy.deepcopy(state))
+        finally:
+            set_rng_state(outer)
+
+    def _evaluate_episodes(self, episodes: int | None) -> tuple[Tensor, Tensor]:
+        """J of every lane at its own configuration, on ``episodes`` episodes each (None: the
+        lanes' own number)."""
+        if episodes is not None and hasattr(self.lower, "eval_episodes"):
+            saved, self.lower.eval_episodes = self.lower.eval_episodes, episodes
+            try:
+                return self._evaluate()
+            finally:
+                self.lower.eval_episodes = saved
+        return self._evaluate()
 
     def request_stop(self) -> None:
         self._stop.set()

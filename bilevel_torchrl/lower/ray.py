@@ -37,6 +37,12 @@ class _GroupActor:
     def evaluate_at(self, points, episodes):
         return self.group.evaluate_at(points, episodes)
 
+    def warm_up(self, targets, frames):
+        return self.group.warm_up(targets, frames)
+
+    def evaluate_after_phase_stats(self, points, frames, episodes):
+        return self.group.evaluate_after_phase_stats(points, frames, episodes)
+
     def evaluate_at_stats(self, points, episodes):
         return self.group.evaluate_at_stats(points, episodes)
 
@@ -184,6 +190,11 @@ class RayExecutor:
         return InnerResult.merge(self._get([a.step.remote(t, frames) for a, t in
                                             zip(self.actors, parts, strict=True)]))
 
+    def warm_up(self, targets: Tensor, frames: int) -> int:
+        parts = torch.split(targets, self.sizes, dim=1)
+        return min(self._get([a.warm_up.remote(t, frames) for a, t in
+                              zip(self.actors, parts, strict=True)]))
+
     def evaluate_at(self, points: Tensor, episodes: int) -> Tensor:
         e = reference_episodes(episodes, len(self.actors))
         return torch.stack(self._get([a.evaluate_at.remote(points, e) for a in self.actors])).mean(0)
@@ -191,6 +202,12 @@ class RayExecutor:
     def evaluate_at_stats(self, points: Tensor, episodes: int) -> tuple[Tensor, Tensor]:
         e = reference_episodes(episodes, len(self.actors))
         return combine_stats(self._get([a.evaluate_at_stats.remote(points, e)
+                                        for a in self.actors]))
+
+    def evaluate_after_phase_stats(self, points: Tensor, frames: int, episodes: int
+                                   ) -> tuple[Tensor, Tensor]:
+        e = reference_episodes(episodes, len(self.actors))
+        return combine_stats(self._get([a.evaluate_after_phase_stats.remote(points, frames, e)
                                         for a in self.actors]))
 
     def request_stop(self) -> None:

@@ -65,6 +65,12 @@ class SerialExecutor:
         return InnerResult.merge([g.step(t, frames) for g, t in zip(self.groups, parts,
                                                                      strict=True)])
 
+    def warm_up(self, targets: Tensor, frames: int) -> int:
+        """Each group's :meth:`LaneGroup.warm_up` on its lanes' share of ``targets``
+        ``[chunks, lanes, d]``; the frames per lane the slowest ran."""
+        parts = torch.split(targets, self.sizes, dim=1)
+        return min(g.warm_up(t, frames) for g, t in zip(self.groups, parts, strict=True))
+
     def evaluate_at(self, points: Tensor, episodes: int) -> Tensor:
         """J at ``points`` from every group's learner, each on its share of the episodes;
         the mean over the groups (one group: its learner's J)."""
@@ -74,6 +80,15 @@ class SerialExecutor:
         """:meth:`evaluate_at` and the standard error of that mean (:func:`combine_stats`)."""
         e = reference_episodes(episodes, len(self.groups))
         return combine_stats([g.evaluate_at_stats(points, e) for g in self.groups])
+
+    def evaluate_after_phase_stats(self, points: Tensor, frames: int, episodes: int
+                                   ) -> tuple[Tensor, Tensor]:
+        """J at ``points`` after an inner phase of ``frames`` from each group's episode-start
+        learner (:meth:`LaneGroup.evaluate_after_phase_stats`), combined as
+        :meth:`evaluate_at_stats` combines the groups."""
+        e = reference_episodes(episodes, len(self.groups))
+        return combine_stats([g.evaluate_after_phase_stats(points, frames, e)
+                              for g in self.groups])
 
     def request_stop(self) -> None:
         for g in self.groups:

@@ -47,6 +47,13 @@ class TrainerConfig:
     The oracle's chosen path is then evaluated again on as many fresh episodes
     (``outer/oracle_W_star_fresh``)."""
 
+    reference_phase_frames: int = 0
+    """0: the grid reference evaluates J of the learner as it stands. > 0: J at each grid
+    point after an inner phase of this many frames per lane there, from the learner every
+    outer episode starts from (the learner put back afterwards): the J an adapting episode
+    sees at its first outer step (set it to ``upper.phase_frames``). Later steps of an
+    episode have trained along their path as well, which this J does not hold."""
+
     figure_every: int = 5
     """Draw target trajectories over the J heatmap every this many iterations (0: never)."""
 
@@ -61,6 +68,19 @@ class TrainerConfig:
 
     tensorboard: bool = True
     """Write TensorBoard events under <run_dir>/tb."""
+
+    warmup_frames: int = 0
+    """Inner frames per lane that the learner trains before the first outer iteration, in
+    phases of ``upper.phase_frames`` at configurations drawn uniformly over the box (no J,
+    no configurator step): a learner that has seen the whole box, so that the J landscape
+    the configurator and the reference see is not only where the first episodes went. Part
+    of the run's wall time and inner frames; a resumed run does not warm up again."""
+
+    final_evaluation: bool = False
+    """After the last iteration, ``scripts/train_bilevel.py`` evaluates the trained
+    configurator (``trainer.final``): the grid reference on the final learner and one
+    deterministic outer episode per lane, whose S (against W* and W*_fresh) it prints and
+    writes to summary.json under ``final_evaluation``. Nothing of it is checkpointed."""
 
     max_group_restarts: int = 3
     """Times a run replaces lane groups whose process died (executor: ray) and re-runs the
@@ -80,8 +100,12 @@ class TrainerConfig:
         self.oracle_every = v.integer(f"{o}.oracle_every", self.oracle_every, 0)
         self.reference_episodes = v.integer(f"{o}.reference_episodes", self.reference_episodes, 0)
         self.figure_every = v.integer(f"{o}.figure_every", self.figure_every, 0)
+        self.reference_phase_frames = v.integer(f"{o}.reference_phase_frames",
+                                                self.reference_phase_frames, 0)
         self.seed = v.integer(f"{o}.seed", self.seed, 0)
         self.keep_checkpoints = v.integer(f"{o}.keep_checkpoints", self.keep_checkpoints, 1)
         self.progress = v.boolean(f"{o}.progress", self.progress)
         self.tensorboard = v.boolean(f"{o}.tensorboard", self.tensorboard)
         self.max_group_restarts = v.integer(f"{o}.max_group_restarts", self.max_group_restarts, 0)
+        self.warmup_frames = v.integer(f"{o}.warmup_frames", self.warmup_frames, 0)
+        self.final_evaluation = v.boolean(f"{o}.final_evaluation", self.final_evaluation)

@@ -32,7 +32,8 @@ from .callbacks import default_callbacks, warn
 from .config import TrainerConfig
 from .figures import trajectory_figure
 from .persistence import ResumePoint, read_checkpoint
-from .reference import has_solution, make_reference_oracle, measure
+from .reference import AfterPhase, has_solution, make_reference_oracle, measure
+from .warmup import warm_up
 
 
 class Interrupted(Exception):
@@ -105,7 +106,9 @@ class NestedTrainer:
                 raise ValueError(f"configurator: None needs TrainerConfig.configurator='grid_oracle', "
                                  f"got {cfg.configurator!r}")
             self.configurator = self.oracle
-        self.timings = {"inner": 0.0, "update": 0.0, "reference": 0.0}
+        # wall: the run's seconds over its outer iterations (references, logging and
+        # checkpoints included; building and Ray start-up not), summed over resumes
+        self.timings = {"inner": 0.0, "update": 0.0, "reference": 0.0, "wall": 0.0}
         self.callbacks = default_callbacks(self) + list(callbacks or [])
 
     def _fire(self, event: str, *args) -> None:
@@ -185,7 +188,9 @@ class NestedTrainer:
             # the learner every episode starts from, as the next reset reloads it anyway
             self.executor.restart()
         episodes = self.cfg.reference_episodes or self.cfg.eval_episodes
-        out = measure(self.oracle, self.oracle_kind, self.grid_sizes, self.executor, self.upper,
+        source = self.executor if not self.cfg.reference_phase_frames else \
+            AfterPhase(self.executor, self.cfg.reference_phase_frames)
+        out = measure(self.oracle, self.oracle_kind, self.grid_sizes, source, self.upper,
                       episodes)
         self.timings["reference"] += time.perf_counter() - t0
         return out
@@ -204,6 +209,9 @@ class NestedTrainer:
         try:
             # Only an executor that can replace a dead group re-runs an iteration from here.
             can_restore = hasattr(self.executor, "restore")
+            mark = time.perf_counter()
+            if self.iteration == 0 and self.partial is None and self.cfg.warmup_frames:
+                warm_up(self)
             while self.iteration < self.cfg.outer_iterations and not self._stop:
                 restore = self._driver_state() if can_restore else None
                 try:
@@ -214,6 +222,11 @@ class NestedTrainer:
                 except GroupFailure as err:
                     self._recover(err, restore)
                     continue
+                # since the previous iteration's end: its logging and checkpoint count here
+                now = time.perf_counter()
+                self.timings["wall"] += now - mark
+                mark = now
+                stats["time/wall_s"] = self.timings["wall"]
                 self.history.append(stats)
                 self._fire("on_iteration_end", stats)
         finally:

@@ -51,6 +51,24 @@ def make_reference_oracle(cfg, upper, box: ConfigBox, start: torch.Tensor | None
     return oracle, "sampling", None
 
 
+class AfterPhase:
+    """The executor's J as an adapting episode sees it: at each point, after an inner phase
+    of ``frames`` from the learner every outer episode starts from
+    (``evaluate_after_phase_stats``), not of the learner as it stands."""
+
+    def __init__(self, executor, frames: int):
+        if not hasattr(executor, "evaluate_after_phase_stats"):
+            raise ValueError(f"trainer.reference_phase_frames: the executor "
+                             f"{type(executor).__name__} cannot train before it evaluates")
+        self.executor, self.frames = executor, int(frames)
+
+    def evaluate_at(self, points, episodes):
+        return self.evaluate_at_stats(points, episodes)[0]
+
+    def evaluate_at_stats(self, points, episodes):
+        return self.executor.evaluate_after_phase_stats(points, self.frames, episodes)
+
+
 def measure(oracle, kind: str, grid_sizes, executor, upper, episodes: int) -> dict:
     """J on the grid from the executor's current learner(s), and the oracle's W* and W_fixed.
 

@@ -1,0 +1,55 @@
+"""The final evaluation of a run: the trained configurator's mean policy on the final learner.
+
+The S of a training iteration compares a *stochastic* outer episode (PPO explores) with the
+oracle; the final evaluation compares the policy itself: the grid reference on the final
+inner learner(s) (W*, W*_fresh, W_fixed, and the grid oracle's own plan), then one
+deterministic outer episode per lane. Its inner phases train the learner as any episode's
+do; nothing of it is checkpointed, so a resume goes on from the last iteration's state.
+"""
+
+from __future__ import annotations
+
+from ..outer import normalized_score
+
+
+def final_evaluation(trainer) -> dict:
+    """Scalars of the final evaluation of a :class:`~.loop.NestedTrainer` (see the module):
+    ``upper_return`` (R of the deterministic episode, discounted, mean over lanes), its
+    ``normalized_score`` against W* and ``normalized_score_fresh`` against W*_fresh, the
+    shift distance, J and cost of the episode, where it ends, and the oracle's plan."""
+    up = trainer.upper
+    ref = trainer.reference()
+    out = {}
+    if trainer.oracle_kind == "grid":
+        g = trainer.oracle
+        starts = g.reset_indices(up.reset_mode, up.start_config)
+        plan = g.paths(starts)  # [starts, K + 1]
+        plan_shift = sum(g.shifts[g.policies[k, plan[:, k]]].norm(dim=-1)
+                         for k in range(up.horizon))
+        out["oracle_plan_shift_distance"] = float(plan_shift.mean())
+        out.update({f"oracle_plan_{n}_final": float(x) for n, x in
+                    zip(_names(trainer), g.points[plan[:, -1]].mean(0), strict=True)})
+    batch = trainer.collect(deterministic=True)
+    R = float(trainer.discounted_return(batch, up.upper_discount).mean())
+    end = batch["next", "target"][:, -1].mean(0)
+    out.update({
+        "upper_return": R,
+        "shift_distance": float(batch["next", "shift"].norm(dim=-1).sum(1).mean()),
+        "J_final": float(batch["next", "J"][:, -1].mean()),
+        "J_mean": float(batch["next", "J"].mean()),
+        "cost": float(batch["next", "cost"].sum(1).mean()),
+        "J_stderr": float(batch["next", "J_stderr"].nanmean()),
+        "W_star_bias": ref["oracle_W_star"] - ref["oracle_W_star_fresh"],
+        "normalized_score": normalized_score(R, ref["oracle_W_fixed"], ref["oracle_W_star"]),
+        "normalized_score_fresh": normalized_score(R, ref["oracle_W_fixed"],
+                                                   ref["oracle_W_star_fresh"]),
+    })
+    out.update({f"target_{n}_final": float(x) for n, x in zip(_names(trainer), end, strict=True)})
+    out.update({k: ref[k] for k in ("oracle_W_star", "oracle_W_star_fresh", "oracle_W_fixed",
+                                     "J_grid_neighbour_diff", "J_grid_stderr") if k in ref})
+    return out
+
+
+def _names(trainer) -> tuple[str, ...]:
+    """The configuration's dimension names (x, y on Reacher's box)."""
+    return tuple(trainer.box.names)
