@@ -9,7 +9,19 @@ defaults:
 run_dir: runs/compare
 
 trainer:
+  final_evaluation: false  # the former default (this config's results)
+  warmup_frames: 0  # the former default (this config's results)
+  lanes: 4  # the former default (this config's results)
   outer_iterations: 10
   oracle_every: 5
   figure_every: 0
   progress: false
+
+upper:
+  phase_frames: 250  # the former default (this config's results)
+
+ppo:
+  init_log_std: -0.5  # the former default (this config's results)
+
+sac:
+  utd_ratio: 0.5  # the former default (this config's results)

@@ -1,8 +1,11 @@
 # The main job (`make train`): PPO configurator over a shared SAC inner learner on
-# configurable Reacher. About 7.5 minutes on 2 CPU cores (measured at the former
-# lambda_cost = 0.5, where the configurator learned to move the target from an unreachable
-# corner into the arm's reach; at lambda_cost = 25 the grid oracle moves it into the reach
-# and stops there, and PPO's runs have not been measured yet).
+# configurable Reacher, the target starting in an unreachable corner; at lambda_cost = 25 the
+# grid oracle moves it into the arm's reach and stops there. 8 lanes, N = 100, 31 outer
+# iterations after a warm-up of the learner on uniform targets; the run ends with the final
+# evaluation (S of PPO's mean shifts against the grid oracle on the final learner). Measured
+# S and wall times, seeds 0-2, beside the former default: docs/benchmarks.md, "The bi-level
+# main job" (scripts/main_job_seeds.py). The configs that inherit this one (compare, paper,
+# sweep, hopper_flagship, smoke) pin the former values they were measured with.
 # Every field is documented where its dataclass defines it (docs/config.md).
 # Time units: inner frames (env steps of one sub-env), outer steps, outer iterations.
 
@@ -62,7 +65,7 @@ upper:
   bounds: 0.25
   objective: cooperative    # or adversarial (R = -J - C)
   upper_discount: 0.9       # the seed's lambda (GAE's gamma)
-  phase_frames: 250         # N inner frames per lane per inner phase
+  phase_frames: 100         # N inner frames per lane per inner phase
   features: [time]          # time, return, frames_trained (the learner's frames so far)
   j_estimator: undiscounted # or discounted: sum_t sac.gamma^t r_t (seed 000's mu0^T V)
   inner_reset: none         # or per_episode: each outer episode starts from the built learner
@@ -83,7 +86,7 @@ ppo:
   critic_coeff: 0.5
   max_grad_norm: 1.0
   normalize_advantage: true
-  init_log_std: -0.5
+  init_log_std: -1.0        # PPO's exploration noise (pre-tanh); -0.5 explored longer
 
 sac:
   actor_hidden: [128, 128]
@@ -92,7 +95,7 @@ sac:
   batch_size: 128
   init_random_frames: 1000
   frames_per_batch: 100
-  utd_ratio: 0.5
+  utd_ratio: 0.25           # SAC updates per inner frame (0.5: half the frames per second)
   backend: fused
   num_threads: 1
   buffer_size: 200000
@@ -130,21 +133,24 @@ sac:
     mc_batch_size: 128
 
 trainer:
-  outer_iterations: 30
-  lanes: 4
+  outer_iterations: 31
+  lanes: 8
   eval_episodes: 2
   configurator: ppo         # ppo | fixed | random | grid_oracle
   reward_scale: 0.1
   oracle_grid: 0           # 0: spacing = upper.max_shift
   oracle_shifts: 3
-  oracle_every: 3
+  oracle_every: 5           # references before iterations 1, 6, ..., 31 (the last)
   reference_episodes: 0     # episodes behind each grid point's J (0: eval_episodes)
+  reference_phase_frames: 0 # > 0: J after an inner phase of this many frames (adapting episodes)
   figure_every: 3
   seed: 0
   keep_checkpoints: 3
   progress: true
   tensorboard: true
   max_group_restarts: 3
+  warmup_frames: 1250       # inner frames per lane at uniform configurations before iteration 1
+  final_evaluation: true    # S of the mean policy on the final learner, after the last iteration
 
 hydra:
   run:

@@ -28,6 +28,8 @@ sac:
   utd_ratio: 0.5
 
 trainer:
+  final_evaluation: false  # the former default (this config's results)
+  warmup_frames: 0  # the former default (this config's results)
   outer_iterations: 81
   lanes: 4
   reward_scale: 0.01        # R ~ 1300 per episode: PPO's critic learns values of about 13
@@ -37,3 +39,6 @@ trainer:
   figure_every: 20
   keep_checkpoints: 1
   progress: false
+
+ppo:
+  init_log_std: -0.5  # the former default (this config's results)

@@ -28,7 +28,7 @@ env:
   id: Hopper-v5
 
 train:
-  total_frames: 800000         # the seed's 200 iterations
+  total_frames: 800000         # 200 iterations of 4000 (the seed's behaviour run; it gives no length for the compared runs)
   eval_every: 4000
   eval_episodes: 10
   log_every: 4000

@@ -11,10 +11,12 @@ upper:
   phase_frames: 50
 
 ppo:
+  init_log_std: -0.5  # the former default (this config's results)
   epochs: 2
   minibatch_size: 4
 
 sac:
+  utd_ratio: 0.5  # the former default (this config's results)
   actor_hidden: [32, 32]
   critic_hidden: [32, 32]
   batch_size: 32
@@ -23,6 +25,8 @@ sac:
   buffer_size: 10000
 
 trainer:
+  final_evaluation: false  # the former default (this config's results)
+  warmup_frames: 0  # the former default (this config's results)
   outer_iterations: 2
   lanes: 2
   eval_episodes: 1

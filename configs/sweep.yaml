@@ -14,9 +14,17 @@ upper:
   phase_frames: 100         # N: fine-tuning phases of a pretrained learner
 
 trainer:
+  warmup_frames: 0  # the former default (this config's results)
+  lanes: 4  # the former default (this config's results)
   outer_iterations: 40
   oracle_every: 5
   reference_episodes: 8     # per grid point; outer/J_grid_stderr vs outer/J_grid_neighbour_diff
   figure_every: 0
   keep_checkpoints: 1
   progress: false
+
+ppo:
+  init_log_std: -0.5  # the former default (this config's results)
+
+sac:
+  utd_ratio: 0.5  # the former default (this config's results)

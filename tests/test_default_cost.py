@@ -1,8 +1,11 @@
 """The default experiment's change cost matters: on an exact J landscape of Reacher's scale,
 the grid oracle's choice at upper.lambda_cost differs from its choice at lambda_cost = 0."""
 
+import csv
 import itertools
+import math
 import os
+import re
 
 import pytest
 import torch
@@ -55,20 +58,29 @@ def oracle_path(cfg, points, J, lambda_cost):
 
 def brute_force(cfg, points, J, lambda_cost):
     """Every sequence of the 3 x 3 shifts over K steps from the start, stepped by hand
-    (add, clip to the box, snap to the nearest point): the returns and the final points."""
+    (add, clip to the box, snap to the nearest point): the returns, the final points and
+    the visited grid indices ``[sequences, K + 1]``."""
     up = cfg.upper
     axis = (-up.max_shift, 0.0, up.max_shift)
     moves = torch.tensor([(dx, dy) for dx in axis for dy in axis], dtype=torch.float64)
     seqs = torch.tensor(list(itertools.product(range(9), repeat=up.horizon)))
     xy = torch.tensor(up.start_config, dtype=torch.float64).expand(len(seqs), 2)
-    xy = points[torch.cdist(xy, points).argmin(-1)]
+    p = torch.cdist(xy, points).argmin(-1)
+    xy, visited = points[p], [p]
     total = torch.zeros(len(seqs), dtype=torch.float64)
     for k in range(up.horizon):
         shift = moves[seqs[:, k]]
         p = torch.cdist((xy + shift).clamp(-up.bounds, up.bounds), points).argmin(-1)
         xy = points[p]
+        visited.append(p)
         total += up.upper_discount ** k * (J[p] - lambda_cost * shift.norm(dim=-1))
-    return total, xy
+    return total, xy, torch.stack(visited, 1)
+
+
+def best_path(cfg, points, J, lambda_cost) -> torch.Tensor:
+    """The points visited by the best of all 9^K shift sequences ``[K + 1, 2]``."""
+    R, _, visited = brute_force(cfg, points, J, lambda_cost)
+    return points[visited[int(R.argmax())]]
 
 
 def test_the_exact_landscape_has_reachers_scale(setting):
@@ -94,8 +106,8 @@ def test_default_lambda_cost_changes_the_oracles_choice(setting):
     free, w_free, _ = oracle_path(cfg, points, J, 0.0)
     assert path != free
     # Independently: brute force over all 9^K shift sequences.
-    R, final = brute_force(cfg, points, J, lam_c)
-    R0, final0 = brute_force(cfg, points, J, 0.0)
+    R, final, _ = brute_force(cfg, points, J, lam_c)
+    R0, final0, _ = brute_force(cfg, points, J, 0.0)
     assert float(R.max()) == pytest.approx(w_star, abs=1e-9)
     assert float(R0.max()) == pytest.approx(w_free, abs=1e-9)
     # Every sequence that is optimal without the cost is clearly suboptimal with it.
@@ -121,19 +133,39 @@ def test_small_costs_do_not_change_the_choice_and_large_ones_stop_it(setting):
     assert len(set(stay)) == 1 and w_star == pytest.approx(w_fixed)
 
 
-def test_the_bands_quoted_in_the_config_comment(setting):
-    """configs/default.yaml and docs/bilevel.md quote where the oracle's choice changes."""
+def _parse_path(text: str) -> torch.Tensor:
+    pts = re.findall(r"\(([-0-9.]+), ([-0-9.]+)\)", text)
+    return torch.tensor([[float(x), float(y)] for x, y in pts], dtype=torch.float64)
+
+
+def test_every_row_of_the_cost_band_table(setting):
+    """docs/cost_bands.csv (the table of docs/bilevel.md, configs/default.yaml's comment):
+    each row's path is the brute-force optimum inside its band, at both of its edges, and
+    just past its upper edge the optimum is the next row's."""
     cfg, points, J = setting
-    free = oracle_path(cfg, points, J, 0.0)[0]
-    default = oracle_path(cfg, points, J, cfg.upper.lambda_cost)[0]
-    assert len(set(default)) == 3  # the start and two diagonal shifts, then it stays
-    for lam_c, same_as in ((4.5, free), (13.5, None), (15.0, default), (36.0, default),
-                           (38.0, None), (150.0, None)):
-        path = oracle_path(cfg, points, J, lam_c)[0]
-        if same_as is None:
-            assert path not in (free, default), lam_c
-            assert len(set(path)) > 1, lam_c  # still moves
-        else:
-            assert path == same_as, lam_c
-    assert oracle_path(cfg, points, J, 5.5)[0] != free
-    assert len(set(oracle_path(cfg, points, J, 157.0)[0])) == 1
+    with open(os.path.join(ROOT, "docs", "cost_bands.csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) >= 3
+    assert float(rows[0]["lambda_low"]) == 0.0 and math.isinf(float(rows[-1]["lambda_high"]))
+    for a, b in zip(rows, rows[1:], strict=False):
+        assert a["lambda_high"] == b["lambda_low"]  # contiguous
+        assert a["path"] != b["path"]  # an edge is where the path changes
+    for i, r in enumerate(rows):
+        lo, hi = float(r["lambda_low"]), float(r["lambda_high"])
+        path = _parse_path(r["path"])
+        assert path.shape == (cfg.upper.horizon + 1, 2), r
+        inside = [lo * 1.01, hi * 0.99, (lo + hi) / 2] if math.isfinite(hi) else [lo * 1.01, lo * 10]
+        for lam in inside:
+            assert torch.allclose(best_path(cfg, points, J, lam), path, atol=1e-6), (r, lam)
+        steps = (path[1:] - path[:-1]).norm(dim=-1)
+        assert int(r["moves"]) == int((steps > 1e-9).sum())
+        assert float(r["shift_distance"]) == pytest.approx(float(steps.sum()), abs=1e-3)
+        assert (float(r["final_x"]), float(r["final_y"])) == pytest.approx(tuple(path[-1].tolist()))
+        if math.isfinite(hi):
+            nxt = _parse_path(rows[i + 1]["path"])
+            assert torch.allclose(best_path(cfg, points, J, hi * 1.01), nxt, atol=1e-6), (r, hi)
+    # The default lambda_cost sits inside a band, a factor of 1.5 or more from either edge.
+    lam = cfg.upper.lambda_cost
+    (band,) = [r for r in rows if float(r["lambda_low"]) < lam < float(r["lambda_high"])]
+    assert lam / float(band["lambda_low"]) > 1.5 and float(band["lambda_high"]) / lam > 1.4
+    assert int(band["moves"]) == 2

@@ -112,7 +112,13 @@ def test_one_short_faithful_iteration_logs_frames_updates_return_and_success(tmp
     assert len(lines) == 1
     ev = lines[0]
     assert (ev["frames"], ev["updates"], ev["episodes"], ev["length"]) == (1000, 32, 2, 500)
-    assert -500.0 <= ev["return"] <= 0.0 and 0.0 <= ev["success_rate"] <= 1.0
+    # The sparse reward is 0 or -1 per step: each 500-step return is an integer, so the
+    # mean of two is a multiple of 0.5 (the dense reward's return is not); an agent of 1000
+    # frames stays out of the 0.01 m success radius for nearly every step, and the success
+    # rate of two episodes is 0, 0.5 or 1.
+    assert ev["return"] * 2 == round(ev["return"] * 2), ev
+    assert -500.0 <= ev["return"] < -450.0, ev
+    assert ev["success_rate"] in (0.0, 0.5, 1.0), ev
     assert ev["lam"] == pytest.approx(0.5)
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
