@@ -1,7 +1,7 @@
 """Scaling of the bi-level loop over lane groups and executors, side by side in one run.
 
     python scripts/bench_scaling.py                         # default.yaml, 4 outer iterations
-    python scripts/bench_scaling.py --iterations 30         # the whole default job per variant
+    python scripts/bench_scaling.py --iterations 31         # the whole default job per variant
     python scripts/bench_scaling.py --cost-model            # + the cost model of docs/scaling.md
 
 Variants (``--variants``, EXECUTOR:G): serial:1, serial:2, ray:2 by default. Each builds the

@@ -38,6 +38,7 @@ from bilevel_torchrl.config import compose, split_overrides
 from bilevel_torchrl.trainer import CONFIGURATORS
 
 METHODS = CONFIGURATORS  # the trainer's configurators, in their order
+FINAL = "final_evaluation.json"  # a run's final evaluation, beside its history.json
 LABELS = {"ppo": "PPO configurator", "fixed": "fixed configuration", "random": "random shifts",
           "grid_oracle": "grid oracle (bi-level VI)"}
 
@@ -61,6 +62,13 @@ def run_one(raw: dict) -> list[dict]:
     trainer = make_trainer(cfg, resume=cfg.run_dir if list_checkpoints(cfg.run_dir) else None)
     try:
         hist = trainer.run()
+        finished = len(hist) == cfg.trainer.outer_iterations and trainer.partial is None
+        if finished and cfg.trainer.final_evaluation:
+            from bilevel_torchrl.checkpoint import atomic_write_json
+            from bilevel_torchrl.trainer import final_evaluation
+
+            # before history.json: a run cut here is resumed (its last iteration's checkpoint)
+            atomic_write_json(final_evaluation(trainer), os.path.join(cfg.run_dir, FINAL))
     finally:
         trainer.close()
     if len(hist) == cfg.trainer.outer_iterations:
@@ -70,10 +78,23 @@ def run_one(raw: dict) -> list[dict]:
     return hist
 
 
-def paired_scores(hists: dict) -> list[dict]:
+def read_final(run_dir: str) -> dict | None:
+    """A run's final evaluation (``trainer.final_evaluation``), or None."""
+    import json
+
+    path = os.path.join(run_dir, FINAL)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def paired_scores(hists: dict, finals: dict | None = None) -> list[dict]:
     """Per seed, each method's normalized score S on the last iteration that has a grid
-    reference: one row per seed, so that methods are compared on the same seed (paired)."""
+    reference (and, in ``finals``, its final evaluation's): one row per seed, so that
+    methods are compared on the same seed (paired)."""
     out = []
+    finals = finals or {}
     for s in sorted({seed for _, seed in hists}):
         row = {"seed": s}
         for m in METHODS:
@@ -82,6 +103,10 @@ def paired_scores(hists: dict) -> list[dict]:
                 row[f"{m}_iteration"] = hist[-1]["iteration"]
                 row[f"{m}_S"] = hist[-1]["normalized_score"]
                 row[f"{m}_S_fresh"] = hist[-1].get("normalized_score_fresh")
+            fe = finals.get((m, s))
+            if fe:
+                row[f"{m}_final_S"] = fe.get("normalized_score")
+                row[f"{m}_final_S_fresh"] = fe.get("normalized_score_fresh")
         if len(row) > 1:
             out.append(row)
     return out
@@ -195,7 +220,8 @@ def main(argv=None) -> int:
                                                                        "target_y_final")}})
     print(f"grid of {len(jobs)} runs: {time.perf_counter() - t0:.0f} s ({a.executor})")
     csv_path = atomic_write_csv(rows, os.path.join(a.out, "comparison.csv"))
-    scores = paired_scores(hists)
+    finals = {key: read_final(raw["run_dir"]) for key, raw in jobs.items()}
+    scores = paired_scores(hists, finals)
     if scores:
         atomic_write_csv(scores, os.path.join(a.out, "comparison_scores.csv"))
         print_scores(scores)

@@ -50,9 +50,20 @@ SETTINGS = {
 TIMES = "process_wall.json"
 
 
+def finished(folder: str) -> bool:
+    """Whether the run in ``folder`` ran all its iterations (a stopped run writes its summary
+    too, with ``stopped_early``)."""
+    path = os.path.join(folder, "summary.json")
+    if not os.path.exists(path):
+        return False
+    with open(path) as f:
+        s = json.load(f)
+    return not s.get("stopped_early") and s.get("partial") is None
+
+
 def run(setting: str, seed: int, runs: str, jobs: int = 1) -> subprocess.Popen | None:
     folder = os.path.join(runs, setting, f"seed{seed}")
-    if os.path.exists(os.path.join(folder, "summary.json")):
+    if finished(folder):
         return None
     args = [sys.executable, os.path.join(ROOT, "scripts", "train_bilevel.py"),
             f"run_dir={folder}", f"trainer.seed={seed}", "trainer.progress=false",
@@ -104,7 +115,7 @@ def collect(runs: str, settings, seeds) -> list[dict]:
     for setting in settings:
         for seed in seeds:
             folder = os.path.join(runs, setting, f"seed{seed}")
-            if not os.path.exists(os.path.join(folder, "summary.json")):
+            if not finished(folder):  # cut runs are resumed by the next run, not reported
                 continue
             with open(os.path.join(folder, "summary.json")) as f:
                 summary = json.load(f)
@@ -117,14 +128,14 @@ def collect(runs: str, settings, seeds) -> list[dict]:
             refs = [h for h in hist if "normalized_score" in h]
             for h in refs:
                 rows.append({"setting": setting, "seed": seed, "kind": "curve",
-                             "iteration": h["iteration"], "wall_s": h["time/wall_s"],
+                             "iteration": h["iteration"], "wall_s": h.get("time/wall_s"),
                              "normalized_score": h["normalized_score"],
                              "normalized_score_fresh": h.get("normalized_score_fresh")})
             fe = summary.get("final_evaluation") or evaluate_finished(folder)
             last = refs[-1]
             rows.append({"setting": setting, "seed": seed, "kind": "final",
                          "description": SETTINGS[setting][0],
-                         "iteration": last["iteration"], "wall_s": last["time/wall_s"],
+                         "iteration": last["iteration"], "wall_s": last.get("time/wall_s"),
                          "normalized_score": last["normalized_score"],
                          "normalized_score_fresh": last.get("normalized_score_fresh"),
                          "final_S": fe.get("normalized_score"),

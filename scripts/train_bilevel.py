@@ -95,7 +95,6 @@ def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> di
         history = trainer.run()
         last = history[-1] if history else {}
         done = trainer.iteration >= cfg.trainer.outer_iterations and trainer.partial is None
-        final = final_evaluation(trainer) if done and cfg.trainer.final_evaluation else None
         summary = {
             "run_dir": cfg.run_dir,
             "iterations": trainer.iteration,
@@ -106,9 +105,11 @@ def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> di
             {k: trainer.partial[k] for k in ("k", "frames_done")},
             "checkpoint": getattr(trainer, "last_checkpoint", None),
             "final": {k: val for k, val in last.items() if isinstance(val, int | float)},
-            "timings_s": trainer.timings,
-            "final_evaluation": final,
+            "timings_s": dict(trainer.timings),
         }
+        # after the run's own counters are read: the evaluation's inner phases are not the run's
+        final = final_evaluation(trainer) if done and cfg.trainer.final_evaluation else None
+        summary["final_evaluation"] = final
         # atomically, while the run folder is still this run's
         atomic_write(os.path.join(cfg.run_dir, "summary.json"),
                      lambda f: json.dump(_json_safe(summary), f, indent=2, allow_nan=False),
@@ -129,7 +130,7 @@ def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> di
             print(f"normalized score S at the last reference (iteration {h['iteration']}, its "
                   f"training episode): {h['normalized_score']:.3f} (against W*_fresh "
                   f"{h.get('normalized_score_fresh', float('nan')):.3f}); wall time "
-                  f"{h['time/wall_s']:.0f} s")
+                  f"{h.get('time/wall_s', float('nan')):.0f} s")
     if final is not None:
         print(f"final evaluation (the configurator's mean shifts on the final learner): "
               f"S {final['normalized_score']:.3f} (against W*_fresh "

@@ -17,6 +17,7 @@ import torch
 
 from ..envs.standins import grid_points, reacher_episode_lane
 from ..outer import GridOracle, shift_grid
+from ..trainer.reference import oracle_grid_size
 
 #: The columns of docs/cost_bands.csv.
 BAND_COLUMNS = ("lambda_low", "lambda_high", "path", "final_x", "final_y", "moves",
@@ -25,8 +26,8 @@ BAND_COLUMNS = ("lambda_low", "lambda_high", "path", "final_x", "final_y", "move
 
 def exact_landscape(cfg):
     """``(points, J)`` of the exact stand-in on the grid of a BilevelConfig's reference."""
-    up, tr = cfg.upper, cfg.trainer
-    n = tr.oracle_grid or int(round(2 * up.bounds / up.max_shift)) + 1
+    up = cfg.upper
+    n = oracle_grid_size(cfg.trainer, up)
     points = grid_points(n, up.bounds)
     J = reacher_episode_lane(n, up.bounds, cfg.reacher.max_episode_steps).evaluate_at(points)
     return points, J

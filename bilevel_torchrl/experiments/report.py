@@ -48,7 +48,9 @@ def _f(x, spec: str) -> str:
 
 
 def _median(xs) -> float:
-    return statistics.median(float(x) for x in xs)
+    """The median of the numbers among ``xs`` (empty fields skipped; NaN when none)."""
+    vals = [float(x) for x in xs if x not in ("", None)]
+    return statistics.median(vals) if vals else math.nan
 
 
 def _where(rows: list[dict], **eq) -> list[dict]:

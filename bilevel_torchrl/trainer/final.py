@@ -18,6 +18,16 @@ def final_evaluation(trainer) -> dict:
     ``normalized_score`` against W* and ``normalized_score_fresh`` against W*_fresh, the
     shift distance, J and cost of the episode, where it ends, and the oracle's plan."""
     up = trainer.upper
+    # The run has ended: its callbacks (progress bars, dashboard, signal handlers) are closed,
+    # and nothing of this evaluation belongs in its logs or checkpoints.
+    callbacks, trainer.callbacks = trainer.callbacks, []
+    try:
+        return _evaluate(trainer, up)
+    finally:
+        trainer.callbacks = callbacks
+
+
+def _evaluate(trainer, up) -> dict:
     ref = trainer.reference()
     out = {}
     if trainer.oracle_kind == "grid":
@@ -31,7 +41,6 @@ def final_evaluation(trainer) -> dict:
                     zip(_names(trainer), g.points[plan[:, -1]].mean(0), strict=True)})
     batch = trainer.collect(deterministic=True)
     R = float(trainer.discounted_return(batch, up.upper_discount).mean())
-    end = batch["next", "target"][:, -1].mean(0)
     out.update({
         "upper_return": R,
         "shift_distance": float(batch["next", "shift"].norm(dim=-1).sum(1).mean()),
@@ -44,10 +53,20 @@ def final_evaluation(trainer) -> dict:
         "normalized_score_fresh": normalized_score(R, ref["oracle_W_fixed"],
                                                    ref["oracle_W_star_fresh"]),
     })
-    out.update({f"target_{n}_final": float(x) for n, x in zip(_names(trainer), end, strict=True)})
+    out.update(final_configuration(trainer.box, batch))
     out.update({k: ref[k] for k in ("oracle_W_star", "oracle_W_star_fresh", "oracle_W_fixed",
                                      "J_grid_neighbour_diff", "J_grid_stderr") if k in ref})
     return out
+
+
+def final_configuration(box, batch) -> dict:
+    """The mean final configuration over the lanes of an outer-episode ``batch``:
+    ``target_x_final``, ``target_y_final`` on Reacher's box, ``config_final/<name>`` on any
+    other."""
+    end = batch["next", "target"][:, -1].mean(0)
+    if box.names == ("x", "y"):
+        return {"target_x_final": float(end[0]), "target_y_final": float(end[1])}
+    return {f"config_final/{n}": float(x) for n, x in zip(box.names, end, strict=True)}
 
 
 def _names(trainer) -> tuple[str, ...]:

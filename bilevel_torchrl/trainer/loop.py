@@ -31,6 +31,7 @@ from ..upper import UpperConfig, UpperMDP, UpperState
 from .callbacks import default_callbacks, warn
 from .config import TrainerConfig
 from .figures import trajectory_figure
+from .final import final_configuration
 from .persistence import ResumePoint, read_checkpoint
 from .reference import AfterPhase, has_solution, make_reference_oracle, measure
 from .warmup import warm_up
@@ -93,6 +94,7 @@ class NestedTrainer:
         self.group_restarts = 0
         self.last_checkpoint: str | None = None
         self.resumed_from: str | None = None  # the checkpoint a resume continued from
+        self.warmed_up = False  # trainer.warmup_frames done (before the first iteration)
         self.run_lock = None  # the run folder's lock (trainer.run_folder), released by close
         # check(saved_config, source): raises when a checkpoint's config is not this run's
         # experiment (the factory sets config.check_resume against the run's config)
@@ -210,13 +212,19 @@ class NestedTrainer:
             # Only an executor that can replace a dead group re-runs an iteration from here.
             can_restore = hasattr(self.executor, "restore")
             mark = time.perf_counter()
-            if self.iteration == 0 and self.partial is None and self.cfg.warmup_frames:
-                warm_up(self)
             while self.iteration < self.cfg.outer_iterations and not self._stop:
                 restore = self._driver_state() if can_restore else None
                 try:
+                    # inside the recovery: a group lost before the first checkpoint is rebuilt
+                    # fresh, and the restored driver state warms it up again
+                    if not self.warmed_up and self.cfg.warmup_frames:
+                        warm_up(self)
+                        if self._stop:  # cut short: nothing is saved, a rerun starts over
+                            break
+                    self.warmed_up = True
                     stats = self.run_iteration()
                 except Interrupted:  # mid-iteration: checkpoint the episode so far
+                    self.timings["wall"] += time.perf_counter() - mark
                     self._fire("on_interrupt")
                     break
                 except GroupFailure as err:
@@ -277,7 +285,7 @@ class NestedTrainer:
             "J_stderr": float(batch["next", "J_stderr"].nanmean()),
             "cost_mean": float(batch["next", "cost"].mean()),
             "shift_norm_mean": float(batch["next", "shift"].norm(dim=-1).mean()),
-            **self._final_configuration(batch),
+            **final_configuration(self.box, batch),
             "time/outer_steps_per_s": cfg.lanes * up.horizon / max(elapsed, 1e-9),
             **ref,
         }
@@ -295,14 +303,6 @@ class NestedTrainer:
         stats.update(iteration=self.iteration, outer_steps=self.outer_steps,
                      inner_frames=self.inner_frames)
         return stats
-
-    def _final_configuration(self, batch: TensorDict) -> dict:
-        """The mean final configuration over lanes: ``target_x_final``, ``target_y_final`` on
-        Reacher's box, ``config_final/<name>`` on any other."""
-        end = batch["next", "target"][:, -1].mean(0)
-        if self.box.names == ("x", "y"):
-            return {"target_x_final": float(end[0]), "target_y_final": float(end[1])}
-        return {f"config_final/{n}": float(x) for n, x in zip(self.box.names, end, strict=True)}
 
     def trajectory_figure(self, batch: TensorDict):
         """Each lane's configurations over the outer episode ``batch`` (``figures``)."""
@@ -325,6 +325,7 @@ class NestedTrainer:
             "trainer_gen": self.gen.get_state(),
             "timings": dict(self.timings),
             "partial": self.partial,  # an outer iteration cut short by a stop request
+            "warmed_up": self.warmed_up,
         })
         state["history"] = list(self.history)
         return state
@@ -342,6 +343,7 @@ class NestedTrainer:
         self.gen.set_state(state["trainer_gen"])
         self.history = list(state["history"])
         self.partial = state.get("partial")
+        self.warmed_up = bool(state.get("warmed_up", True))  # older checkpoints: past it
         self.timings.update(state.get("timings", {}))
 
     def state_dict(self, groups: list[dict] | None = None) -> dict:

@@ -1,0 +1,57 @@
+"""The main job's end and start as a user runs them: S printed at the last reference and in
+the final evaluation (with the progress bars on, as `make train` runs), the warm-up before the
+first iteration, and a resume after it that gives the numbers of an uninterrupted run."""
+
+import json
+import os
+import sys
+
+import _script  # tests/_script.py: scripts as forked processes
+
+from bilevel_torchrl.checkpoint import load_latest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SMOKE = ["--config-name", "smoke", "trainer.warmup_frames=120", "trainer.oracle_grid=0"]
+
+
+def train(run_dir, *args):
+    return _script.run([sys.executable, os.path.join(ROOT, "scripts", "train_bilevel.py"), *SMOKE,
+                        f"run_dir={run_dir}", *args], capture_output=True, text=True, cwd=ROOT,
+                       check=True, timeout=600)
+
+
+def test_final_evaluation_prints_S_with_progress_bars_and_leaves_the_run_as_it_was(tmp_path):
+    run = tmp_path / "run"
+    proc = train(run, "trainer.final_evaluation=true", "trainer.progress=true")
+    assert "normalized score S at the last reference (iteration 2" in proc.stdout
+    assert "final evaluation (the configurator's mean shifts on the final learner): S" in proc.stdout
+    summary = json.loads((run / "summary.json").read_text())
+    fe = summary["final_evaluation"]
+    for k in ("normalized_score", "normalized_score_fresh", "upper_return", "oracle_W_star",
+              "oracle_W_fixed", "shift_distance", "target_x_final", "oracle_plan_x_final"):
+        assert k in fe, k
+    # S is (R - W_fixed) / (W* - W_fixed) of the evaluation's own R and reference
+    S = (fe["upper_return"] - fe["oracle_W_fixed"]) / (fe["oracle_W_star"] - fe["oracle_W_fixed"])
+    assert abs(S - fe["normalized_score"]) < 1e-9
+    # the run's counters are its own: warm-up 120 + 2 iterations x K = 2 x N = 50, 2 lanes
+    assert summary["inner_frames"] == 2 * (120 + 2 * 2 * 50)
+    state, path, _ = load_latest(str(run))
+    assert state["inner_frames"] == summary["inner_frames"] and state["warmed_up"] is True
+    walls = [h["time/wall_s"] for h in state["history"]]
+    assert 0 < walls[0] < walls[1]
+    assert abs(summary["timings_s"]["wall"] - walls[-1]) < 1e-9
+
+
+def test_a_resume_after_the_warm_up_gives_the_uninterrupted_numbers(tmp_path):
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    train(whole, "trainer.outer_iterations=2")
+    train(part, "trainer.outer_iterations=1")
+    proc = train(part, f"resume={part}", "trainer.outer_iterations=2")
+    assert "resumed from" in proc.stdout
+    a, _, _ = load_latest(str(whole))
+    b, _, _ = load_latest(str(part))
+    keys = ("episode_return", "J_final", "inner_frames", "normalized_score")
+    assert [[repr(h[k]) for k in keys] for h in a["history"]] == \
+        [[repr(h[k]) for k in keys] for h in b["history"]]  # repr: NaN equals NaN
+    # warmed up once: 120 frames per lane, then 2 iterations of 2 x 50
+    assert b["inner_frames"] == 2 * (120 + 2 * 2 * 50)
