@@ -48,8 +48,9 @@ def _f(x, spec: str) -> str:
 
 
 def _median(xs) -> float:
-    """The median of the numbers among ``xs`` (empty fields skipped; NaN when none)."""
+    """The median of the numbers among ``xs`` (empty fields and NaN skipped; NaN when none)."""
     vals = [float(x) for x in xs if x not in ("", None)]
+    vals = [x for x in vals if not math.isnan(x)]  # an undefined S (no gap) is left out
     return statistics.median(vals) if vals else math.nan
 
 
@@ -100,9 +101,9 @@ def paper_scores_table(data):
     return out
 
 
-def _physics_rows(rows, title):
+def _physics_rows(rows):
     out = [["objective", "method", "iteration", "final J per seed", "final physics (median)",
-            "S median [per seed]", "S_fresh median"]]
+            "S median [per seed]", "S_fresh median (seeds where defined)"]]
     for obj in ("cooperative", "adversarial"):
         for m, label in (("grid_oracle", "grid oracle"), ("ppo", "PPO")):
             rs = _seeds(_where(rows, objective=obj, method=m))
@@ -120,7 +121,7 @@ def _physics_rows(rows, title):
 
 
 def hopper_physics_table(data):
-    return _physics_rows(data[0], "")
+    return _physics_rows(data[0])
 
 
 def _sweep_table(variant):
@@ -245,6 +246,12 @@ TABLES: dict[str, Table] = {
         "--seeds 0 1 2 --out docs/paper --runs runs/paper --executor ray", paper_scores_table),
     "hopper_physics": Table(("docs/hopper_physics/summary.csv",),
                             "python scripts/physics_experiment.py", hopper_physics_table),
+    "hopper_physics_adapt": Table(
+        ("docs/hopper_physics_adapt/summary.csv",),
+        "python scripts/physics_experiment.py --runs runs/hopper_flagship_adapt --out "
+        "docs/hopper_physics_adapt -- upper.phase_frames=200 trainer.outer_iterations=25 "
+        "trainer.lanes=2 trainer.oracle_every=24 trainer.figure_every=24 "
+        "trainer.reward_scale=1.0 trainer.reference_phase_frames=200", hopper_physics_table),
     "sweep_continual": Table(("docs/sweep_cost_summary.csv", "docs/sweep_cost.csv"), SWEEP,
                              _sweep_table("continual")),
     "sweep_stationary": Table(("docs/sweep_cost_summary.csv", "docs/sweep_cost.csv"), SWEEP,
