@@ -7,6 +7,7 @@ import os
 import sys
 
 import _script  # tests/_script.py: scripts as forked processes
+import pytest
 
 from bilevel_torchrl.checkpoint import load_latest
 
@@ -20,9 +21,16 @@ def train(run_dir, *args):
                        check=True, timeout=600)
 
 
-def test_final_evaluation_prints_S_with_progress_bars_and_leaves_the_run_as_it_was(tmp_path):
-    run = tmp_path / "run"
-    proc = train(run, "trainer.final_evaluation=true", "trainer.progress=true")
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory):
+    """Two iterations after the warm-up, with the final evaluation and the progress bars on,
+    as `make train` runs."""
+    run = tmp_path_factory.mktemp("whole")
+    return run, train(run, "trainer.final_evaluation=true", "trainer.progress=true")
+
+
+def test_final_evaluation_prints_S_with_progress_bars_and_leaves_the_run_as_it_was(whole):
+    run, proc = whole
     assert "normalized score S at the last reference (iteration 2" in proc.stdout
     assert "final evaluation (the configurator's mean shifts on the final learner): S" in proc.stdout
     summary = json.loads((run / "summary.json").read_text())
@@ -42,9 +50,8 @@ def test_final_evaluation_prints_S_with_progress_bars_and_leaves_the_run_as_it_w
     assert abs(summary["timings_s"]["wall"] - walls[-1]) < 1e-9
 
 
-def test_a_resume_after_the_warm_up_gives_the_uninterrupted_numbers(tmp_path):
-    whole, part = tmp_path / "whole", tmp_path / "part"
-    train(whole, "trainer.outer_iterations=2")
+def test_a_resume_after_the_warm_up_gives_the_uninterrupted_numbers(whole, tmp_path):
+    whole, part = whole[0], tmp_path / "part"
     train(part, "trainer.outer_iterations=1")
     proc = train(part, f"resume={part}", "trainer.outer_iterations=2")
     assert "resumed from" in proc.stdout
