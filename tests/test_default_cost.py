@@ -19,7 +19,7 @@ from bilevel_torchrl.envs.standins import (
     reacher_episode_lane,
     reacher_grid_mdp,
 )
-from bilevel_torchrl.outer import GridOracle, shift_grid
+from bilevel_torchrl.experiments.cost_bands import oracle_solution
 from bilevel_torchrl.trainer import oracle_grid_size
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -43,17 +43,9 @@ def setting():
 
 
 def oracle_path(cfg, points, J, lambda_cost):
-    """The grid oracle's path from the reset target and its W*, W_fixed there."""
-    up, tr = cfg.upper, cfg.trainer
-    g = GridOracle(points, shift_grid(up.max_shift, tr.oracle_shifts), up.max_shift,
-                               up.bounds, lambda_cost, up.upper_discount, up.horizon, up.objective)
-    g.refresh(J)
-    p = int(g.snap(torch.tensor([up.start_config]))[0])
-    path = [p]
-    for k in range(up.horizon):
-        p = int(g.next_index[p, g.policies[k, p]])
-        path.append(p)
-    return path, *g.values_at_reset(up.reset_mode, up.start_config)
+    """The grid oracle's path from the reset target (as a list) and its W*, W_fixed there."""
+    path, w_star, w_fixed = oracle_solution(cfg, points, J, lambda_cost)
+    return list(path), w_star, w_fixed
 
 
 def brute_force(cfg, points, J, lambda_cost):

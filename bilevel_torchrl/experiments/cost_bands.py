@@ -33,8 +33,9 @@ def exact_landscape(cfg):
     return points, J
 
 
-def oracle_path(cfg, points, J, lambda_cost: float) -> tuple[int, ...]:
-    """The grid oracle's path (grid indices, the start first) at ``lambda_cost``."""
+def oracle_solution(cfg, points, J, lambda_cost: float) -> tuple[tuple[int, ...], float, float]:
+    """The grid oracle's path (grid indices, the start first) at ``lambda_cost``, its W* and
+    W_fixed at the reset configuration."""
     up, tr = cfg.upper, cfg.trainer
     g = GridOracle(points, shift_grid(up.max_shift, tr.oracle_shifts), up.max_shift, up.bounds,
                    float(lambda_cost), up.upper_discount, up.horizon, up.objective)
@@ -44,7 +45,12 @@ def oracle_path(cfg, points, J, lambda_cost: float) -> tuple[int, ...]:
     for k in range(up.horizon):
         p = int(g.next_index[p, g.policies[k, p]])
         path.append(p)
-    return tuple(path)
+    return (tuple(path), *g.values_at_reset(up.reset_mode, up.start_config))
+
+
+def oracle_path(cfg, points, J, lambda_cost: float) -> tuple[int, ...]:
+    """The grid oracle's path (grid indices, the start first) at ``lambda_cost``."""
+    return oracle_solution(cfg, points, J, lambda_cost)[0]
 
 
 def cost_bands(cfg, points, J, lambda_max: float = 1000.0, steps: int = 400,
