@@ -230,6 +230,47 @@ def main_job_levers_table(data):
     return out
 
 
+def paper_levers_table(data):
+    """PPO at the longer horizon with the main job's levers, per seed: S at the last reference
+    and in the final evaluation, beside the former setting's PPO (docs/paper)."""
+    new, old = data
+    out = [["seed", "PPO, levers: S / S_fresh at the last reference (iteration)",
+            "final evaluation S / S_fresh", "PPO, former setting: S / S_fresh (iteration)"]]
+    olds = {r["seed"]: r for r in old}
+    rows = _seeds(new)
+    for r in rows:
+        o = olds.get(r["seed"], {})
+        out.append([r["seed"],
+                    f"{_f(r['ppo_S'], '.2f')} / {_f(r['ppo_S_fresh'], '.2f')} ({r['ppo_iteration']})",
+                    f"{_f(r.get('ppo_final_S'), '.2f')} / {_f(r.get('ppo_final_S_fresh'), '.2f')}",
+                    f"{_f(o.get('ppo_S'), '.2f')} / {_f(o.get('ppo_S_fresh'), '.2f')} "
+                    f"({o.get('ppo_iteration', '-')})"])
+    med = lambda c, rs: _f(_median(r.get(c) for r in rs), ".2f")  # noqa: E731
+    out.append(["median", f"{med('ppo_S', rows)} / {med('ppo_S_fresh', rows)}",
+                f"{med('ppo_final_S', rows)} / {med('ppo_final_S_fresh', rows)}",
+                f"{med('ppo_S', old)} / {med('ppo_S_fresh', old)}"])
+    return out
+
+
+def sweep_levers_table(data):
+    """The continual sweep's PPO with the main job's levers against the former PPO, per
+    lambda_cost: S (final evaluation, against W*_fresh) per seed."""
+    new, old = data
+    out = [["lambda_cost", "PPO, levers: S median [seeds]", "PPO, former setting: S median [seeds]"]]
+
+    def cell(rows, lam):
+        rs = _seeds([r for r in rows if r["variant"] == "continual" and r["method"] == "ppo"
+                     and float(r["lambda_cost"]) == lam])
+        if not rs:
+            return "-"
+        S = [r["normalized_score_fresh"] for r in rs]
+        return f"{_f(_median(S), '.2f')} [{', '.join(_f(x, '.2f') for x in S)}]"
+
+    for lam in sorted({float(r["lambda_cost"]) for r in new}):
+        out.append([_f(lam, "g"), cell(new, lam), cell(old, lam)])
+    return out
+
+
 SWEEP = "python scripts/sweep_cost.py --jobs 2"
 TABLES: dict[str, Table] = {
     "cost_bands": Table(("docs/cost_bands.csv",), "python scripts/report.py --bands",
@@ -256,6 +297,17 @@ TABLES: dict[str, Table] = {
                              _sweep_table("continual")),
     "sweep_stationary": Table(("docs/sweep_cost_summary.csv", "docs/sweep_cost.csv"), SWEEP,
                               _sweep_table("stationary")),
+    "paper_levers": Table(
+        ("docs/paper_levers/comparison_scores.csv", "docs/paper/comparison_scores.csv"),
+        "python scripts/compare.py --config-name paper --methods ppo --seeds 0 1 2 --out "
+        "docs/paper_levers --runs runs/paper_levers --executor ray -- trainer.lanes=8 "
+        "trainer.warmup_frames=1250 sac.utd_ratio=0.25 ppo.init_log_std=-1.0 "
+        "trainer.outer_iterations=46 trainer.final_evaluation=true", paper_levers_table),
+    "sweep_levers": Table(
+        ("docs/sweep_levers/sweep_cost.csv", "docs/sweep_cost.csv"),
+        "python scripts/sweep_cost.py --jobs 2 --lambdas 50 100 --methods ppo --variants "
+        "continual --runs runs/sweep_levers --out docs/sweep_levers -- trainer.lanes=8 "
+        "sac.utd_ratio=0.25 ppo.init_log_std=-1.0", sweep_levers_table),
     "hurl_sparse": Table(("docs/hurl_sparse.csv",), "python scripts/hurl_sparse_experiment.py "
                          "--seeds 10 --iterations 50 --out docs/hurl_sparse", hurl_sparse_table),
     "hurl_dense_hopper": Table(("docs/hurl_dense_hopper.csv",),
