@@ -46,6 +46,7 @@ SETTINGS = {
     "lanes8_utd05": ("the default with utd 0.5, 25 iterations (references every 4)",
                      ["sac.utd_ratio=0.5", "trainer.outer_iterations=25",
                       "trainer.oracle_every=4"]),
+    "logstd15": ("the default with PPO's initial log std -1.5", ["ppo.init_log_std=-1.5"]),
 }
 TIMES = "process_wall.json"
 
