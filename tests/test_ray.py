@@ -62,7 +62,8 @@ def learner_weights(run_dir):
 def test_serial_and_ray_give_the_same_numbers(tmp_path, groups):
     over = [f"inner.lane_groups={groups}", "trainer.outer_iterations=2"]
     if groups == 2:  # the warm-up and the adapting reference through the actors too
-        over += ["trainer.warmup_frames=60", "trainer.reference_phase_frames=20"]
+        over += ["trainer.warmup_frames=50", "trainer.reference_phase_frames=20",
+                 "trainer.oracle_every=2"]  # one (adapting) reference: the test's cost
     tr_s, h_s = run(smoke(tmp_path / "serial", *over))
     tr_r, h_r = run(smoke(tmp_path / "ray", *over, "executor=ray"))
     assert isinstance(tr_r.executor, RayExecutor) and len(set(tr_r.executor.pids)) == groups
