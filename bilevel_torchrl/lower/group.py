@@ -106,10 +106,7 @@ class LaneGroup:
         with self._own_rng():
             if targets is not None:
                 self.targets = _as_targets(self.lower.configure(targets), self.num_lanes, targets.shape[-1])
-            if self._stoppable:
-                info = self.lower.train(frames, should_stop=self._stop.is_set)
-            else:
-                info = self.lower.train(frames)
+            info = self._train(frames)
             t1 = time.perf_counter()
             info = dict(info or {})
             ran = int(info.pop("lane_frames", frames))
@@ -134,12 +131,18 @@ class LaneGroup:
                     break
                 self.targets = _as_targets(self.lower.configure(chunk), self.num_lanes,
                                            chunk.shape[-1])
-                info = self.lower.train(frames, should_stop=self._stop.is_set) \
-                    if self._stoppable else self.lower.train(frames)
+                info = self._train(frames)
                 ran += int(dict(info or {}).get("lane_frames", frames))
             if self.initial is not None:
                 self.initial = copy.deepcopy(_learner_state(self.lower))
         return ran
+
+    def _train(self, frames: int):
+        """An inner phase of ``frames``, stoppable where the lanes' ``train`` takes a
+        ``should_stop``."""
+        if self._stoppable:
+            return self.lower.train(frames, should_stop=self._stop.is_set)
+        return self.lower.train(frames)
 
     def _evaluate(self) -> tuple[Tensor, Tensor]:
         """J at the realized targets and its standard error (0 where the lanes have no
