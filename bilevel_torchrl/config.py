@@ -9,6 +9,7 @@ by field where it is defined):
     reacher   envs.ReacherConfig       the configurable Reacher (lower level, env.id null)
     upper     upper.UpperConfig        the upper MDP: shifts, K, lambda_cost, N, reset
     ppo       outer.PPOConfig          the PPO configurator
+    teacher   outer.TeacherConfig      the teachers (DR, PLR, robust PLR, ACCEL)
     sac       inner.SACConfig          the SAC inner learner (with its HuRL options)
     trainer   trainer.TrainerConfig    the nested loop
     ray       lower.RayConfig          where the lane groups run under ``executor: ray``
@@ -34,8 +35,9 @@ from .envs import SPACES, ReacherConfig
 from .envs.env_config import InnerEnvConfig
 from .inner import SACConfig
 from .lower import RayConfig
-from .outer import PPOConfig
+from .outer import PPOConfig, TeacherConfig
 from .trainer import TrainerConfig
+from .trainer.config import teacher_errors
 from .upper import UpperConfig
 
 INNER_KINDS = ("sac", "analytic", "tabular")
@@ -101,6 +103,7 @@ class BilevelConfig:
     reacher: ReacherConfig = field(default_factory=ReacherConfig)
     upper: UpperConfig = field(default_factory=UpperConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    teacher: TeacherConfig = field(default_factory=TeacherConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     ray: RayConfig = field(default_factory=RayConfig)
@@ -110,7 +113,7 @@ class BilevelConfig:
 
 
 SECTIONS = {"inner": InnerConfig, "env": InnerEnvConfig, "reacher": ReacherConfig,
-            "upper": UpperConfig, "ppo": PPOConfig, "sac": SACConfig,
+            "upper": UpperConfig, "ppo": PPOConfig, "teacher": TeacherConfig, "sac": SACConfig,
             "trainer": TrainerConfig, "ray": RayConfig}
 
 
@@ -149,6 +152,8 @@ def load_config(d: Mapping | None = None, warn_renamed: bool = True) -> BilevelC
     env = parts["env"]
     if up is not None and inn is not None and env is not None:
         _check_box(up, inn, env, errors)
+    if tr is not None and inn is not None and env is not None:
+        errors += teacher_errors(tr, inn.kind, env.id, parts["teacher"])
     rc = parts["reacher"]
     if up is not None and rc is not None and up.bounds != rc.bounds:
         errors.append(f"upper.bounds: must equal reacher.bounds ({rc.bounds}), got {up.bounds}")
@@ -308,6 +313,7 @@ RESUME_FIXED = (
                                # objective, discount, inner frames N, observation features,
                                # J's estimator, the inner reset per outer episode
     "ppo",                     # the configurator's network sizes and its updates
+    "teacher",                 # the teachers' buffer and rules
     "sac",                     # the inner learner's network sizes, buffer, updates, HuRL
     "trainer.lanes", "trainer.configurator", "trainer.eval_episodes", "trainer.reward_scale",
     "trainer.oracle_grid", "trainer.oracle_shifts", "trainer.oracle_every", "trainer.seed",

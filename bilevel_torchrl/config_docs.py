@@ -18,7 +18,7 @@ from .envs import InnerEnvConfig, ReacherConfig
 from .inner import HuRLConfig, SACConfig
 from .inner.run_config import InnerTrainConfig
 from .lower import RayConfig
-from .outer import PPOConfig
+from .outer import PPOConfig, TeacherConfig
 from .trainer import TrainerConfig
 from .upper import UpperConfig
 
@@ -92,6 +92,7 @@ def config_reference() -> str:
         section("reacher", ReacherConfig, "reacher."),
         section("upper", UpperConfig, "upper."),
         section("ppo", PPOConfig, "ppo."),
+        section("teacher", TeacherConfig, "teacher."),
         section("sac", SACConfig, "sac."),
         section("hurl", HuRLConfig, "sac.hurl."),
         section("env", InnerEnvConfig, "env."),

@@ -61,6 +61,10 @@ class Dashboard:
             for k, val in scalars.items():
                 self.inner.add_scalar(prefix + k, float(val), frames)
 
+    def histogram(self, tag: str, values, step: int) -> None:
+        if self.enabled and len(values):
+            self.outer.add_histogram(tag, values, step)
+
     def figure(self, tag: str, fig, step: int) -> None:
         if self.enabled:
             self.outer.add_figure(tag, fig, step, close=True)

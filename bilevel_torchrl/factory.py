@@ -18,7 +18,7 @@ from .envs import SPACES, AnalyticLane, ConfigSpace, TabularLane, make_gym_env, 
 from .envs import set_env_config as _set_env_config
 from .inner import sac_from_env_config
 from .lower import PerLane, RayExecutor, SACLanes, SerialExecutor, connect_ray
-from .outer import FixedConfigurator, PPOConfigurator, RandomConfigurator
+from .outer import TEACHERS, FixedConfigurator, PPOConfigurator, RandomConfigurator, make_teacher
 from .seeding import seed_everything
 from .trainer import NestedTrainer, read_checkpoint
 from .trainer.run_folder import claim
@@ -127,6 +127,8 @@ def make_configurator(cfg: BilevelConfig, obs_dim: int, box=None):
         return FixedConfigurator()
     if kind == "random":
         return RandomConfigurator(box.max_shift, seed=cfg.trainer.seed)
+    if kind in TEACHERS:
+        return make_teacher(kind, box, cfg.trainer.lanes, cfg.teacher, seed=cfg.trainer.seed)
     return None  # grid_oracle: the trainer's own reference
 
 

@@ -88,6 +88,17 @@ ppo:
   normalize_advantage: true
   init_log_std: -1.0        # PPO's exploration noise (pre-tanh); -0.5 explored longer
 
+teacher:                    # trainer.configurator: domain_randomization | plr | robust_plr | accel
+  capacity: 64              # the level buffer's configurations
+  replay_prob: 0.5          # p: replay from the buffer (once min_fill full), else new ones
+  temperature: 0.1          # beta of the rank prioritization
+  staleness_coef: 0.1       # rho: (1 - rho) P_S + rho P_C
+  min_fill: 0.5             # share of capacity before replay starts
+  score: positive_value_loss  # or max_mc, learnability (success-rate tasks: sparse Reacher)
+  edit_shift: null          # ACCEL's edit size per dimension (null: upper.max_shift)
+  dr_low: null              # DR's (and new configurations') uniform distribution [dr_low,
+  dr_high: null             #   dr_high]; null: the box
+
 sac:
   actor_hidden: [128, 128]
   critic_hidden: [128, 128]

@@ -131,6 +131,13 @@ def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> di
                   f"training episode): {h['normalized_score']:.3f} (against W*_fresh "
                   f"{h.get('normalized_score_fresh', float('nan')):.3f}); wall time "
                   f"{h.get('time/wall_s', float('nan')):.0f} s")
+        if "teacher/train_steps" in last:
+            t = {k.split("/", 1)[1]: val for k, val in last.items() if k.startswith("teacher/")}
+            buf = f", buffer {t['buffer_size']:.0f} of {cfg.teacher.capacity} (scores mean " \
+                  f"{t.get('score_mean', float('nan')):.4g})" if "buffer_size" in t else ""
+            print(f"teacher {cfg.trainer.configurator}: {t['train_steps']:.0f} training steps, "
+                  f"{t.get('eval_only_steps', 0):.0f} evaluation-only steps{buf}; judge it with "
+                  f"scripts/robustness.py {cfg.run_dir} --out DIR")
     if final is not None:
         print(f"final evaluation (the configurator's mean shifts on the final learner): "
               f"S {final['normalized_score']:.3f} (against W*_fresh "

@@ -87,6 +87,20 @@ def test_serial_and_ray_give_the_same_numbers(tmp_path, groups):
     assert {"inner/eval_return", "inner/loss_qvalue", "inner/fps"} <= set(tags["inner"])
 
 
+def test_a_teacher_under_ray_gives_the_serial_numbers(tmp_path):
+    """ACCEL (replays, evaluation-only probes of new configurations and edits, scores from
+    the actors) on two lane groups: the same history and buffer under both executors."""
+    over = ["inner.lane_groups=2", "trainer.outer_iterations=2", "trainer.configurator=accel",
+            "trainer.oracle_every=0", "teacher.capacity=4"]
+    tr_s, h_s = run(smoke(tmp_path / "serial", *over))
+    tr_r, h_r = run(smoke(tmp_path / "ray", *over, "executor=ray"))
+    same_history(h_s, h_r)
+    for key in ("teacher/eval_only_steps", "teacher/score_mean", "teacher/buffer_size"):
+        assert [h[key] for h in h_s] == [h[key] for h in h_r], key
+    assert h_r[-1]["teacher/eval_only_steps"] > 0
+    assert torch.equal(tr_s.configurator.buffer.scores, tr_r.configurator.buffer.scores)
+
+
 class KillGroup(Callback):
     """SIGKILLs a lane group's actor process once, at (iteration, outer step)."""
 

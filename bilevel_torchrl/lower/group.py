@@ -114,10 +114,10 @@ class LaneGroup:
             metrics = {k: float(val) for k, val in info.items()
                        if isinstance(val, int | float) and not isinstance(val, bool)}
             stopped = ran < frames
-            J, se = (None, None) if stopped else self._evaluate()
+            J, se, scores = (None, None, {}) if stopped else self._evaluate_scored()
         timings = {"phase_s": t1 - t0, "evaluate_s": time.perf_counter() - t1}
         return InnerResult(self.targets.clone(), J, ran, stopped, warnings, metrics, timings,
-                           J_stderr=se)
+                           J_stderr=se, scores=scores)
 
     def warm_up(self, targets: Tensor, frames: int) -> int:
         """Train ``frames`` inner frames per lane at each of ``targets`` ``[chunks, l, d]`` in
@@ -143,6 +143,25 @@ class LaneGroup:
         if self._stoppable:
             return self.lower.train(frames, should_stop=self._stop.is_set)
         return self.lower.train(frames)
+
+    def _evaluate_scored(self) -> tuple[Tensor, Tensor, dict]:
+        """J, its standard error and the teachers' scores (``InnerResult.scores``) at the
+        realized targets, from one set of episodes where the lanes report scores."""
+        if not hasattr(self.lower, "evaluate_scores"):
+            return (*self._evaluate(), {})
+        out = dict(self.lower.evaluate_scores())
+        J, se = _as_J(out.pop("J"), self.num_lanes), _as_J(out.pop("J_stderr"), self.num_lanes)
+        return J, se, {k: _as_J(val, self.num_lanes) for k, val in out.items()}
+
+    def evaluate_at_scores(self, points: Tensor, episodes: int | None = None) -> dict[str, Tensor]:
+        """J, ``J_stderr`` and the teachers' scores at ``points`` ``[n, d]`` (no training):
+        the lanes' ``scores_at``, or J and its standard error alone."""
+        if not hasattr(self.lower, "scores_at"):
+            J, se = self.evaluate_at_stats(points, episodes)
+            return {"J": J, "J_stderr": se}
+        with self._own_rng():
+            out = self.lower.scores_at(points, episodes)
+        return {k: torch.as_tensor(val, dtype=torch.float32).reshape(-1) for k, val in out.items()}
 
     def _evaluate(self) -> tuple[Tensor, Tensor]:
         """J at the realized targets and its standard error (0 where the lanes have no

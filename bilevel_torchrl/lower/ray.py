@@ -11,7 +11,7 @@ from torch import Tensor
 
 from ..upper import InnerResult
 from .group import GroupFailure, LaneGroup
-from .serial import combine_stats, group_file, group_paths, reference_episodes, split_targets
+from .serial import combine_scores, combine_stats, group_file, group_paths, reference_episodes, split_targets
 
 
 class _GroupActor:
@@ -45,6 +45,9 @@ class _GroupActor:
 
     def evaluate_at_stats(self, points, episodes):
         return self.group.evaluate_at_stats(points, episodes)
+
+    def evaluate_at_scores(self, points, episodes):
+        return self.group.evaluate_at_scores(points, episodes)
 
     def restart(self) -> None:
         self.group.restart()
@@ -203,6 +206,11 @@ class RayExecutor:
         e = reference_episodes(episodes, len(self.actors))
         return combine_stats(self._get([a.evaluate_at_stats.remote(points, e)
                                         for a in self.actors]))
+
+    def evaluate_at_scores(self, points: Tensor, episodes: int) -> dict[str, Tensor]:
+        e = reference_episodes(episodes, len(self.actors))
+        return combine_scores(self._get([a.evaluate_at_scores.remote(points, e)
+                                         for a in self.actors]))
 
     def evaluate_after_phase_stats(self, points: Tensor, frames: int, episodes: int
                                    ) -> tuple[Tensor, Tensor]:

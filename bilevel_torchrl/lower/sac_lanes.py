@@ -38,6 +38,8 @@ class SACLanes:
             realization noise; None: ConfigurableReacher of ``reacher_cfg`` (noise off).
         set_config: ``set_config(env, values [n, d])`` of that env; None: Reacher's
             ``set_targets``.
+        score_gae_lambda: GAE's lambda in the positive value loss (:meth:`scores_at`), 0.95
+            as in the PLR papers.
 
     Any configuration space: the learner's ``config_dim`` d is the size of a lane's
     configuration (2: Reacher's target; a ``ConfigSpace``'s parameters with
@@ -46,13 +48,15 @@ class SACLanes:
 
     def __init__(self, learner, reacher_cfg, num_lanes: int, eval_episodes: int = 2,
                  seed: int = 0, include_buffer: bool = True, max_eval_envs: int = 64,
-                 j_estimator: str = "undiscounted", make_eval_env=None, set_config=None):
+                 j_estimator: str = "undiscounted", make_eval_env=None, set_config=None,
+                 score_gae_lambda: float = 0.95):
         n = learner.cfg.num_envs
         if n % num_lanes:
             raise ValueError(f"num_envs: {n} sub-envs cannot be split over {num_lanes} lanes")
         if j_estimator not in J_ESTIMATORS:
             raise ValueError(f"j_estimator: must be one of {J_ESTIMATORS}, got {j_estimator!r}")
         self.j_estimator = j_estimator
+        self.score_gae_lambda = float(score_gae_lambda)
         self.learner, self.num_lanes = learner, num_lanes
         self.per_lane = n // num_lanes
         self.eval_episodes, self.seed = eval_episodes, int(seed)
@@ -109,7 +113,6 @@ class SACLanes:
         deterministic episodes (:meth:`evaluate_at_stats`)."""
         return self.evaluate_at_stats(targets, episodes)[0]
 
-    @torch.no_grad()
     def evaluate_at_stats(self, targets: Tensor, episodes: int | None = None
                           ) -> tuple[Tensor, Tensor]:
         """J at each target ``[n, d]`` and its standard error over the episodes, ``([n], [n])``.
@@ -121,6 +124,30 @@ class SACLanes:
         J is their mean, the standard error their sample std / sqrt(episodes) (NaN for one
         episode). The targets are used exactly: the evaluation env has no realization noise
         (a realized target is evaluated as realized, not perturbed a second time)."""
+        out = self.scores_at(targets, episodes, with_scores=False)
+        return out["J"], out["J_stderr"]
+
+    def evaluate_scores(self) -> dict[str, Tensor]:
+        """:meth:`scores_at` the lanes' realized targets."""
+        return self.scores_at(self.targets)
+
+    @torch.no_grad()
+    def scores_at(self, targets: Tensor, episodes: int | None = None,
+                  with_scores: bool = True) -> dict[str, Tensor]:
+        """J and its standard error at each target ``[n, d]`` (:meth:`evaluate_at_stats`),
+        and, from the same episodes, what the teachers score a configuration by
+        (``outer.teachers``), each ``[n]``:
+
+        - ``positive_value_loss``: (1/T) sum_t max(A_t, 0), A_t the GAE advantage
+          (lambda ``score_gae_lambda``) of the TD errors r_t + gamma V(s_{t+1}) - V(s_t),
+          V(s) = min_i Q_i(s, mu(s)) the learner's critic at its mean action (PLR's score);
+        - ``value_mean``: (1/T) sum_t V(s_t) and ``return_max``: the highest undiscounted
+          episode return, from which a teacher forms MaxMC, R_max - value_mean;
+        - ``success_rate``: the share of episodes within ``success_radius`` of the target
+          at their last step (goal tasks: a learner with a ``distance_fn``).
+
+        The means run over each episode's own steps (up to its first end) and then over the
+        episodes."""
         from torchrl.envs.utils import ExplorationType, set_exploration_type
 
         episodes = self.eval_episodes if episodes is None else int(episodes)
@@ -132,7 +159,7 @@ class SACLanes:
                 self._eval_env.close()
             self._eval_env = self._make_eval_env(E)
         env, T = self._eval_env, self.learner.max_episode_steps
-        returns = []
+        parts: dict[str, list[Tensor]] = {}
         for i in range(0, len(todo), E):
             chunk = todo[i:i + E]
             pad = E - len(chunk)
@@ -147,15 +174,54 @@ class SACLanes:
             # One episode each: an env that terminates (a fallen Hopper) is reset by the
             # rollout and goes on, and the rewards after its first end are not this episode's.
             done = td.get(("next", "done")).reshape(E, T).cpu()
-            r = r * first_episode_mask(done)
-            if self.j_estimator == "discounted":
-                r = r * self.learner.cfg.gamma ** torch.arange(T, dtype=torch.float64)
-            ret = r.sum(-1)
-            returns.append(ret[:E - pad] if pad else ret)
-        per = torch.cat(returns).reshape(-1, episodes)
-        stderr = per.std(-1) / episodes ** 0.5 if episodes > 1 else torch.full(
-            (per.shape[0],), float("nan"), dtype=per.dtype)
-        return per.mean(-1).float(), stderr.float()
+            mask = first_episode_mask(done)
+            r = r * mask
+            ret = (r * self.learner.cfg.gamma ** torch.arange(T, dtype=torch.float64)).sum(-1) \
+                if self.j_estimator == "discounted" else r.sum(-1)
+            per = {"J": ret}
+            if with_scores:
+                per.update(self._episode_scores(td, r, done, mask))
+            for k, val in per.items():
+                parts.setdefault(k, []).append(val[:E - pad] if pad else val)
+        per = {k: torch.cat(v).reshape(-1, episodes) for k, v in parts.items()}
+        J = per.pop("J")
+        stderr = J.std(-1) / episodes ** 0.5 if episodes > 1 else torch.full(
+            (J.shape[0],), float("nan"), dtype=J.dtype)
+        out = {"J": J.mean(-1).float(), "J_stderr": stderr.float()}
+        if "return_max" in per:
+            out["return_max"] = per.pop("return_max").amax(-1).float()
+        out.update({k: val.mean(-1).float() for k, val in per.items()})
+        return out
+
+    def _episode_scores(self, td, r: Tensor, done: Tensor, mask: Tensor) -> dict[str, Tensor]:
+        """Per-episode PVL, mean V, return and success of one evaluation rollout ``[E, T]``."""
+        E, T = r.shape
+        learner, gamma = self.learner, float(self.learner.cfg.gamma)
+        obs = td.get("observation").reshape(E * T, -1)
+        nxt = td.get(("next", "observation")).reshape(E * T, -1)
+        V = learner.value(obs).reshape(E, T).cpu().double()
+        V_next = learner.value(nxt).reshape(E, T).cpu().double()
+        term = td.get(("next", "terminated")).reshape(E, T).cpu().double() \
+            if ("next", "terminated") in td.keys(True) else torch.zeros(E, T, dtype=torch.float64)
+        delta = r + gamma * (1.0 - term) * V_next - V
+        A = torch.zeros(E, dtype=torch.float64)
+        adv = torch.zeros(E, T, dtype=torch.float64)
+        for t in reversed(range(T)):  # the episode's own steps: its end stops the recursion
+            A = delta[:, t] + gamma * self.score_gae_lambda * (~done[:, t]).double() * A
+            adv[:, t] = A
+        m = mask.double()
+        steps = m.sum(-1).clamp(min=1.0)
+        out = {"positive_value_loss": (adv.clamp(min=0.0) * m).sum(-1) / steps,
+               "value_mean": (V * m).sum(-1) / steps,
+               "return_max": r.sum(-1)}
+        dist_fn = getattr(learner, "distance_fn", None)
+        if dist_fn is not None:
+            ok = dist_fn(td.get(("next", "observation")).reshape(E, T, -1)).reshape(E, T).cpu() \
+                <= learner.success_radius
+            last = torch.where(done.any(-1), done.long().argmax(-1),
+                               torch.full((E,), T - 1, dtype=torch.long))
+            out["success_rate"] = ok.gather(-1, last.unsqueeze(-1)).squeeze(-1).double()
+        return out
 
     def learner_state(self) -> dict:
         """The learner's own state (weights, optimizers, replay buffer, frame counters), without

@@ -33,6 +33,18 @@ def combine_stats(parts: list[tuple[Tensor, Tensor]]) -> tuple[Tensor, Tensor]:
     return J.mean(0), se.pow(2).sum(0).sqrt() / len(parts)
 
 
+def combine_scores(parts: list[dict]) -> dict[str, Tensor]:
+    """The groups' :meth:`LaneGroup.evaluate_at_scores`: J and its standard error as
+    :func:`combine_stats`, ``return_max`` the highest, the other scores the mean over the
+    groups (the keys all groups report)."""
+    J, se = combine_stats([(p["J"], p["J_stderr"]) for p in parts])
+    out = {"J": J, "J_stderr": se}
+    for k in sorted(set(parts[0]).intersection(*parts[1:]) - {"J", "J_stderr"}):
+        vals = torch.stack([p[k] for p in parts])
+        out[k] = vals.amax(0) if k == "return_max" else vals.mean(0)
+    return out
+
+
 def group_file(run_dir: str, index: int, tag: str) -> str:
     return os.path.join(run_dir, "groups", f"group{index:03d}_{tag}.pt")
 
@@ -80,6 +92,11 @@ class SerialExecutor:
         """:meth:`evaluate_at` and the standard error of that mean (:func:`combine_stats`)."""
         e = reference_episodes(episodes, len(self.groups))
         return combine_stats([g.evaluate_at_stats(points, e) for g in self.groups])
+
+    def evaluate_at_scores(self, points: Tensor, episodes: int) -> dict[str, Tensor]:
+        """J, its standard error and the scores at ``points`` (:func:`combine_scores`)."""
+        e = reference_episodes(episodes, len(self.groups))
+        return combine_scores([g.evaluate_at_scores(points, e) for g in self.groups])
 
     def evaluate_after_phase_stats(self, points: Tensor, frames: int, episodes: int
                                    ) -> tuple[Tensor, Tensor]:

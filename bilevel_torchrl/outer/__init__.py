@@ -1,11 +1,13 @@
 """The upper level's learners and references: the PPO configurator, the baselines (fixed,
-random) and the oracles PPO is measured against (grid, sampling), with the normalized
-score they define."""
+random), the teachers (DR, PLR, robust PLR, ACCEL) and the oracles PPO is measured against
+(grid, sampling), with the normalized score they define."""
 
 from .baselines import FixedConfigurator, RandomConfigurator
-from .config import PPOConfig
+from .config import TEACHER_SCORES, PPOConfig, TeacherConfig
 from .oracles import GridOracle, SamplingOracle, normalized_score, shift_grid
 from .ppo import PPOConfigurator
+from .teachers import ACCEL, PLR, TEACHERS, DomainRandomization, LevelBuffer, make_teacher
 
-__all__ = ["FixedConfigurator", "GridOracle", "PPOConfig", "PPOConfigurator",
+__all__ = ["ACCEL", "PLR", "TEACHERS", "TEACHER_SCORES", "DomainRandomization", "LevelBuffer",
+           "TeacherConfig", "make_teacher", "FixedConfigurator", "GridOracle", "PPOConfig", "PPOConfigurator",
            "RandomConfigurator", "SamplingOracle", "normalized_score", "shift_grid"]

@@ -64,3 +64,68 @@ class PPOConfig:
                                     low_open=True)
         self.normalize_advantage = v.boolean(f"{o}.normalize_advantage", self.normalize_advantage)
         self.init_log_std = v.real(f"{o}.init_log_std", self.init_log_std, low=-10.0, high=2.0)
+
+
+TEACHER_SCORES = ("positive_value_loss", "max_mc", "learnability")
+
+
+@dataclass
+class TeacherConfig:
+    """The teachers (``trainer.configurator``: domain_randomization, plr, robust_plr, accel):
+    each outer step they place every lane's configuration themselves (``outer.teachers``).
+    The buffer fields are PLR's (Jiang et al. 2021), used by plr, robust_plr and accel."""
+
+    capacity: int = 64
+    """Configurations the level buffer holds; a new one replaces the lowest-scored when full
+    and its score is higher."""
+
+    replay_prob: float = 0.5
+    """p: the chance that an outer step replays configurations from the buffer (once it is
+    ``min_fill`` full) rather than drawing new ones; one draw for all lanes of the step."""
+
+    temperature: float = 0.1
+    """beta of the rank prioritization P_S(i) = h(S_i)^(1/beta) / sum_j h(S_j)^(1/beta),
+    h(S) = 1 / rank(S)."""
+
+    staleness_coef: float = 0.1
+    """rho: the replay distribution is (1 - rho) P_S + rho P_C, P_C(i) proportional to
+    c - C_i (placements since configuration i was last placed)."""
+
+    min_fill: float = 0.5
+    """Share of ``capacity`` the buffer holds before replay starts (before: new ones)."""
+
+    score: str = "positive_value_loss"
+    """How a configuration is scored, from the lower level's ``InnerResult.scores``:
+    "positive_value_loss" (PLR's), "max_mc" (R_max - mean V, R_max the best return seen
+    there), "learnability" (p (1 - p), p the success rate: goal tasks such as sparse
+    Reacher)."""
+
+    edit_shift: list[float] | None = None
+    """ACCEL's edit: a shift drawn uniformly in [-edit_shift, edit_shift] per dimension
+    (clipped into the box); null: the configuration step ``upper.max_shift``."""
+
+    dr_low: list[float] | None = None
+    """Domain randomization's uniform distribution: [dr_low, dr_high] (null: the box's
+    bounds), inside the box. PLR, robust PLR and ACCEL draw new configurations from it too."""
+
+    dr_high: list[float] | None = None
+    """Upper corner of that distribution (null: the box's)."""
+
+    def __post_init__(self):
+        o = "teacher"
+        self.capacity = v.integer(f"{o}.capacity", self.capacity, 1)
+        self.replay_prob = v.real(f"{o}.replay_prob", self.replay_prob, low=0.0, high=1.0)
+        self.temperature = v.real(f"{o}.temperature", self.temperature, low=0.0, low_open=True)
+        self.staleness_coef = v.real(f"{o}.staleness_coef", self.staleness_coef, low=0.0,
+                                     high=1.0)
+        self.min_fill = v.real(f"{o}.min_fill", self.min_fill, low=0.0, high=1.0)
+        self.score = v.choice(f"{o}.score", self.score, TEACHER_SCORES)
+        for name in ("edit_shift", "dr_low", "dr_high"):
+            val = getattr(self, name)
+            if val is not None:
+                setattr(self, name, [v.real(f"{o}.{name}", float(x)) for x in val])
+        if self.edit_shift is not None and any(x <= 0 for x in self.edit_shift):
+            raise ValueError(f"{o}.edit_shift: must be > 0 per dimension, got {self.edit_shift}")
+        if (self.dr_low is None) != (self.dr_high is None):
+            raise ValueError(f"{o}.dr_low, {o}.dr_high: give both or neither, got "
+                             f"{self.dr_low} and {self.dr_high}")

@@ -133,16 +133,21 @@ class DashboardLogger(Callback):
                 purge_inner=trainer.inner_frames + 1 if resumed else None)
 
     def on_outer_step(self, trainer, k, result, step) -> None:
-        scalars = {**result.metrics, "eval_return": float(step.state.J.mean())}
+        scalars = {**result.metrics, "eval_return": float(step.state.J.mean()),
+                   **{f"scores/{k}": float(val.float().mean()) for k, val in result.scores.items()}}
         if result.J_stderr is not None and bool(torch.isfinite(result.J_stderr).any()):
             scalars["J_stderr"] = float(result.J_stderr.nanmean())  # over J's episodes
         self.dashboard.log_inner(scalars, trainer.inner_frames)
 
     def on_iteration_end(self, trainer, stats) -> None:
         d, cfg = self.dashboard, trainer.cfg
+        prefix = getattr(trainer.configurator, "log_prefix", "ppo")
         d.log_outer({k: val for k, val in stats.items()
-                     if not k.startswith("ppo/") and k not in _COUNTERS}, trainer.outer_steps)
-        d.log_outer(trainer.last_update, trainer.outer_steps, prefix="outer/ppo/")
+                     if not k.startswith(f"{prefix}/") and k not in _COUNTERS}, trainer.outer_steps)
+        d.log_outer(trainer.last_update, trainer.outer_steps, prefix=f"outer/{prefix}/")
+        if hasattr(trainer.configurator, "histograms"):  # a teacher's buffer
+            for tag, values in trainer.configurator.histograms().items():
+                d.histogram(f"outer/teacher/{tag}", values, trainer.outer_steps)
         if cfg.figure_every and (trainer.iteration - 1) % cfg.figure_every == 0 \
                 and (trainer.oracle_kind != "grid" or trainer.oracle.J is not None):
             d.figure("outer/targets_over_J", trainer.trajectory_figure(trainer.last_batch),

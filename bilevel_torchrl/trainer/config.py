@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 from .. import _validate as v
 
-CONFIGURATORS = ("ppo", "fixed", "random", "grid_oracle")
+TEACHER_KINDS = ("domain_randomization", "plr", "robust_plr", "accel")
+CONFIGURATORS = ("ppo", "fixed", "random", "grid_oracle", *TEACHER_KINDS)
 
 
 @dataclass
@@ -23,7 +24,9 @@ class TrainerConfig:
     """Inner evaluation episodes per lane behind each J (deterministic actions)."""
 
     configurator: str = "ppo"
-    """"ppo" (learned), or a baseline: "fixed" (delta = 0), "random", "grid_oracle"."""
+    """"ppo" (learned), or a baseline: "fixed" (delta = 0), "random", "grid_oracle"; or a
+    teacher that places configurations itself (``teacher``, docs/teachers.md):
+    "domain_randomization", "plr", "robust_plr", "accel"."""
 
     reward_scale: float = 1.0
     """Upper rewards are multiplied by this before the PPO update (logs show raw ones)."""
@@ -109,3 +112,28 @@ class TrainerConfig:
         self.max_group_restarts = v.integer(f"{o}.max_group_restarts", self.max_group_restarts, 0)
         self.warmup_frames = v.integer(f"{o}.warmup_frames", self.warmup_frames, 0)
         self.final_evaluation = v.boolean(f"{o}.final_evaluation", self.final_evaluation)
+
+
+def teacher_errors(tr: TrainerConfig, inner_kind: str, env_id: str | None, teacher) -> list[str]:
+    """What a teacher needs (``trainer.configurator`` in :data:`TEACHER_KINDS`): scores from
+    the SAC learner (the buffer teachers), replays for robust PLR and ACCEL, a success rate
+    for learnability, and no final evaluation (a teacher has no shift policy to evaluate)."""
+    kind, errors = tr.configurator, []
+    if kind not in TEACHER_KINDS:
+        return errors
+    if tr.final_evaluation:
+        errors.append(f"trainer.final_evaluation: the final evaluation scores a shift policy "
+                      f"against the grid oracle; trainer.configurator={kind!r} is a teacher "
+                      f"(judge it with scripts/robustness.py); set it false")
+    if kind != "domain_randomization" and inner_kind != "sac":
+        errors.append(f"inner.kind: trainer.configurator={kind!r} scores configurations from "
+                      f"the SAC learner's critic; got {inner_kind!r}")
+    if teacher is None:
+        return errors
+    if kind in ("robust_plr", "accel") and teacher.replay_prob == 0:
+        errors.append(f"teacher.replay_prob: {kind} trains on replayed configurations only, "
+                      f"so it must be > 0, got 0")
+    if teacher.score == "learnability" and env_id is not None:
+        errors.append(f"teacher.score: 'learnability' needs a success rate (Reacher, env.id "
+                      f"null), got env.id={env_id!r}")
+    return errors

@@ -30,15 +30,12 @@ from ..seeding import rng_state, set_rng_state
 from ..upper import UpperConfig, UpperMDP, UpperState
 from .callbacks import default_callbacks, warn
 from .config import TrainerConfig
+from .episode import Interrupted, collect
 from .figures import trajectory_figure
 from .final import final_configuration
 from .persistence import ResumePoint, read_checkpoint
 from .reference import AfterPhase, has_solution, make_reference_oracle, measure
 from .warmup import warm_up
-
-
-class Interrupted(Exception):
-    """A stop request cut an outer iteration short (its state is in ``trainer.partial``)."""
 
 
 class NestedTrainer:
@@ -123,62 +120,8 @@ class NestedTrainer:
         return self.mdp.observation(UpperState(targets, J, k))
 
     def collect(self, deterministic: bool = False) -> TensorDict:
-        """One outer episode per lane: a TensorDict ``[lanes, K]`` of outer transitions.
-
-        ``deterministic`` asks the configurator for its mean shift (evaluation). A stop
-        request (SIGINT/SIGTERM) ends the current inner phase early, after its current
-        update; the episode so far is kept in ``self.partial`` and :class:`Interrupted` is
-        raised, so that :meth:`run` can checkpoint it and a resume can finish it.
-        """
-        mdp, L, K = self.mdp, self.cfg.lanes, self.upper.horizon
-        p, self.partial = self.partial, None
-        if p is None:
-            p = {"k": 0, "steps": [], "state": mdp.reset(self.inner_frames // L).to_dict(),
-                 "pending": None, "frames_done": 0}
-        steps, s = list(p["steps"]), UpperState.from_dict(p["state"])
-        for k in range(p["k"], K):
-            where = f"outer iteration {self.iteration + 1}, outer step {k}"
-            t0 = time.perf_counter()
-            if p["pending"] is None or k > p["k"]:
-                td = TensorDict({"observation": mdp.observation(s), "target": s.targets.clone(),
-                                 "step": torch.full((L,), k, dtype=torch.long)}, batch_size=[L])
-                td = self.configurator.act(td, deterministic)                # propose shifts
-                out, res, shift = mdp.step(s, td["action"], where)          # lower level
-                td["shift"] = shift
-                done_before = 0
-            else:  # resuming an inner phase that a stop request cut short
-                td, done_before = p["pending"], p["frames_done"]
-                out, res = mdp.finish(s, td["shift"], self.upper.phase_frames - done_before, where)
-            self.timings["inner"] += time.perf_counter() - t0
-            self.inner_frames += res.frames * L
-            if out is None:  # stopped inside the phase
-                self.partial = {"k": k, "steps": steps, "state": s.to_dict(), "pending": td,
-                                "frames_done": done_before + res.frames}
-                raise Interrupted
-            R = out.reward
-            se = res.J_stderr if res.J_stderr is not None else torch.full((L,), float("nan"))
-            td["next"] = TensorDict({
-                "observation": mdp.observation(out.state),
-                "reward": (R * self.cfg.reward_scale).reshape(L, 1),
-                "raw_reward": R.reshape(L, 1),
-                "J": out.state.J.reshape(L, 1),
-                "J_stderr": se.float().reshape(L, 1),
-                "cost": out.cost.reshape(L, 1),
-                "shift": out.shift,
-                "target": out.state.targets.clone(),
-                "done": torch.full((L, 1), out.done),
-                "terminated": torch.full((L, 1), out.done),  # K steps is the whole upper MDP
-                "truncated": torch.zeros(L, 1, dtype=torch.bool),
-            }, batch_size=[L])
-            steps.append(td)
-            s = out.state
-            self.outer_steps += 1
-            self._fire("on_outer_step", k, res, out)
-            if self._stop and k < K - 1:  # stop between two outer steps
-                self.partial = {"k": k + 1, "steps": steps, "state": s.to_dict(),
-                                "pending": None, "frames_done": 0}
-                raise Interrupted
-        return torch.stack(steps, dim=1)
+        """One outer episode per lane (:func:`~.episode.collect`): a TensorDict ``[lanes, K]``."""
+        return collect(self, deterministic)
 
     def reference(self) -> dict:
         """J on the grid from the current inner learner(s), and the oracle's W* and W_fixed
@@ -273,6 +216,7 @@ class NestedTrainer:
             raise
         t0 = time.perf_counter()
         ppo = self.configurator.update(batch) if getattr(self.configurator, "learns", True) else {}
+        prefix = getattr(self.configurator, "log_prefix", "ppo")
         self.timings["update"] += time.perf_counter() - t0
         elapsed = time.perf_counter() - t_start
         ret = self.discounted_return(batch, up.upper_discount)
@@ -299,7 +243,7 @@ class NestedTrainer:
                     stats["episode_return"], ref["oracle_W_fixed"], ref["oracle_W_star_fresh"])
         self.iteration += 1
         self.last_batch, self.last_update = batch, ppo
-        stats.update({f"ppo/{k}": val for k, val in ppo.items()})
+        stats.update({f"{prefix}/{k}": val for k, val in ppo.items()})
         stats.update(iteration=self.iteration, outer_steps=self.outer_steps,
                      inner_frames=self.inner_frames)
         return stats

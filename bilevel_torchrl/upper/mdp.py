@@ -147,6 +147,28 @@ class UpperMDP:
         res = self.lower.step(requested, self.cfg.phase_frames)
         return (None if res.stopped else self.transition(s, shift, res, where)), res, shift
 
+    def place(self, s: UpperState, configs: Tensor, where: str | None = None):
+        """A teacher's outer step: each lane configured at ``configs`` ``[L, d]`` (clipped
+        into the box; the applied shift is the whole change, whatever its size), then the
+        inner phase and J, as :meth:`step` (the same return)."""
+        requested = self.box.clip(self._configs(configs))
+        shift = requested - s.targets.float()
+        res = self.lower.step(requested, self.cfg.phase_frames)
+        return (None if res.stopped else self.transition(s, shift, res, where)), res, shift
+
+    def probe(self, configs: Tensor) -> InnerResult:
+        """J and the teachers' scores at ``configs`` ``[L, d]`` (clipped into the box), each
+        lane configured there with no inner phase: no learner update (robust PLR's new
+        configurations, ACCEL's edits). The next step configures the lanes again."""
+        return self.lower.step(self.box.clip(self._configs(configs)), 0)
+
+    def _configs(self, configs: Tensor) -> Tensor:
+        c = torch.as_tensor(configs).detach().cpu().float()
+        if c.numel() != self.num_lanes * self.dim or not bool(torch.isfinite(c).all()):
+            raise ValueError(f"configs: must be {self.num_lanes} finite configurations "
+                             f"{list(self.box.names)}, got {c.tolist()}")
+        return c.reshape(self.num_lanes, self.dim)
+
     def finish(self, s: UpperState, shift: Tensor, frames_left: int, where: str | None = None):
         """The rest of an inner phase that a stop request cut short, then the transition."""
         res = self.lower.step(None, frames_left)

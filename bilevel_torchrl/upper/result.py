@@ -44,6 +44,11 @@ class InnerResult:
     """Standard error of each lane's J over its evaluation episodes ``[lanes]`` (0 for a
     closed-form J, NaN for one episode); None when J is."""
 
+    scores: dict[str, Tensor] = field(default_factory=dict)
+    """Per-lane ``[lanes]`` quantities the teachers score configurations by, from J's
+    evaluation episodes (``lower.sac_lanes``): ``positive_value_loss``, ``value_mean``,
+    ``return_max``, ``success_rate`` (goal tasks). Empty for lanes that report none."""
+
     @staticmethod
     def merge(parts: list[InnerResult]) -> InnerResult:
         """One result from the groups' results, lanes laid out in group order."""
@@ -61,7 +66,15 @@ class InnerResult:
             mujoco_warnings=sum(p.mujoco_warnings for p in parts), metrics=metrics,
             timings={k: max(p.timings.get(k, 0.0) for p in parts)
                      for k in set().union(*(p.timings for p in parts))},
-            J_stderr=J_stderr)
+            J_stderr=J_stderr, scores=merge_scores([p.scores for p in parts], stopped))
+
+
+def merge_scores(parts: list[dict], stopped: bool = False) -> dict[str, Tensor]:
+    """The groups' per-lane scores laid out in group order (the keys all groups report)."""
+    if stopped or not parts:
+        return {}
+    keys = set(parts[0]).intersection(*parts[1:])
+    return {k: torch.cat([torch.as_tensor(p[k]).reshape(-1) for p in parts]) for k in sorted(keys)}
 
 
 @runtime_checkable

@@ -1,0 +1,153 @@
+"""Robustness of a trained learner over its configuration space: J on a held-out grid.
+
+A run's final learner (its newest checkpoint) is evaluated, with no training, at every point
+of a grid of ``n`` points per dimension placed at the centres of n equal cells of the box
+(:func:`heldout_grid`), checked disjoint from the run's training grid (the grid reference's,
+``trainer.oracle_grid``), by ``scripts/robustness.py``. Per run: the mean J over the grid,
+the worst case, CVaR at 10% (the mean of the lowest 10% of the grid's J) and, where the
+lower level reports it, the success rate. Per method: the median and 25-75 percentiles of
+those over the seeds. The grid's points run on the run's executor
+(``executor.evaluate_at_scores``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from ..box import ConfigBox
+
+METRICS = ("mean_J", "worst_J", "cvar10_J", "success_rate")
+
+
+def heldout_grid(box: ConfigBox, n: int) -> torch.Tensor:
+    """``n^d`` points ``[n^d, d]``: the centres of n equal cells per dimension of the box."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"points per dimension: must be an int >= 1, got {n!r}")
+    axes = [lo + (torch.arange(n, dtype=torch.float64) + 0.5) * (hi - lo) / n
+            for lo, hi in zip(box.low.tolist(), box.high.tolist(), strict=True)]
+    mesh = torch.meshgrid(*axes, indexing="ij")
+    return torch.stack([m.reshape(-1) for m in mesh], -1)
+
+
+def training_grid(box: ConfigBox, oracle_grid: int = 0) -> torch.Tensor:
+    """The points of a run's grid reference (``trainer.oracle_grid`` on its box): what its
+    oracle and heatmaps saw."""
+    return box.grid(box.grid_sizes(oracle_grid))
+
+
+def check_disjoint(points: torch.Tensor, train: torch.Tensor, tol: float = 1e-9) -> None:
+    """ValueError when a held-out point is a training-grid point."""
+    d = torch.cdist(points, train.to(points.dtype))
+    if bool((d < tol).any()):
+        i = int(torch.nonzero((d < tol).any(-1))[0])
+        raise ValueError(f"points per dimension: the held-out point {points[i].tolist()} is on "
+                         f"the run's training grid; choose another number of points")
+
+
+def method_name(cfg) -> str:
+    """The run's method: its configurator or teacher, "ppo_adversarial" for the PPO
+    configurator under the adversarial objective."""
+    kind = cfg.trainer.configurator
+    if kind == "ppo" and cfg.upper.objective == "adversarial":
+        return "ppo_adversarial"
+    return kind
+
+
+def grid_rows(info: dict, names, points: torch.Tensor, out: dict) -> list[dict]:
+    """One row per grid point: the run's ``info``, the point's coordinates, J, its standard
+    error and the success rate where ``out`` (``evaluate_at_scores``) has one."""
+    rows = []
+    for i, p in enumerate(points.tolist()):
+        row = {**info, **{name: x for name, x in zip(names, p, strict=True)},
+               "J": float(out["J"][i]), "J_stderr": float(out["J_stderr"][i])}
+        if "success_rate" in out:
+            row["success_rate"] = float(out["success_rate"][i])
+        rows.append(row)
+    return rows
+
+
+def cvar(values: torch.Tensor, alpha: float = 0.1) -> float:
+    """The mean of the lowest ceil(alpha * m) of ``m`` values (CVaR at level alpha)."""
+    k = max(1, math.ceil(alpha * len(values)))
+    return float(torch.sort(values).values[:k].mean())
+
+
+def run_metrics(rows: list[dict]) -> dict:
+    """Mean, worst case and CVaR 10% of J over one run's grid (and its mean success rate)."""
+    J = torch.tensor([r["J"] for r in rows], dtype=torch.float64)
+    out = {"mean_J": float(J.mean()), "worst_J": float(J.min()), "cvar10_J": cvar(J, 0.1)}
+    if all("success_rate" in r for r in rows):
+        out["success_rate"] = float(sum(r["success_rate"] for r in rows) / len(rows))
+    return out
+
+
+def quantiles(values: list[float]) -> tuple[float, float, float]:
+    """Median and the 25th and 75th percentiles (linear interpolation)."""
+    t = torch.tensor(values, dtype=torch.float64)
+    q = torch.quantile(t, torch.tensor([0.5, 0.25, 0.75], dtype=torch.float64))
+    return float(q[0]), float(q[1]), float(q[2])
+
+
+def summarize(rows: list[dict], methods: list[str] | None = None) -> tuple[list[dict], list[dict]]:
+    """``(per run, per method)``: each run's metrics, and per method the median and 25-75
+    percentiles of each metric over its runs (seeds)."""
+    runs: dict[str, list[dict]] = {}
+    for r in rows:
+        runs.setdefault(r["run"], []).append(r)
+    per_run = []
+    for name, rs in runs.items():
+        first = rs[0]
+        per_run.append({"run": name, "method": first["method"], "seed": first["seed"],
+                        "env": first["env"], "points": len(rs), **run_metrics(rs)})
+    order = methods or sorted({r["method"] for r in per_run})
+    per_method = []
+    for m in order:
+        rs = [r for r in per_run if r["method"] == m]
+        if not rs:
+            continue
+        row = {"method": m, "env": rs[0]["env"], "seeds": len(rs),
+               "seed_list": " ".join(str(r["seed"]) for r in sorted(rs, key=lambda r: r["seed"]))}
+        for k in METRICS:
+            if all(k in r for r in rs):
+                med, lo, hi = quantiles([r[k] for r in rs])
+                row.update({k: med, f"{k}_p25": lo, f"{k}_p75": hi})
+        per_method.append(row)
+    return per_run, per_method
+
+
+def heatmap(rows: list[dict], names: list[str], path: str, methods: list[str] | None = None,
+            title: str = "") -> None:
+    """For d = 2: each method's median J over its seeds at every held-out point."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    order = methods or sorted({r["method"] for r in rows})
+    order = [m for m in order if any(r["method"] == m for r in rows)]
+    xs = sorted({r[names[0]] for r in rows})
+    ys = sorted({r[names[1]] for r in rows})
+    grids = []
+    for m in order:
+        by = {}
+        for r in rows:
+            if r["method"] == m:
+                by.setdefault((r[names[0]], r[names[1]]), []).append(r["J"])
+        grids.append(torch.tensor([[float(torch.tensor(by[(x, y)]).median()) for x in xs]
+                                   for y in ys]))
+    lo = min(float(g.min()) for g in grids)
+    hi = max(float(g.max()) for g in grids)
+    fig, axes = plt.subplots(1, len(order), figsize=(2.6 * len(order) + 1, 2.8), squeeze=False)
+    for ax, m, g in zip(axes[0], order, grids, strict=True):
+        im = ax.imshow(g.numpy(), origin="lower", extent=(xs[0], xs[-1], ys[0], ys[-1]),
+                       aspect="auto", vmin=lo, vmax=hi, cmap="viridis")
+        ax.set_title(m, fontsize=9)
+        ax.set_xlabel(names[0])
+    axes[0][0].set_ylabel(names[1])
+    fig.colorbar(im, ax=axes[0].tolist(), label="J (median over seeds)")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)

@@ -1,0 +1,26 @@
+# The teachers' comparison on Reacher's targets (scripts/teachers_compare.py --env reacher):
+# fixed (the nominal target), domain randomization, PLR, robust PLR, ACCEL and PPO under the
+# adversarial objective, each a SAC learner trained from scratch on the same inner frames
+# (trainer.lanes x outer_iterations x K x N = 4 x 16 x 4 x 250 = 64 000), then judged by
+# scripts/robustness.py on a held-out 10 x 10 grid of targets. docs/teachers.md.
+defaults:
+  - default
+  - _self_
+
+run_dir: runs/teachers/reacher
+
+upper:
+  start_config: [0.1, 0.1]  # the nominal target: fixed's, and where PPO's adversary starts
+  phase_frames: 250         # N
+  horizon: 4                # K
+  lambda_cost: 1.0          # the adversary's change cost: small, so that it plays for J
+
+trainer:
+  lanes: 4
+  outer_iterations: 16
+  warmup_frames: 0          # the teachers alone decide where the learner trains
+  final_evaluation: false   # a teacher has no shift policy; robustness.py judges every run
+  oracle_every: 0           # no grid reference: the held-out grid is the measure
+  figure_every: 0
+  keep_checkpoints: 1
+  progress: false

@@ -1,0 +1,115 @@
+"""Evaluate runs' final learners on a held-out grid of their configuration space.
+
+    python scripts/robustness.py runs/teachers/reacher/plr/seed0 runs/teachers/reacher/dr/seed0 \
+        --out /tmp/rob
+    python scripts/robustness.py RUN_DIR... --out DIR --points 10 --episodes 10 --executor ray
+
+Each RUN_DIR's newest checkpoint is loaded (no training, nothing written there) and J is
+measured at the centres of ``--points`` equal cells per dimension of the box (disjoint from
+the run's training grid; ``bilevel_torchrl.experiments.robustness``), on ``--episodes``
+deterministic episodes per point, on the run's executor (or ``--executor``). Writes to DIR:
+robustness.csv (one row per run and grid point), robustness_runs.csv (per run: mean J,
+worst J, CVaR 10%, success rate where the task has one), robustness_summary.csv (per method:
+the median and 25-75 percentiles over its runs) and, for d = 2, robustness.png (each
+method's median J over the grid).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from bilevel_torchrl.checkpoint import CheckpointError, atomic_write_csv  # noqa: E402
+from bilevel_torchrl.config import load_config  # noqa: E402
+from bilevel_torchrl.experiments import robustness as rob  # noqa: E402
+from bilevel_torchrl.factory import make_box, make_trainer  # noqa: E402
+from bilevel_torchrl.trainer import read_checkpoint  # noqa: E402
+
+
+def evaluate_run(run_dir: str, n: int = 10, episodes: int = 10, executor: str | None = None
+                 ) -> tuple[list[dict], dict]:
+    """J (and the success rate, where reported) of ``run_dir``'s final learner on the
+    held-out grid: ``(rows, info)``, one row per grid point."""
+    point = read_checkpoint(run_dir)
+    raw = dict(point.state.get("config") or {})
+    raw["trainer"] = {**raw.get("trainer", {}), "progress": False, "tensorboard": False}
+    if executor is not None:
+        raw["executor"] = executor
+    raw["run_dir"] = point.run_dir
+    cfg = load_config(raw, warn_renamed=False)
+    box = make_box(cfg)
+    points = rob.heldout_grid(box, n)
+    rob.check_disjoint(points, rob.training_grid(box, cfg.trainer.oracle_grid))
+    tr = make_trainer(cfg, resume=point.path, write=False)
+    try:
+        out = tr.executor.evaluate_at_scores(points.float(), episodes)
+    finally:
+        tr.close()
+    info = {"run": os.path.normpath(run_dir), "method": rob.method_name(cfg),
+            "seed": cfg.trainer.seed, "env": cfg.env.space or "reacher_target",
+            "iteration": int(point.state.get("iteration", 0)),
+            "inner_frames": int(point.state.get("inner_frames", 0))}
+    return rob.grid_rows(info, box.names, points, out), {**info, "names": list(box.names)}
+
+
+def evaluate(runs: list[str], out: str, points: int = 10, episodes: int = 10,
+             executor: str | None = None, methods: list[str] | None = None,
+             title: str = "") -> list[dict]:
+    """Evaluate ``runs`` and write the files to ``out``; returns the per-method summary."""
+    rows, names = [], None
+    for run in runs:
+        r, info = evaluate_run(run, points, episodes, executor)
+        if names is not None and info["names"] != names:
+            raise ValueError(f"{run}: its configuration space {info['names']} is not the other "
+                             f"runs' {names}; evaluate one space at a time")
+        names = info["names"]
+        rows += r
+        m = rob.run_metrics(r)
+        print(f"{run}: {info['method']} seed {info['seed']}: mean J {m['mean_J']:.3f}, worst "
+              f"{m['worst_J']:.3f}, CVaR10 {m['cvar10_J']:.3f}"
+              + (f", success {m['success_rate']:.2f}" if "success_rate" in m else ""))
+    per_run, per_method = rob.summarize(rows, methods)
+    os.makedirs(out, exist_ok=True)
+    atomic_write_csv(rows, os.path.join(out, "robustness.csv"))
+    atomic_write_csv(per_run, os.path.join(out, "robustness_runs.csv"))
+    atomic_write_csv(per_method, os.path.join(out, "robustness_summary.csv"))
+    if names is not None and len(names) == 2:
+        rob.heatmap(rows, names, os.path.join(out, "robustness.png"), methods, title)
+    return per_method
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="+", help="run folders (or checkpoint files)")
+    ap.add_argument("--out", required=True, help="folder of the CSVs and the heatmap")
+    ap.add_argument("--points", type=int, default=10, help="grid points per dimension")
+    ap.add_argument("--episodes", type=int, default=10, help="episodes per grid point")
+    ap.add_argument("--executor", choices=("serial", "ray"), default=None,
+                    help="where the grid runs (default: the run's own executor)")
+    a = ap.parse_args(argv)
+    for name, val in (("--points", a.points), ("--episodes", a.episodes)):
+        if val < 1:
+            print(f"robustness.py: {name}: must be >= 1, got {val}", file=sys.stderr)
+            return 2
+    missing = [r for r in a.runs if not os.path.exists(r)]
+    if missing:
+        print(f"robustness.py: no such run folder: {', '.join(missing)}", file=sys.stderr)
+        return 2
+    try:
+        summary = evaluate(a.runs, a.out, a.points, a.episodes, a.executor)
+    except (CheckpointError, ValueError) as err:
+        print(f"robustness.py: {err}", file=sys.stderr)
+        return 2
+    for m in summary:
+        print(f"{m['method']} ({m['seeds']} run(s)): median mean J {m['mean_J']:.3f}, worst "
+              f"{m['worst_J']:.3f}, CVaR10 {m['cvar10_J']:.3f}")
+    print(f"wrote {a.out}/robustness.csv, robustness_runs.csv, robustness_summary.csv")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

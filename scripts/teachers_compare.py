@@ -1,0 +1,143 @@
+"""The teachers' comparison: fixed, DR, PLR, robust PLR, ACCEL and the adversarial PPO
+configurator, at equal inner frames over seeds, judged on a held-out grid.
+
+    python scripts/teachers_compare.py --env reacher              # seeds 0 1 2, one run at a time
+    python scripts/teachers_compare.py --env hopper --jobs 2      # two runs at a time
+    python scripts/teachers_compare.py --env reacher --collect-only
+
+Each run is `scripts/train_bilevel.py` with configs/teachers.yaml (Reacher's targets) or
+configs/teachers_hopper.yaml (Hopper's mass and friction) and the method's overrides, in
+<runs>/<env>/<method>/seed<s>: a finished run (its summary.json) is skipped, a cut one
+resumed. Then every finished run is evaluated by scripts/robustness.py on the held-out grid
+(``--points`` per dimension), written to <out>/<env>/ (robustness*.csv, robustness.png,
+robustness_bars.png); docs/teachers.md renders its tables from robustness_summary.csv
+(``python scripts/report.py``). Runs that have not finished are left out, so the figures
+hold whatever seeds have finished.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
+
+from robustness import evaluate  # noqa: E402
+
+from bilevel_torchrl.checkpoint import list_checkpoints  # noqa: E402
+
+ENVS = {"reacher": "teachers", "hopper": "teachers_hopper"}
+#: Each method's overrides of the env's config (the same inner frames for all).
+METHODS = {
+    "fixed": ["trainer.configurator=fixed"],
+    "domain_randomization": ["trainer.configurator=domain_randomization"],
+    "plr": ["trainer.configurator=plr"],
+    "robust_plr": ["trainer.configurator=robust_plr"],
+    "accel": ["trainer.configurator=accel"],
+    "ppo_adversarial": ["trainer.configurator=ppo", "upper.objective=adversarial"],
+}
+
+
+def finished(folder: str) -> bool:
+    path = os.path.join(folder, "summary.json")
+    if not os.path.exists(path):
+        return False
+    with open(path) as f:
+        s = json.load(f)
+    return not s.get("stopped_early") and s.get("partial") is None
+
+
+def start(env: str, method: str, seed: int, runs: str) -> subprocess.Popen | None:
+    folder = os.path.join(runs, env, method, f"seed{seed}")
+    if finished(folder):
+        return None
+    args = [sys.executable, os.path.join(ROOT, "scripts", "train_bilevel.py"),
+            "--config-name", ENVS[env], f"run_dir={folder}", f"trainer.seed={seed}",
+            *METHODS[method]]
+    if list_checkpoints(folder):
+        args.append(f"resume={folder}")
+    os.makedirs(folder, exist_ok=True)
+    log = open(os.path.join(folder, "stdout.log"), "a")
+    p = subprocess.Popen(args, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+    p.folder, p.t0, p.log = folder, time.perf_counter(), log
+    return p
+
+
+def finish(p: subprocess.Popen) -> None:
+    rc = p.wait()
+    p.log.close()
+    if rc != 0:
+        raise SystemExit(f"teachers_compare.py: {p.folder} exited {rc} (see its stdout.log)")
+    with open(os.path.join(p.folder, "process_wall.json"), "w") as f:
+        json.dump({"process_wall_s": time.perf_counter() - p.t0}, f)
+    print(f"{p.folder}: done in {time.perf_counter() - p.t0:.0f} s", flush=True)
+
+
+def bars(summary: list[dict], path: str, title: str) -> None:
+    """Mean, CVaR 10% and worst J per method: medians over seeds, 25-75 percentiles."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = [("mean_J", "mean J"), ("cvar10_J", "CVaR 10%"), ("worst_J", "worst J")]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+    names = [m["method"] for m in summary]
+    for ax, (k, label) in zip(axes, keys, strict=True):
+        med = [m[k] for m in summary]
+        err = [[m[k] - m[f"{k}_p25"] for m in summary], [m[f"{k}_p75"] - m[k] for m in summary]]
+        ax.bar(range(len(names)), med, yerr=err, capsize=3, color="tab:blue", alpha=0.8)
+        ax.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=8)
+        ax.set_title(label, fontsize=10)
+    axes[0].set_ylabel("J on the held-out grid")
+    fig.suptitle(title, fontsize=10)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", choices=list(ENVS), default="reacher")
+    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--runs", default=os.path.join(ROOT, "runs", "teachers"))
+    p.add_argument("--out", default=os.path.join(ROOT, "docs", "teachers"))
+    p.add_argument("--jobs", type=int, default=1, help="runs at a time")
+    p.add_argument("--points", type=int, default=10, help="held-out grid points per dimension")
+    p.add_argument("--episodes", type=int, default=10, help="episodes per grid point")
+    p.add_argument("--collect-only", action="store_true")
+    a = p.parse_args(argv)
+    if not a.collect_only:
+        # seed-major: every method's seed 0 first, so that a stop leaves whole seeds
+        todo = [(m, s) for s in a.seeds for m in a.methods]
+        running: list = []
+        while todo or running:
+            while todo and len(running) < a.jobs:
+                proc = start(a.env, *todo.pop(0), a.runs)
+                if proc is not None:
+                    running.append(proc)
+            if running:
+                finish(running.pop(0))
+    done = [os.path.join(a.runs, a.env, m, f"seed{s}") for m in a.methods for s in a.seeds
+            if finished(os.path.join(a.runs, a.env, m, f"seed{s}"))]
+    if not done:
+        print("teachers_compare.py: no finished runs to evaluate", file=sys.stderr)
+        return 1
+    out = os.path.join(a.out, a.env)
+    title = f"{a.env}: J of each method's final learner on a held-out {a.points}-per-dimension grid"
+    summary = evaluate(done, out, a.points, a.episodes, methods=a.methods, title=title)
+    bars(summary, os.path.join(out, "robustness_bars.png"), title)
+    for m in summary:
+        print(f"{m['method']} ({m['seeds']} seeds): median mean J {m['mean_J']:.2f}, CVaR10 "
+              f"{m['cvar10_J']:.2f}, worst {m['worst_J']:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
