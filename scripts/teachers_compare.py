@@ -41,7 +41,14 @@ METHODS = {
     "robust_plr": ["trainer.configurator=robust_plr"],
     "accel": ["trainer.configurator=accel"],
     "ppo_adversarial": ["trainer.configurator=ppo", "upper.objective=adversarial"],
+    # the buffer teachers at a softer rank temperature (beta = 1; the default 0.1 puts almost
+    # all of P_S on the best-scored entry): not in the default list, --methods names them
+    "plr_beta1": ["trainer.configurator=plr", "teacher.temperature=1.0"],
+    "robust_plr_beta1": ["trainer.configurator=robust_plr", "teacher.temperature=1.0"],
+    "accel_beta1": ["trainer.configurator=accel", "teacher.temperature=1.0"],
 }
+DEFAULT_METHODS = ["fixed", "domain_randomization", "plr", "robust_plr", "accel",
+                   "ppo_adversarial"]
 
 
 def finished(folder: str) -> bool:
@@ -104,7 +111,7 @@ def bars(summary: list[dict], path: str, title: str) -> None:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", choices=list(ENVS), default="reacher")
-    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    p.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=list(METHODS))
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--runs", default=os.path.join(ROOT, "runs", "teachers"))
     p.add_argument("--out", default=os.path.join(ROOT, "docs", "teachers"))
@@ -124,14 +131,17 @@ def main(argv=None) -> int:
                     running.append(proc)
             if running:
                 finish(running.pop(0))
-    done = [os.path.join(a.runs, a.env, m, f"seed{s}") for m in a.methods for s in a.seeds
+    # every method that has finished runs, the ones run now or before
+    shown = [m for m in METHODS if m in a.methods or any(
+        finished(os.path.join(a.runs, a.env, m, f"seed{s}")) for s in a.seeds)]
+    done = [os.path.join(a.runs, a.env, m, f"seed{s}") for m in shown for s in a.seeds
             if finished(os.path.join(a.runs, a.env, m, f"seed{s}"))]
     if not done:
         print("teachers_compare.py: no finished runs to evaluate", file=sys.stderr)
         return 1
     out = os.path.join(a.out, a.env)
     title = f"{a.env}: J of each method's final learner on a held-out {a.points}-per-dimension grid"
-    summary = evaluate(done, out, a.points, a.episodes, methods=a.methods, title=title)
+    summary = evaluate(done, out, a.points, a.episodes, methods=shown, title=title)
     bars(summary, os.path.join(out, "robustness_bars.png"), title)
     for m in summary:
         print(f"{m['method']} ({m['seeds']} seeds): median mean J {m['mean_J']:.2f}, CVaR10 "

@@ -22,6 +22,8 @@ import statistics
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from .robustness import robustness_table
+
 DOCS = ("README.md", "docs")
 BLOCK = re.compile(r"<!-- table (?P<name>[\w-]+):[^\n]*-->\n(?P<body>.*?)<!-- end table (?P=name) -->",
                    re.S)
@@ -313,6 +315,12 @@ TABLES: dict[str, Table] = {
     "hurl_dense_hopper": Table(("docs/hurl_dense_hopper.csv",),
                                "python scripts/hurl_dense_pipeline.py --seeds 5 --iterations 20 "
                                "--out docs/hurl_dense_hopper", hurl_dense_table),
+    "teachers_reacher": Table(("docs/teachers/reacher/robustness_summary.csv",),
+                              "python scripts/teachers_compare.py --env reacher --jobs 2",
+                              robustness_table),
+    "teachers_hopper": Table(("docs/teachers/hopper/robustness_summary.csv",),
+                             "python scripts/teachers_compare.py --env hopper --jobs 2",
+                             robustness_table),
 }
 
 

@@ -17,6 +17,7 @@ import math
 import torch
 
 from ..box import ConfigBox
+from ..outer import TeacherConfig
 
 METRICS = ("mean_J", "worst_J", "cvar10_J", "success_rate")
 
@@ -48,10 +49,13 @@ def check_disjoint(points: torch.Tensor, train: torch.Tensor, tol: float = 1e-9)
 
 def method_name(cfg) -> str:
     """The run's method: its configurator or teacher, "ppo_adversarial" for the PPO
-    configurator under the adversarial objective."""
+    configurator under the adversarial objective, "<teacher>_beta<b>" for a buffer teacher
+    at another rank temperature than the default's."""
     kind = cfg.trainer.configurator
     if kind == "ppo" and cfg.upper.objective == "adversarial":
         return "ppo_adversarial"
+    if kind in ("plr", "robust_plr", "accel") and cfg.teacher.temperature != TeacherConfig().temperature:
+        return f"{kind}_beta{cfg.teacher.temperature:g}"
     return kind
 
 
@@ -151,3 +155,29 @@ def heatmap(rows: list[dict], names: list[str], path: str, methods: list[str] | 
         fig.suptitle(title, fontsize=10)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
+
+
+LABELS = {"fixed": "fixed (the nominal configuration)", "domain_randomization": "DR",
+          "plr": "PLR", "robust_plr": "robust PLR", "accel": "ACCEL",
+          "ppo_adversarial": "PPO, adversarial objective", "plr_beta1": "PLR, beta = 1",
+          "robust_plr_beta1": "robust PLR, beta = 1", "accel_beta1": "ACCEL, beta = 1"}
+
+
+def robustness_table(data) -> list[list[str]]:
+    """docs/teachers.md's table from a robustness_summary.csv: per method, the median over
+    its seeds [25th, 75th percentile] of each run's mean, CVaR 10% and worst J on the grid."""
+    (rows,) = data
+
+    def cell(r, k, spec=".2f"):
+        if r.get(k) in ("", None):
+            return "-"
+        return f"{float(r[k]):{spec}} [{float(r[k + '_p25']):{spec}}, {float(r[k + '_p75']):{spec}}]"
+
+    success = any(r.get("success_rate") not in ("", None) for r in rows)
+    out = [["method", "seeds", "mean J", "CVaR 10% of J", "worst J"]
+           + (["success rate"] if success else [])]
+    for r in rows:
+        out.append([LABELS.get(r["method"], r["method"]), r["seed_list"], cell(r, "mean_J"),
+                    cell(r, "cvar10_J"), cell(r, "worst_J")]
+                   + ([cell(r, "success_rate")] if success else []))
+    return out
