@@ -47,6 +47,8 @@ SETTINGS = {
                      ["sac.utd_ratio=0.5", "trainer.outer_iterations=25",
                       "trainer.oracle_every=4"]),
     "logstd15": ("the default with PPO's initial log std -1.5", ["ppo.init_log_std=-1.5"]),
+    "anneal25": ("the default with PPO's log std capped from -1.0 down to -2.5 over 30 updates",
+                 ["ppo.final_log_std=-2.5", "ppo.anneal_updates=30"]),
 }
 TIMES = "process_wall.json"
 

@@ -282,3 +282,36 @@ def test_a_stop_request_inside_an_inner_phase_checkpoints_and_resume_finishes_it
     assert tr2.iteration == total and tr2.outer_steps == total * K
     assert tr2.inner_frames == total * K * N * 2
     assert len(tr2.history) == total
+
+
+def test_the_log_std_schedule_caps_the_exploration_noise_and_resumes():
+    """ppo.final_log_std: the cap moves linearly from init_log_std to final_log_std over
+    anneal_updates, the sampled shifts' spread follows it, and a checkpoint keeps it."""
+    L = 8
+    up = upper(max_shift=0.05, horizon=2, lambda_cost=0.1, start_config=(-0.2, 0.0), phase_frames=0)
+    cfg = PPOConfig(epochs=1, minibatch_size=16, init_log_std=-1.0, final_log_std=-3.0,
+                    anneal_updates=4)
+    ppo = PPOConfigurator(3, 0.05, cfg)
+    tr = NestedTrainer(tcfg(outer_iterations=6, lanes=L), up,
+                       PerLane([AnalyticLane() for _ in range(L)]), ppo)
+    caps = []
+    for _ in range(6):
+        tr.run_iteration()
+        caps.append(float(ppo._loc_scale.log_std_cap))
+    assert caps == pytest.approx([-1.5, -2.0, -2.5, -3.0, -3.0, -3.0])
+    assert ppo.updates == 6
+    obs = torch.zeros(4000, 3)
+    from tensordict import TensorDict
+
+    td = ppo.act(TensorDict({"observation": obs}, batch_size=[4000]))
+    with torch.no_grad():
+        _, scale = ppo._loc_scale(obs[:1])
+    assert float(scale.log().max()) <= -3.0 + 1e-6
+    again = PPOConfigurator(3, 0.05, cfg)
+    again.load_state_dict(ppo.state_dict())
+    assert float(again._loc_scale.log_std_cap) == -3.0
+    assert td["action"].std() < 0.05 * 0.1  # tanh-squashed: about max_shift * exp(-3)
+    with pytest.raises(ValueError, match="ppo.anneal_updates"):
+        PPOConfig(final_log_std=-2.0)
+    with pytest.raises(ValueError, match="ppo.final_log_std"):
+        PPOConfig(init_log_std=-1.0, final_log_std=0.0, anneal_updates=3)

@@ -50,6 +50,15 @@ class PPOConfig:
     init_log_std: float = -0.5
     """Initial log std of the pre-tanh Gaussian (state-independent, learned)."""
 
+    final_log_std: float | None = None
+    """An exploration schedule: the learned log std is capped, the cap moving linearly from
+    ``init_log_std`` at the first update to this value at update ``anneal_updates`` and
+    staying there (the policy can still lower its std on its own). null: no cap."""
+
+    anneal_updates: int = 0
+    """Updates (outer iterations) over which the cap moves to ``final_log_std``; with
+    ``final_log_std`` set it must be >= 1."""
+
     def __post_init__(self):
         o = "PPOConfig"
         self.hidden = v.layers(f"{o}.hidden", self.hidden)
@@ -64,6 +73,13 @@ class PPOConfig:
                                     low_open=True)
         self.normalize_advantage = v.boolean(f"{o}.normalize_advantage", self.normalize_advantage)
         self.init_log_std = v.real(f"{o}.init_log_std", self.init_log_std, low=-10.0, high=2.0)
+        if self.final_log_std is not None:
+            self.final_log_std = v.real("ppo.final_log_std", self.final_log_std, low=-10.0,
+                                        high=self.init_log_std)
+        self.anneal_updates = v.integer("ppo.anneal_updates", self.anneal_updates, 0)
+        if self.final_log_std is not None and self.anneal_updates < 1:
+            raise ValueError(f"ppo.anneal_updates: must be >= 1 with ppo.final_log_std set, "
+                             f"got {self.anneal_updates}")
 
 
 TEACHER_SCORES = ("positive_value_loss", "max_mc", "learnability")

@@ -20,18 +20,20 @@ from .config import PPOConfig
 
 
 class _LocScale(nn.Module):
-    """loc from an MLP, scale from a learned state-independent log std."""
+    """loc from an MLP, scale from a learned state-independent log std, capped at
+    ``log_std_cap`` (the exploration schedule's; 2 when there is none)."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden, init_log_std: float):
         super().__init__()
         self.net = MLP(in_features=obs_dim, out_features=act_dim, num_cells=list(hidden),
                        activation_class=nn.Tanh)
         self.log_std = nn.Parameter(torch.full((act_dim,), float(init_log_std)))
+        self.register_buffer("log_std_cap", torch.tensor(2.0))  # in the state dict: resumes
 
     def forward(self, obs):
         loc = self.net(obs)
-        scale = self.log_std.clamp(-10.0, 2.0).exp().expand_as(loc)
-        return loc, scale
+        log_std = torch.minimum(self.log_std.clamp(-10.0, 2.0), self.log_std_cap)
+        return loc, log_std.exp().expand_as(loc)
 
 
 class PPOConfigurator:
@@ -89,6 +91,21 @@ class PPOConfigurator:
                              value_network=self.value, average_gae=False)
         self.optim = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr)
         self.updates = 0
+        self._set_cap()
+
+    @property
+    def _loc_scale(self) -> _LocScale:
+        return self.policy.module[0].module
+
+    def _set_cap(self) -> None:
+        """The log-std cap after ``updates`` updates (``ppo.final_log_std``): linear from
+        ``init_log_std`` to ``final_log_std`` over ``anneal_updates``."""
+        cfg = self.cfg
+        if cfg.final_log_std is None:
+            return
+        frac = min(1.0, self.updates / cfg.anneal_updates)
+        cap = cfg.init_log_std + frac * (cfg.final_log_std - cfg.init_log_std)
+        self._loc_scale.log_std_cap.fill_(cap)
 
     # ------------------------------------------------------------------ acting
     @torch.no_grad()
@@ -134,10 +151,12 @@ class PPOConfigurator:
                         sums[key] = sums.get(key, 0.0) + float(out[key].detach().mean())
                 sums["grad_norm"] = sums.get("grad_norm", 0.0) + float(gn)
         self.updates += 1
+        self._set_cap()
         metrics = {k: s / max(1, steps) for k, s in sums.items()}
         metrics["advantage_mean"] = float(batch["advantage"].mean())
         metrics["value_target_mean"] = float(batch["value_target"].mean())
-        metrics["log_std"] = float(self.policy.module[0].module.log_std.detach().mean())
+        ls = self._loc_scale
+        metrics["log_std"] = float(torch.minimum(ls.log_std.detach(), ls.log_std_cap).mean())
         return metrics
 
     # ------------------------------------------------------------- checkpoints
@@ -146,7 +165,11 @@ class PPOConfigurator:
                 "optim": self.optim.state_dict(), "updates": self.updates}
 
     def load_state_dict(self, state: dict) -> None:
-        self.policy.load_state_dict(state["policy"])
+        policy = dict(state["policy"])
+        cap = [k for k in self.policy.state_dict() if k.endswith("log_std_cap")]
+        for k in cap:  # a checkpoint from before the schedule: no cap
+            policy.setdefault(k, torch.tensor(2.0))
+        self.policy.load_state_dict(policy)
         self.value.load_state_dict(state["value"])
         self.optim.load_state_dict(state["optim"])
         self.updates = int(state["updates"])
