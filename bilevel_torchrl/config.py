@@ -153,7 +153,9 @@ def load_config(d: Mapping | None = None, warn_renamed: bool = True) -> BilevelC
     if up is not None and inn is not None and env is not None:
         _check_box(up, inn, env, errors)
     if tr is not None and inn is not None and env is not None:
-        errors += teacher_errors(tr, inn.kind, env.id, parts["teacher"])
+        errors += teacher_errors(tr, inn.kind, env.id, parts["teacher"],
+                                 up.inner_reset if up is not None else "none",
+                                 bool(parts["sac"] is not None and parts["sac"].hurl.enabled))
     rc = parts["reacher"]
     if up is not None and rc is not None and up.bounds != rc.bounds:
         errors.append(f"upper.bounds: must equal reacher.bounds ({rc.bounds}), got {up.bounds}")

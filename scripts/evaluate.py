@@ -38,6 +38,7 @@ from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.outer import normalized_score
 from bilevel_torchrl.plotting import save_figure
 from bilevel_torchrl.trainer import read_checkpoint
+from bilevel_torchrl.trainer.config import TEACHER_KINDS
 
 
 def evaluate(path: str, grid: int | None = None, phase_frames: int = 0, plot: bool = True,
@@ -64,6 +65,10 @@ def evaluate(path: str, grid: int | None = None, phase_frames: int = 0, plot: bo
     raw["upper"] = {**{k: v for k, v in raw["upper"].items() if k != "inner_frames"},
                     "phase_frames": phase_frames}
     cfg = load_config(raw, warn_renamed=False)  # the checkpoint's own config
+    if cfg.trainer.configurator in TEACHER_KINDS:
+        raise ValueError(f"{path}: a teacher's run (trainer.configurator="
+                         f"{cfg.trainer.configurator}) has no configurator path; evaluate its "
+                         f"learner with scripts/robustness.py {path} --out DIR")
     trainer = make_trainer(dataclasses.replace(cfg, run_dir=run_dir), write=False)
     # The grid is re-evaluated below, so its J (and the grid oracle configurator's, which
     # is the same grid) is not loaded: with --grid it may have another size.

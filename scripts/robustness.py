@@ -30,8 +30,8 @@ from bilevel_torchrl.factory import make_box, make_trainer  # noqa: E402
 from bilevel_torchrl.trainer import read_checkpoint  # noqa: E402
 
 
-def evaluate_run(run_dir: str, n: int = 10, episodes: int = 10, executor: str | None = None
-                 ) -> tuple[list[dict], dict]:
+def evaluate_run(run_dir: str, n: int = 10, episodes: int = 10, executor: str | None = None,
+                 label: str | None = None) -> tuple[list[dict], dict]:
     """J (and the success rate, where reported) of ``run_dir``'s final learner on the
     held-out grid: ``(rows, info)``, one row per grid point."""
     point = read_checkpoint(run_dir)
@@ -49,7 +49,7 @@ def evaluate_run(run_dir: str, n: int = 10, episodes: int = 10, executor: str | 
         out = tr.executor.evaluate_at_scores(points.float(), episodes)
     finally:
         tr.close()
-    info = {"run": os.path.normpath(run_dir), "method": rob.method_name(cfg),
+    info = {"run": label or os.path.normpath(run_dir), "method": rob.method_name(cfg),
             "seed": cfg.trainer.seed, "env": cfg.env.space or "reacher_target",
             "iteration": int(point.state.get("iteration", 0)),
             "inner_frames": int(point.state.get("inner_frames", 0))}
@@ -58,11 +58,12 @@ def evaluate_run(run_dir: str, n: int = 10, episodes: int = 10, executor: str | 
 
 def evaluate(runs: list[str], out: str, points: int = 10, episodes: int = 10,
              executor: str | None = None, methods: list[str] | None = None,
-             title: str = "") -> list[dict]:
-    """Evaluate ``runs`` and write the files to ``out``; returns the per-method summary."""
+             title: str = "", labels: list[str] | None = None) -> list[dict]:
+    """Evaluate ``runs`` and write the files to ``out``; returns the per-method summary.
+    ``labels``: each run's name in the CSVs (default: its path as given)."""
     rows, names = [], None
-    for run in runs:
-        r, info = evaluate_run(run, points, episodes, executor)
+    for i, run in enumerate(runs):
+        r, info = evaluate_run(run, points, episodes, executor, labels[i] if labels else None)
         if names is not None and info["names"] != names:
             raise ValueError(f"{run}: its configuration space {info['names']} is not the other "
                              f"runs' {names}; evaluate one space at a time")

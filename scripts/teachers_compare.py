@@ -141,7 +141,8 @@ def main(argv=None) -> int:
         return 1
     out = os.path.join(a.out, a.env)
     title = f"{a.env}: J of each method's final learner on a held-out {a.points}-per-dimension grid"
-    summary = evaluate(done, out, a.points, a.episodes, methods=shown, title=title)
+    summary = evaluate(done, out, a.points, a.episodes, methods=shown, title=title,
+                       labels=[os.path.relpath(d, a.runs) for d in done])
     bars(summary, os.path.join(out, "robustness_bars.png"), title)
     for m in summary:
         print(f"{m['method']} ({m['seeds']} seeds): median mean J {m['mean_J']:.2f}, CVaR10 "

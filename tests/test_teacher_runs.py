@@ -60,9 +60,35 @@ class StopAt(Callback):
             trainer.request_stop()
 
 
-@pytest.mark.parametrize("teacher", ["plr", "accel"])
-def test_a_stopped_teacher_run_resumes_to_the_numbers_of_an_uninterrupted_one(tmp_path, teacher):
-    over = [f"trainer.configurator={teacher}", "trainer.outer_iterations=3", "teacher.min_fill=0.5"]
+def stop_inside_a_phase(trainer, at):
+    """A stop request inside the ``at``-th inner phase (frames > 0), after its first
+    collector batch, as the SIGINT handler would make it."""
+    step, seen = trainer.executor.step, []
+
+    def spy(targets, frames):
+        if frames > 0:
+            seen.append(frames)
+            if len(seen) == at:
+                learner = trainer.executor.groups[0].lower.learner
+                train = learner.train
+
+                def cut(frames, should_stop=None):
+                    learner.train = train
+                    trainer.request_stop()
+                    return train(frames, should_stop=should_stop)
+                learner.train = cut
+        return step(targets, frames)
+
+    trainer.executor.step = spy
+
+
+@pytest.mark.parametrize("teacher, inside", [("plr", False), ("accel", False), ("accel", True)])
+def test_a_stopped_teacher_run_resumes_to_the_numbers_of_an_uninterrupted_one(tmp_path, teacher,
+                                                                              inside):
+    """Stopped between two outer steps, or inside an inner phase (the phase finished on
+    resume, then its scores observed): the numbers of an uninterrupted run."""
+    over = [f"trainer.configurator={teacher}", "trainer.outer_iterations=3", "teacher.min_fill=0.5",
+            "upper.phase_frames=100", "sac.frames_per_batch=50"]
     full = make_trainer(smoke(tmp_path / "full", *over))
     try:
         hist = full.run()
@@ -70,10 +96,15 @@ def test_a_stopped_teacher_run_resumes_to_the_numbers_of_an_uninterrupted_one(tm
     finally:
         full.close()
     cut = make_trainer(smoke(tmp_path / "cut", *over))
-    cut.callbacks.append(StopAt(1, 0))
+    if inside:
+        stop_inside_a_phase(cut, 4)  # iteration 2's second outer step
+    else:
+        cut.callbacks.append(StopAt(1, 0))
     try:
         cut.run()
         assert cut.partial is not None and cut.iteration == 1
+        if inside:
+            assert cut.partial["pending"] is not None and 0 < cut.partial["frames_done"] < 100
     finally:
         cut.close()
     again = make_trainer(smoke(tmp_path / "cut", *over), resume=str(tmp_path / "cut"))
@@ -83,16 +114,23 @@ def test_a_stopped_teacher_run_resumes_to_the_numbers_of_an_uninterrupted_one(tm
     finally:
         again.close()
     assert len(hist2) == len(hist) == 3
+    # inside a phase the cut phase's collector restarts (as for any configurator): the
+    # counters are an uninterrupted run's, the phase's scores observed once
+    counters = ("inner_frames", "outer_steps", "teacher/buffer_size", "teacher/train_steps",
+                "teacher/eval_only_steps", "teacher/replay_steps", "teacher/new_steps")
+    numbers = ("episode_return", "J_mean", "J_final", "teacher/score_mean")
     for a, b in zip(hist, hist2, strict=True):
-        for key in ("episode_return", "J_mean", "J_final", "inner_frames", "teacher/buffer_size",
-                    "teacher/score_mean", "teacher/eval_only_steps"):
+        for key in counters + (() if inside else numbers):
             assert a.get(key) == b.get(key), (key, a.get(key), b.get(key))
-    for k in ("configs", "scores", "last_placed"):
-        assert torch.equal(state["buffer"][k], state2["buffer"][k]), k
+    assert state["buffer"]["clock"] == state2["buffer"]["clock"]
+    if not inside:
+        for k in ("configs", "scores", "last_placed"):
+            assert torch.equal(state["buffer"][k], state2["buffer"][k]), k
 
 
 def test_a_teacher_run_logs_its_buffer_and_the_scores(tmp_path):
-    tr = make_trainer(smoke(tmp_path, "trainer.configurator=plr", "trainer.outer_iterations=2"))
+    tr = make_trainer(smoke(tmp_path, "trainer.configurator=plr", "trainer.outer_iterations=2",
+                            "teacher.min_fill=1.0"))
     try:
         tr.run()
     finally:

@@ -44,6 +44,17 @@ def test_replay_distribution_is_the_formula_on_a_hand_made_buffer():
     assert b.replay_distribution(beta, 1.0).tolist() == pytest.approx(P_C)
 
 
+def test_tied_scores_share_the_mean_of_their_ranks():
+    b = LevelBuffer(4, 1)
+    b.scores[:] = torch.tensor([1.0, 2.0, 1.0, 0.0])
+    b.size = 4
+    rank = [2.5, 1.0, 2.5, 4.0]  # the two 1.0s share ranks 2 and 3
+    w = [r ** -2.0 for r in rank]  # beta = 0.5
+    assert b.score_distribution(0.5).tolist() == pytest.approx([x / sum(w) for x in w])
+    b.scores[:] = 0.0  # a buffer of equal scores: uniform, not its first entry
+    assert b.score_distribution(0.1).tolist() == pytest.approx([0.25] * 4)
+
+
 def test_replays_are_drawn_from_the_replay_distribution():
     b, gen = hand_made_buffer(), torch.Generator().manual_seed(0)
     P = b.replay_distribution(1.0, 0.2)
@@ -120,6 +131,11 @@ def test_accel_edits_stay_in_the_box_and_within_the_edit_shift():
     assert accel.buffer.size == 8 and accel.counts["edit_steps"] == 1
     # ACCEL's default edit is the configuration step upper.max_shift
     assert ACCEL(box, 4, TeacherConfig(), 0).edit_shift.tolist() == pytest.approx([1.0, 0.34])
+    with pytest.raises(ValueError, match="teacher.edit_shift"):
+        ACCEL(box, 4, TeacherConfig(edit_shift=[0.1, 0.1, 0.1]), 0)
+    with pytest.raises(Exception, match="positive_value_loss"):  # a NaN score is refused
+        accel.propose(None)
+        accel.observe(None, {"positive_value_loss": torch.full((4,), float("nan"))}, True)
 
 
 def test_domain_randomization_covers_the_box():
@@ -208,6 +224,8 @@ def smoke(*over):
     (["teacher.temperature=0"], "teacher.temperature"),
     (["teacher.dr_low=[0.0,0.0]"], "teacher.dr_low"),
     (["teacher.score=regret"], "teacher.score"),
+    (["trainer.configurator=plr", "upper.inner_reset=per_episode"], "upper.inner_reset"),
+    (["trainer.configurator=plr", "sac.hurl.enabled=true"], "sac.hurl.enabled"),
 ])
 def test_bad_teacher_configs_name_the_field(over, match):
     with pytest.raises(ConfigError, match=match):

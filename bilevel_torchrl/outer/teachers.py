@@ -15,7 +15,7 @@ that shifts it for J minus a cost.
   then edited (a random shift of at most ``edit_shift`` per dimension, clipped into the
   box), the edits evaluated with no learner update, scored and offered to the buffer.
 
-A teacher's outer step (``trainer.teaching``): :meth:`propose` returns configurations and
+A teacher's outer step (``trainer.episode.teacher_step``): :meth:`propose` returns configurations and
 whether the learner trains on them; the trainer runs evaluation-only proposals (no inner
 phase) until a training one, whose inner phase is the step. :meth:`observe` takes the
 lower level's scores (``InnerResult.scores``) after each. The replay decision is one draw
@@ -28,6 +28,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..guards import check_finite
 from .config import TeacherConfig
 
 
@@ -47,12 +48,13 @@ class LevelBuffer:
         self.clock = 0
 
     def score_distribution(self, temperature: float) -> Tensor:
-        """P_S: h(S_i)^(1/beta) normalized, h = 1 / rank (rank 1 the highest score; ties
-        by buffer order)."""
+        """P_S: h(S_i)^(1/beta) normalized, h = 1 / rank (rank 1 the highest score; tied
+        scores share the mean of their ranks, so that a buffer of equal scores is uniform
+        rather than peaked on its first entry)."""
         S = self.scores[:self.size]
-        order = torch.argsort(-S, stable=True)
-        rank = torch.empty(self.size, dtype=torch.float64)
-        rank[order] = torch.arange(1, self.size + 1, dtype=torch.float64)
+        above = (S.unsqueeze(0) > S.unsqueeze(1)).sum(1).double()  # entries scored higher
+        ties = (S.unsqueeze(0) == S.unsqueeze(1)).sum(1).double()   # itself included
+        rank = above + (ties + 1) / 2
         # h^(1/beta) = rank^(-1/beta), formed in logs: beta = 0.1 makes rank^10 large
         logits = -torch.log(rank) / temperature
         return torch.softmax(logits, 0)
@@ -181,7 +183,7 @@ class DomainRandomization:
 
     def act(self, td, deterministic: bool = False):
         raise RuntimeError(f"{type(self).__name__} places configurations (propose/observe), "
-                           f"it has no shift policy: the trainer steps it with trainer.teaching")
+                           f"it has no shift policy: the trainer steps it with trainer.episode.teacher_step")
 
     def update(self, batch) -> dict:
         return {k: float(val) for k, val in self.counts.items()}
@@ -236,6 +238,7 @@ class PLR(DomainRandomization):
         p, self.proposal = self.proposal, None
         if p is None:
             raise RuntimeError("teacher.observe: no proposal is waiting for its scores")
+        check_finite("the lower level's scores (teacher.observe)", **scores)
         if p["kind"] == "replay":
             idx = p["index"]
             s = configuration_score(self.cfg.score, scores, self.buffer.max_return[idx])
@@ -288,6 +291,9 @@ class ACCEL(PLR):
     def __init__(self, box, lanes: int, cfg: TeacherConfig | None = None, seed: int = 0):
         super().__init__(box, lanes, cfg, seed, robust=True)
         es = self.cfg.edit_shift
+        if es is not None and len(es) not in (1, box.dim):
+            raise ValueError(f"teacher.edit_shift: needs 1 or {box.dim} entries "
+                             f"({list(box.names)}), got {es}")
         self.edit_shift = box.max_shift_vec.double() if es is None else \
             torch.as_tensor(es, dtype=torch.float64).expand(box.dim).clone()
         self.edits: Tensor | None = None

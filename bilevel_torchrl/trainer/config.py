@@ -114,13 +114,21 @@ class TrainerConfig:
         self.final_evaluation = v.boolean(f"{o}.final_evaluation", self.final_evaluation)
 
 
-def teacher_errors(tr: TrainerConfig, inner_kind: str, env_id: str | None, teacher) -> list[str]:
+def teacher_errors(tr: TrainerConfig, inner_kind: str, env_id: str | None, teacher,
+                   inner_reset: str = "none", hurl: bool = False) -> list[str]:
     """What a teacher needs (``trainer.configurator`` in :data:`TEACHER_KINDS`): scores from
-    the SAC learner (the buffer teachers), replays for robust PLR and ACCEL, a success rate
-    for learnability, and no final evaluation (a teacher has no shift policy to evaluate)."""
+    the SAC learner (the buffer teachers) of the env's own reward (no HuRL), replays for
+    robust PLR and ACCEL, a success rate for learnability, one learner over the run (no
+    ``upper.inner_reset``), and no final evaluation (a teacher has no shift policy)."""
     kind, errors = tr.configurator, []
     if kind not in TEACHER_KINDS:
         return errors
+    if inner_reset != "none":
+        errors.append(f"upper.inner_reset: a teacher trains one learner over the whole run "
+                      f"(its buffer scores that learner); got {inner_reset!r}")
+    if hurl and kind != "domain_randomization":
+        errors.append(f"sac.hurl.enabled: the critic of HuRL's reshaped MDP does not score the "
+                      f"env's reward; trainer.configurator={kind!r} needs plain SAC")
     if tr.final_evaluation:
         errors.append(f"trainer.final_evaluation: the final evaluation scores a shift policy "
                       f"against the grid oracle; trainer.configurator={kind!r} is a teacher "

@@ -17,6 +17,10 @@ from tensordict import TensorDict
 
 from ..upper import UpperState
 
+#: Probes of one outer step before a teacher that never proposes a training step is stopped
+#: (robust PLR and ACCEL at a tiny ``teacher.replay_prob``).
+MAX_PROBES = 1000
+
 
 class Interrupted(Exception):
     """A stop request cut an outer iteration short (its state is in ``trainer.partial``)."""
@@ -32,6 +36,10 @@ def collect(trainer, deterministic: bool = False) -> TensorDict:
     """
     mdp, L, K = trainer.mdp, trainer.cfg.lanes, trainer.upper.horizon
     teacher = getattr(trainer.configurator, "places", False)
+    if teacher and deterministic:
+        raise ValueError(f"deterministic: a teacher ({type(trainer.configurator).__name__}) has "
+                         f"no mean policy to evaluate; judge its learner with "
+                         f"scripts/robustness.py")
     p, trainer.partial = trainer.partial, None
     if p is None:
         p = {"k": 0, "steps": [], "state": mdp.reset(trainer.inner_frames // L).to_dict(),
@@ -93,12 +101,16 @@ def teacher_step(trainer, s: UpperState, td: TensorDict, where: str):
     observed, then its training proposal placed: ``(UpperStep | None, InnerResult, shift)``
     as ``UpperMDP.step``. ``td`` gets the placed ``config`` and the ``action`` (the change)."""
     mdp, teacher = trainer.mdp, trainer.configurator
-    while True:
+    for _ in range(MAX_PROBES + 1):
         configs, train = teacher.propose(td)
         if train:
             break
         res = mdp.probe(configs)
         teacher.observe(configs, res.scores, False)
+    else:
+        raise RuntimeError(f"{where}: the teacher probed {MAX_PROBES} times without a training "
+                           f"step; raise teacher.replay_prob (now "
+                           f"{getattr(teacher.cfg, 'replay_prob', '?')})")
     out, res, shift = mdp.place(s, configs, where)
     td["config"] = mdp.box.clip(torch.as_tensor(configs).float()).reshape(td.batch_size[0], -1)
     td["action"] = shift.float()
