@@ -27,6 +27,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from bilevel_torchrl.checkpoint import atomic_write_csv, list_checkpoints, load_checkpoint  # noqa: E402
+from bilevel_torchrl.experiments.jobs import finished, launch, run_in_turn  # noqa: E402
 
 #: The settings: "default" is configs/default.yaml as it is, "former" the default before it;
 #: the others are the levers measured on the way (docs/benchmarks.md), each as overrides of
@@ -53,17 +54,6 @@ SETTINGS = {
 TIMES = "process_wall.json"
 
 
-def finished(folder: str) -> bool:
-    """Whether the run in ``folder`` ran all its iterations (a stopped run writes its summary
-    too, with ``stopped_early``)."""
-    path = os.path.join(folder, "summary.json")
-    if not os.path.exists(path):
-        return False
-    with open(path) as f:
-        s = json.load(f)
-    return not s.get("stopped_early") and s.get("partial") is None
-
-
 def run(setting: str, seed: int, runs: str, jobs: int = 1) -> subprocess.Popen | None:
     folder = os.path.join(runs, setting, f"seed{seed}")
     if finished(folder):
@@ -73,10 +63,8 @@ def run(setting: str, seed: int, runs: str, jobs: int = 1) -> subprocess.Popen |
             *SETTINGS[setting][1]]
     if list_checkpoints(folder):
         args.append(f"resume={folder}")
-    os.makedirs(folder, exist_ok=True)
-    log = open(os.path.join(folder, "stdout.log"), "a")
-    p = subprocess.Popen(args, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
-    p.folder, p.t0, p.log, p.jobs = folder, time.perf_counter(), log, jobs
+    p = launch(args, folder, ROOT)
+    p.jobs = jobs
     return p
 
 
@@ -181,15 +169,8 @@ def main(argv=None) -> int:
     p.add_argument("--collect-only", action="store_true")
     a = p.parse_args(argv)
     if not a.collect_only:
-        todo = [(s, seed) for s in a.settings for seed in a.seeds]
-        running: list = []
-        while todo or running:
-            while todo and len(running) < a.jobs:
-                proc = run(*todo.pop(0), a.runs, a.jobs)
-                if proc is not None:
-                    running.append(proc)
-            if running:
-                finish(running.pop(0))
+        run_in_turn([(s, seed, a.runs, a.jobs) for s in a.settings for seed in a.seeds], run,
+                    finish, a.jobs)
     rows = collect(a.runs, list(SETTINGS), a.seeds)  # every setting that has runs
     os.makedirs(a.out, exist_ok=True)
     atomic_write_csv(rows, os.path.join(a.out, "main_job.csv"))

@@ -31,6 +31,8 @@ sys.path.insert(0, os.path.join(ROOT, "scripts"))
 from robustness import evaluate  # noqa: E402
 
 from bilevel_torchrl.checkpoint import list_checkpoints  # noqa: E402
+from bilevel_torchrl.experiments import robustness as rob  # noqa: E402
+from bilevel_torchrl.experiments.jobs import finished, launch, run_in_turn  # noqa: E402
 
 ENVS = {"reacher": "teachers", "hopper": "teachers_hopper"}
 #: Each method's overrides of the env's config (the same inner frames for all).
@@ -51,15 +53,6 @@ DEFAULT_METHODS = ["fixed", "domain_randomization", "plr", "robust_plr", "accel"
                    "ppo_adversarial"]
 
 
-def finished(folder: str) -> bool:
-    path = os.path.join(folder, "summary.json")
-    if not os.path.exists(path):
-        return False
-    with open(path) as f:
-        s = json.load(f)
-    return not s.get("stopped_early") and s.get("partial") is None
-
-
 def start(env: str, method: str, seed: int, runs: str) -> subprocess.Popen | None:
     folder = os.path.join(runs, env, method, f"seed{seed}")
     if finished(folder):
@@ -69,11 +62,7 @@ def start(env: str, method: str, seed: int, runs: str) -> subprocess.Popen | Non
             *METHODS[method]]
     if list_checkpoints(folder):
         args.append(f"resume={folder}")
-    os.makedirs(folder, exist_ok=True)
-    log = open(os.path.join(folder, "stdout.log"), "a")
-    p = subprocess.Popen(args, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
-    p.folder, p.t0, p.log = folder, time.perf_counter(), log
-    return p
+    return launch(args, folder, ROOT)
 
 
 def finish(p: subprocess.Popen) -> None:
@@ -95,7 +84,7 @@ def bars(summary: list[dict], path: str, title: str) -> None:
 
     keys = [("mean_J", "mean J"), ("cvar10_J", "CVaR 10%"), ("worst_J", "worst J")]
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
-    names = [m["method"] for m in summary]
+    names = [rob.LABELS.get(m["method"], m["method"]) for m in summary]
     for ax, (k, label) in zip(axes, keys, strict=True):
         med = [m[k] for m in summary]
         err = [[m[k] - m[f"{k}_p25"] for m in summary], [m[f"{k}_p75"] - m[k] for m in summary]]
@@ -103,7 +92,7 @@ def bars(summary: list[dict], path: str, title: str) -> None:
         ax.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=8)
         ax.set_title(label, fontsize=10)
     axes[0].set_ylabel("J on the held-out grid")
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(title, fontsize=10, y=1.04)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
@@ -122,15 +111,8 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if not a.collect_only:
         # seed-major: every method's seed 0 first, so that a stop leaves whole seeds
-        todo = [(m, s) for s in a.seeds for m in a.methods]
-        running: list = []
-        while todo or running:
-            while todo and len(running) < a.jobs:
-                proc = start(a.env, *todo.pop(0), a.runs)
-                if proc is not None:
-                    running.append(proc)
-            if running:
-                finish(running.pop(0))
+        run_in_turn([(a.env, m, s, a.runs) for s in a.seeds for m in a.methods], start, finish,
+                    a.jobs)
     # every method that has finished runs, the ones run now or before
     shown = [m for m in METHODS if m in a.methods or any(
         finished(os.path.join(a.runs, a.env, m, f"seed{s}")) for s in a.seeds)]

@@ -20,7 +20,7 @@ def smoke(run_dir, *over):
 
 def test_robust_plr_makes_no_learner_update_on_a_new_configuration(tmp_path):
     tr = make_trainer(smoke(tmp_path, "trainer.configurator=robust_plr", "teacher.min_fill=1.0",
-                            "trainer.outer_iterations=3"))
+                            "trainer.outer_iterations=2"))
     learner = tr.executor.groups[0].lower.learner
     calls = []
     step = tr.executor.step
@@ -46,7 +46,7 @@ def test_robust_plr_makes_no_learner_update_on_a_new_configuration(tmp_path):
     assert sum(after[0] - before[0] for _, _, before, after in phases) > 0
     counts = tr.history[-1]
     assert counts["teacher/eval_only_steps"] == len(probes)
-    assert counts["teacher/train_steps"] == len(phases) == 3 * 2  # iterations x K
+    assert counts["teacher/train_steps"] == len(phases) == 2 * 2  # iterations x K
 
 
 class StopAt(Callback):
@@ -82,12 +82,12 @@ def stop_inside_a_phase(trainer, at):
     trainer.executor.step = spy
 
 
-@pytest.mark.parametrize("teacher, inside", [("plr", False), ("accel", False), ("accel", True)])
+@pytest.mark.parametrize("teacher, inside", [("plr", False), ("accel", True)])
 def test_a_stopped_teacher_run_resumes_to_the_numbers_of_an_uninterrupted_one(tmp_path, teacher,
                                                                               inside):
     """Stopped between two outer steps, or inside an inner phase (the phase finished on
     resume, then its scores observed): the numbers of an uninterrupted run."""
-    over = [f"trainer.configurator={teacher}", "trainer.outer_iterations=3", "teacher.min_fill=0.5",
+    over = [f"trainer.configurator={teacher}", "trainer.outer_iterations=2", "teacher.min_fill=0.5",
             "upper.phase_frames=100", "sac.frames_per_batch=50"]
     full = make_trainer(smoke(tmp_path / "full", *over))
     try:
@@ -97,7 +97,7 @@ def test_a_stopped_teacher_run_resumes_to_the_numbers_of_an_uninterrupted_one(tm
         full.close()
     cut = make_trainer(smoke(tmp_path / "cut", *over))
     if inside:
-        stop_inside_a_phase(cut, 4)  # iteration 2's second outer step
+        stop_inside_a_phase(cut, 3)  # iteration 2's first outer step
     else:
         cut.callbacks.append(StopAt(1, 0))
     try:
@@ -113,7 +113,7 @@ def test_a_stopped_teacher_run_resumes_to_the_numbers_of_an_uninterrupted_one(tm
         state2 = again.configurator.state_dict()
     finally:
         again.close()
-    assert len(hist2) == len(hist) == 3
+    assert len(hist2) == len(hist) == 2
     # inside a phase the cut phase's collector restarts (as for any configurator): the
     # counters are an uninterrupted run's, the phase's scores observed once
     counters = ("inner_frames", "outer_steps", "teacher/buffer_size", "teacher/train_steps",

@@ -318,6 +318,11 @@ TABLES: dict[str, Table] = {
     "teachers_reacher": Table(("docs/teachers/reacher/robustness_summary.csv",),
                               "python scripts/teachers_compare.py --env reacher --jobs 2",
                               robustness_table),
+    "teachers_reacher_ties_by_order": Table(
+        ("docs/teachers_ties_by_order/reacher/robustness_summary.csv",),
+        "python scripts/teachers_compare.py --env reacher --collect-only --methods plr robust_plr "
+        "accel --runs runs/teachers_ties_by_order --out docs/teachers_ties_by_order (runs of "
+        "commit 91050c7, ties by buffer order)", robustness_table),
     "teachers_hopper": Table(("docs/teachers/hopper/robustness_summary.csv",),
                              "python scripts/teachers_compare.py --env hopper --jobs 2",
                              robustness_table),

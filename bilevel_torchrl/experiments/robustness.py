@@ -143,16 +143,20 @@ def heatmap(rows: list[dict], names: list[str], path: str, methods: list[str] | 
                                    for y in ys]))
     lo = min(float(g.min()) for g in grids)
     hi = max(float(g.max()) for g in grids)
-    fig, axes = plt.subplots(1, len(order), figsize=(2.6 * len(order) + 1, 2.8), squeeze=False)
+    fig, axes = plt.subplots(1, len(order), figsize=(2.6 * len(order) + 1, 2.8), squeeze=False,
+                             sharey=True)
+    half = [(xs[1] - xs[0]) / 2 if len(xs) > 1 else 0.5, (ys[1] - ys[0]) / 2 if len(ys) > 1 else 0.5]
     for ax, m, g in zip(axes[0], order, grids, strict=True):
-        im = ax.imshow(g.numpy(), origin="lower", extent=(xs[0], xs[-1], ys[0], ys[-1]),
-                       aspect="auto", vmin=lo, vmax=hi, cmap="viridis")
-        ax.set_title(m, fontsize=9)
+        # each cell centred on its grid point
+        im = ax.imshow(g.numpy(), origin="lower", aspect="auto", vmin=lo, vmax=hi,
+                       cmap="viridis", extent=(xs[0] - half[0], xs[-1] + half[0],
+                                               ys[0] - half[1], ys[-1] + half[1]))
+        ax.set_title(LABELS.get(m, m), fontsize=9)
         ax.set_xlabel(names[0])
     axes[0][0].set_ylabel(names[1])
     fig.colorbar(im, ax=axes[0].tolist(), label="J (median over seeds)")
     if title:
-        fig.suptitle(title, fontsize=10)
+        fig.suptitle(title, fontsize=10, y=1.06)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
