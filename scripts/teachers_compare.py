@@ -97,6 +97,27 @@ def bars(summary: list[dict], path: str, title: str) -> None:
     plt.close(fig)
 
 
+def redraw(out: str, title: str) -> None:
+    """robustness.png and robustness_bars.png from the CSVs in ``out``."""
+    import csv
+
+    def read(name):
+        with open(os.path.join(out, name), newline="") as f:
+            return list(csv.DictReader(f))
+
+    summary = [{k: (v if k in ("method", "env", "seed_list") else float(v)) for k, v in r.items()
+                if v != ""} for r in read("robustness_summary.csv")]
+    rows = read("robustness.csv")
+    cols = list(rows[0])
+    names = cols[cols.index("inner_frames") + 1:cols.index("J")]
+    for r in rows:
+        r.update({k: float(r[k]) for k in [*names, "J"]})
+    methods = [m["method"] for m in summary]
+    if len(names) == 2:
+        rob.heatmap(rows, names, os.path.join(out, "robustness.png"), methods, title)
+    bars(summary, os.path.join(out, "robustness_bars.png"), title)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", choices=list(ENVS), default="reacher")
@@ -108,7 +129,14 @@ def main(argv=None) -> int:
     p.add_argument("--points", type=int, default=10, help="held-out grid points per dimension")
     p.add_argument("--episodes", type=int, default=10, help="episodes per grid point")
     p.add_argument("--collect-only", action="store_true")
+    p.add_argument("--figures-only", action="store_true",
+                   help="redraw the figures from <out>/<env>'s CSVs (no training, no evaluation)")
     a = p.parse_args(argv)
+    out = os.path.join(a.out, a.env)
+    title = f"{a.env}: J of each method's final learner on a held-out {a.points}-per-dimension grid"
+    if a.figures_only:
+        redraw(out, title)
+        return 0
     if not a.collect_only:
         # seed-major: every method's seed 0 first, so that a stop leaves whole seeds
         run_in_turn([(a.env, m, s, a.runs) for s in a.seeds for m in a.methods], start, finish,
@@ -121,8 +149,6 @@ def main(argv=None) -> int:
     if not done:
         print("teachers_compare.py: no finished runs to evaluate", file=sys.stderr)
         return 1
-    out = os.path.join(a.out, a.env)
-    title = f"{a.env}: J of each method's final learner on a held-out {a.points}-per-dimension grid"
     summary = evaluate(done, out, a.points, a.episodes, methods=shown, title=title,
                        labels=[os.path.relpath(d, a.runs) for d in done])
     bars(summary, os.path.join(out, "robustness_bars.png"), title)
