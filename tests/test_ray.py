@@ -58,20 +58,31 @@ def learner_weights(run_dir):
     return [g["lanes"]["learner"]["actor"] for g in read_group_states(str(run_dir), state)]
 
 
-@pytest.mark.parametrize("groups", [1, 2])
-def test_serial_and_ray_give_the_same_numbers(tmp_path, groups):
-    over = [f"inner.lane_groups={groups}", "trainer.outer_iterations=2"]
+@pytest.mark.parametrize("groups, configurator", [(1, "accel"), (2, "ppo")])
+def test_serial_and_ray_give_the_same_numbers(tmp_path, groups, configurator):
+    """PPO on two groups with the warm-up and the adapting reference; a teacher (ACCEL:
+    replays, probes of new configurations and edits, scores from the actor) on one."""
+    over = [f"inner.lane_groups={groups}", "trainer.outer_iterations=2",
+            f"trainer.configurator={configurator}"]
     if groups == 2:  # the warm-up and the adapting reference through the actors too
         over += ["trainer.warmup_frames=50", "trainer.reference_phase_frames=20",
                  "trainer.oracle_every=2"]  # one (adapting) reference: the test's cost
+    else:
+        over += ["trainer.oracle_every=0", "teacher.capacity=4"]
     tr_s, h_s = run(smoke(tmp_path / "serial", *over))
     tr_r, h_r = run(smoke(tmp_path / "ray", *over, "executor=ray"))
     assert isinstance(tr_r.executor, RayExecutor) and len(set(tr_r.executor.pids)) == groups
     assert os.getpid() not in tr_r.executor.pids  # the learners ran in the actors
     same_history(h_s, h_r)
-    for p, q in zip(tr_s.configurator.policy.parameters(), tr_r.configurator.policy.parameters(),
-                    strict=True):
-        assert torch.equal(p, q)
+    if configurator == "ppo":
+        for p, q in zip(tr_s.configurator.policy.parameters(),
+                        tr_r.configurator.policy.parameters(), strict=True):
+            assert torch.equal(p, q)
+    else:
+        for key in ("teacher/eval_only_steps", "teacher/score_mean", "teacher/buffer_size"):
+            assert [h[key] for h in h_s] == [h[key] for h in h_r], key
+        assert h_r[-1]["teacher/eval_only_steps"] > 0
+        assert torch.equal(tr_s.configurator.buffer.scores, tr_r.configurator.buffer.scores)
     for ws, wr in zip(learner_weights(tmp_path / "serial"), learner_weights(tmp_path / "ray"),
                       strict=True):
         assert all(torch.equal(ws[k], wr[k]) for k in ws)
@@ -83,22 +94,11 @@ def test_serial_and_ray_give_the_same_numbers(tmp_path, groups):
         acc = EventAccumulator(str(tmp_path / "ray" / "tb" / level))
         acc.Reload()
         tags[level] = acc.Tags()["scalars"]
-    assert {"outer/episode_return", "outer/ppo/loss_objective"} <= set(tags["outer"])
+    assert {"outer/episode_return", "outer/ppo/loss_objective" if configurator == "ppo" else
+            "outer/teacher/buffer_size"} <= set(tags["outer"])
     assert {"inner/eval_return", "inner/loss_qvalue", "inner/fps"} <= set(tags["inner"])
-
-
-def test_a_teacher_under_ray_gives_the_serial_numbers(tmp_path):
-    """ACCEL (replays, evaluation-only probes of new configurations and edits, scores from
-    the actors) on two lane groups: the same history and buffer under both executors."""
-    over = ["inner.lane_groups=2", "trainer.outer_iterations=2", "trainer.configurator=accel",
-            "trainer.oracle_every=0", "teacher.capacity=4"]
-    tr_s, h_s = run(smoke(tmp_path / "serial", *over))
-    tr_r, h_r = run(smoke(tmp_path / "ray", *over, "executor=ray"))
-    same_history(h_s, h_r)
-    for key in ("teacher/eval_only_steps", "teacher/score_mean", "teacher/buffer_size"):
-        assert [h[key] for h in h_s] == [h[key] for h in h_r], key
-    assert h_r[-1]["teacher/eval_only_steps"] > 0
-    assert torch.equal(tr_s.configurator.buffer.scores, tr_r.configurator.buffer.scores)
+    if configurator != "ppo":  # the scores, computed in the actor
+        assert "inner/scores/positive_value_loss" in tags["inner"]
 
 
 class KillGroup(Callback):

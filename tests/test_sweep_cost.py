@@ -28,20 +28,19 @@ def specs(tmp_path, lambdas, methods, overrides, seeds=(0,), variant="stationary
              "overrides": overrides} for lam in lambdas for m in methods for s in seeds]
 
 
-def test_ppo_ends_within_one_grid_cell_of_the_exact_optimum_at_every_lambda(tmp_path):
-    lambdas = (0.5, 1.45, 2.3, 3.1, 4.5)
+# the optimum's end moves with the cost: one grid cell per band
+@pytest.mark.parametrize("lam, end_x", [(0.5, 0.0), (1.45, -0.05), (2.3, -0.1), (3.1, -0.15),
+                                        (4.5, -0.2)])
+def test_ppo_ends_within_one_grid_cell_of_the_exact_optimum_at_every_lambda(tmp_path, lam, end_x):
     budget = ["trainer.outer_iterations=100", "trainer.lanes=16", "ppo.minibatch_size=32",
               "trainer.oracle_every=0", "trainer.keep_checkpoints=1"]
-    ends = []
-    for s in specs(tmp_path, lambdas, ["ppo"], ANALYTIC + budget):
-        r = sweep.run_task(s)
-        ppo = (r["target_x_final"], r["target_y_final"])
-        best = (r["oracle_plan_x_final"], r["oracle_plan_y_final"])  # on the exact J
-        assert max(abs(a - b) for a, b in zip(ppo, best, strict=True)) <= 0.05 + 1e-6, (r, ppo, best)
-        assert r["W_star_bias"] == pytest.approx(0.0, abs=1e-9)  # J is exact
-        ends.append(best)
-    # the optimum's end moves with the cost: one grid cell per band
-    assert [round(x, 3) for x, _ in ends] == [0.0, -0.05, -0.1, -0.15, -0.2]
+    (s,) = specs(tmp_path, (lam,), ["ppo"], ANALYTIC + budget)
+    r = sweep.run_task(s)
+    ppo = (r["target_x_final"], r["target_y_final"])
+    best = (r["oracle_plan_x_final"], r["oracle_plan_y_final"])  # on the exact J
+    assert max(abs(a - b) for a, b in zip(ppo, best, strict=True)) <= 0.05 + 1e-6, (r, ppo, best)
+    assert r["W_star_bias"] == pytest.approx(0.0, abs=1e-9)  # J is exact
+    assert round(best[0], 3) == end_x
 
 
 def test_the_sweep_is_resumable_and_reports_whatever_finished(tmp_path, capsys):
