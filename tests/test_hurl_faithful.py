@@ -206,8 +206,9 @@ def test_sparse_experiment_script_runs_seeds_as_ray_tasks_and_writes_figure_and_
             c = read_curve(str(tmp_path / "runs" / m / f"seed{s}"))
             assert c["meta"] == {"method": m, "seed": s} and c["sac"]["seed"] == s
             assert c["sac"]["hurl"]["enabled"] == (m == "hurl")
-    proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0 and "4 finished, 0 to run" in proc.stdout
+    # everything finished: no Ray is started, so the rerun can be a fork of this process
+    proc = _script.run(args, cwd=ROOT, timeout=120)
+    assert proc.returncode == 0 and "4 finished, 0 to run" in proc.stdout, proc.stderr[-2000:]
 
 
 def test_dense_config_and_methods_follow_table_3_hopper():

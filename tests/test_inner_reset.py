@@ -1,6 +1,6 @@
 """upper.inner_reset: per_episode starts every outer episode from the lane group's built learner
-(serial and Ray, across checkpoints); the "frames_trained" feature shows the continual learner's
-progress."""
+(serial, across checkpoints; under Ray: tests/test_ray.py); the "frames_trained" feature shows
+the continual learner's progress."""
 
 import dataclasses
 import math
@@ -84,37 +84,6 @@ def test_per_episode_survives_a_checkpoint_and_resume(tmp_path):
     finally:
         resumed.close()
     assert [h["episode_return"] for h in h_res] == [h["episode_return"] for h in h_full]
-
-
-def test_per_episode_under_the_ray_executor(tmp_path):
-    ray = pytest.importorskip("ray")
-    cfg = smoke(tmp_path, "upper.inner_reset=per_episode", "executor=ray", "inner.lane_groups=2",
-                "trainer.outer_iterations=1", "ray.num_cpus=2", "ray.cpus_per_actor=0.5")
-    started = not ray.is_initialized()
-    tr = make_trainer(cfg)
-    try:
-        tr.run()
-
-        def actors(tag):
-            files = tr.executor.save(str(tmp_path), tag)
-            return [load_checkpoint(os.path.join(tmp_path, f["file"])) for f in files]
-
-        def learner_is_initial(s):
-            return all(torch.equal(s["lanes"]["learner"]["actor"][k], s["initial"]["actor"][k])
-                       for k in s["initial"]["actor"])
-
-        after = actors("after")
-        assert len(after) == 2 and not any(learner_is_initial(s) for s in after)
-        tr.executor.restart()
-        assert all(learner_is_initial(s) for s in actors("restart"))
-        tr.run_iteration()
-        assert not any(learner_is_initial(s) for s in actors("again"))
-        tr.mdp.reset()
-        assert all(learner_is_initial(s) for s in actors("reset"))
-    finally:
-        tr.close()
-        if started:
-            ray.shutdown()
 
 
 def test_frames_trained_feature_counts_the_learners_frames():

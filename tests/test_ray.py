@@ -12,7 +12,7 @@ import pytest
 import ray
 import torch
 
-from bilevel_torchrl.checkpoint import load_latest
+from bilevel_torchrl.checkpoint import load_checkpoint, load_latest
 from bilevel_torchrl.config import compose, load_config
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.lower import RayExecutor, read_group_states
@@ -99,6 +99,36 @@ def test_serial_and_ray_give_the_same_numbers(tmp_path, groups, configurator):
     assert {"inner/eval_return", "inner/loss_qvalue", "inner/fps"} <= set(tags["inner"])
     if configurator != "ppo":  # the scores, computed in the actor
         assert "inner/scores/positive_value_loss" in tags["inner"]
+
+
+def test_per_episode_under_the_ray_executor(tmp_path):
+    """upper.inner_reset: per_episode under Ray: the actors' learners restart from their built
+    state at every reset (tests/test_inner_reset.py holds the serial cases)."""
+    cfg = smoke(tmp_path, "upper.inner_reset=per_episode", "executor=ray", "inner.lane_groups=2",
+                "trainer.outer_iterations=1", "ray.num_cpus=2", "ray.cpus_per_actor=0.5",
+                "trainer.tensorboard=false")
+    tr = make_trainer(cfg)
+    try:
+        tr.run()
+
+        def actors(tag):
+            files = tr.executor.save(str(tmp_path), tag)
+            return [load_checkpoint(os.path.join(tmp_path, f["file"])) for f in files]
+
+        def learner_is_initial(s):
+            return all(torch.equal(s["lanes"]["learner"]["actor"][k], s["initial"]["actor"][k])
+                       for k in s["initial"]["actor"])
+
+        after = actors("after")
+        assert len(after) == 2 and not any(learner_is_initial(s) for s in after)
+        tr.executor.restart()
+        assert all(learner_is_initial(s) for s in actors("restart"))
+        tr.run_iteration()
+        assert not any(learner_is_initial(s) for s in actors("again"))
+        tr.mdp.reset()
+        assert all(learner_is_initial(s) for s in actors("reset"))
+    finally:
+        tr.close()
 
 
 class KillGroup(Callback):
