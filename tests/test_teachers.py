@@ -77,8 +77,8 @@ def test_staleness_counts_placements_since_an_entry_was_last_placed():
     untouched = [i for i in range(4) if i not in idx.tolist()]
     assert stale[untouched].tolist() == [12 - x for x in torch.tensor([0, 5, 2, 9])[untouched].tolist()]
     # their new scores, and the best return seen, after the phase
-    plr.observe(configs, {"positive_value_loss": torch.tensor([7.0, 9.0]),
-                          "return_max": torch.tensor([-1.0, -2.0])}, True)
+    plr.observe({"positive_value_loss": torch.tensor([7.0, 9.0]),
+                 "return_max": torch.tensor([-1.0, -2.0])})
     if idx[0] == idx[1]:
         assert float(plr.buffer.scores[idx[0]]) == 8.0
     else:
@@ -102,7 +102,7 @@ def test_plr_draws_new_configurations_until_the_buffer_is_filled_then_replays():
         configs, train = plr.propose(None)
         kinds.append(plr.proposal["kind"])
         assert train  # plain PLR trains on new configurations too
-        plr.observe(configs, {"positive_value_loss": torch.rand(2)}, train)
+        plr.observe({"positive_value_loss": torch.rand(2)})
     assert kinds == ["new", "new", "replay", "replay"]
     robust = PLR(BOX, lanes=2, cfg=cfg, seed=0, robust=True)
     assert robust.propose(None)[1] is False  # robust PLR: a new configuration is only scored
@@ -123,11 +123,11 @@ def test_accel_edits_stay_in_the_box_and_within_the_edit_shift():
     accel.buffer.insert(parents[:4], torch.ones(4), torch.zeros(4))
     configs, train = accel.propose(None)
     assert train and accel.proposal["kind"] == "replay"
-    accel.observe(configs, {"positive_value_loss": torch.full((4,), 2.0)}, True)
+    accel.observe({"positive_value_loss": torch.full((4,), 2.0)})
     edit, train = accel.propose(None)
     assert not train and accel.proposal["kind"] == "edit"
     assert ((edit - configs).abs() <= torch.tensor([0.5, 0.1]) + 1e-6).all()
-    accel.observe(edit, {"positive_value_loss": torch.full((4,), 3.0)}, False)
+    accel.observe({"positive_value_loss": torch.full((4,), 3.0)})
     assert accel.buffer.size == 8 and accel.counts["edit_steps"] == 1
     # ACCEL's default edit is the configuration step upper.max_shift
     assert ACCEL(box, 4, TeacherConfig(), 0).edit_shift.tolist() == pytest.approx([1.0, 0.34])
@@ -135,7 +135,7 @@ def test_accel_edits_stay_in_the_box_and_within_the_edit_shift():
         ACCEL(box, 4, TeacherConfig(edit_shift=[0.1, 0.1, 0.1]), 0)
     with pytest.raises(Exception, match="positive_value_loss"):  # a NaN score is refused
         accel.propose(None)
-        accel.observe(None, {"positive_value_loss": torch.full((4,), float("nan"))}, True)
+        accel.observe({"positive_value_loss": torch.full((4,), float("nan"))})
 
 
 def test_domain_randomization_covers_the_box():
@@ -237,7 +237,7 @@ def test_make_teacher_and_its_state_round_trip():
     a = make_teacher("accel", BOX, 2, cfg, seed=5)
     for _ in range(6):
         c, train = a.propose(None)
-        a.observe(c, {"positive_value_loss": torch.rand(2)}, train)
+        a.observe({"positive_value_loss": torch.rand(2)})
     b = make_teacher("accel", BOX, 2, cfg, seed=99)
     b.load_state_dict(a.state_dict())
     for _ in range(5):
@@ -245,8 +245,8 @@ def test_make_teacher_and_its_state_round_trip():
         cb, tb = b.propose(None)
         assert torch.equal(ca, cb) and ta == tb
         s = torch.rand(2)
-        a.observe(ca, {"positive_value_loss": s}, ta)
-        b.observe(cb, {"positive_value_loss": s}, tb)
+        a.observe({"positive_value_loss": s})
+        b.observe({"positive_value_loss": s})
     assert torch.equal(a.buffer.scores, b.buffer.scores)
     assert math.isclose(a.update(None)["score_mean"], b.update(None)["score_mean"])
     with pytest.raises(ValueError, match="not a teacher"):

@@ -178,8 +178,9 @@ class DomainRandomization:
         self.counts["train_steps"] += 1
         return self.draw(self.lanes), True
 
-    def observe(self, configs: Tensor, scores: dict, trained: bool) -> None:
-        """The lower level's scores at the configurations just proposed."""
+    def observe(self, scores: dict) -> None:
+        """The lower level's scores (``InnerResult.scores``) at the configurations the last
+        :meth:`propose` placed, after their probe or their inner phase."""
 
     def act(self, td, deterministic: bool = False):
         raise RuntimeError(f"{type(self).__name__} places configurations (propose/observe), "
@@ -234,7 +235,7 @@ class PLR(DomainRandomization):
         self.counts[f"{kind}_steps"] = self.counts.get(f"{kind}_steps", 0) + 1
         self.counts["train_steps" if train else "eval_only_steps"] += 1
 
-    def observe(self, configs: Tensor, scores: dict, trained: bool) -> None:
+    def observe(self, scores: dict) -> None:
         p, self.proposal = self.proposal, None
         if p is None:
             raise RuntimeError("teacher.observe: no proposal is waiting for its scores")

@@ -68,7 +68,7 @@ def collect(trainer, deterministic: bool = False) -> TensorDict:
                                "frames_done": done_before + res.frames}
             raise Interrupted
         if teacher:  # the scores after the phase the learner trained
-            trainer.configurator.observe(td["config"], res.scores, True)
+            trainer.configurator.observe(res.scores)
         R = out.reward
         se = res.J_stderr if res.J_stderr is not None else torch.full((L,), float("nan"))
         td["next"] = TensorDict({
@@ -99,19 +99,18 @@ def teacher_step(trainer, s: UpperState, td: TensorDict, where: str):
     """A teacher's outer step: its evaluation-only proposals (robust PLR's new
     configurations, ACCEL's edits), each probed on the lanes with no learner update and
     observed, then its training proposal placed: ``(UpperStep | None, InnerResult, shift)``
-    as ``UpperMDP.step``. ``td`` gets the placed ``config`` and the ``action`` (the change)."""
+    as ``UpperMDP.step``. ``td`` gets the ``action``: the change to the placed configuration."""
     mdp, teacher = trainer.mdp, trainer.configurator
     for _ in range(MAX_PROBES + 1):
         configs, train = teacher.propose(td)
         if train:
             break
         res = mdp.probe(configs)
-        teacher.observe(configs, res.scores, False)
+        teacher.observe(res.scores)
     else:
         raise RuntimeError(f"{where}: the teacher probed {MAX_PROBES} times without a training "
                            f"step; raise teacher.replay_prob (now "
                            f"{getattr(teacher.cfg, 'replay_prob', '?')})")
     out, res, shift = mdp.place(s, configs, where)
-    td["config"] = mdp.box.clip(torch.as_tensor(configs).float()).reshape(td.batch_size[0], -1)
     td["action"] = shift.float()
     return out, res, shift
