@@ -50,6 +50,8 @@ SETTINGS = {
     "logstd15": ("the default with PPO's initial log std -1.5", ["ppo.init_log_std=-1.5"]),
     "anneal25": ("the default with PPO's log std capped from -1.0 down to -2.5 over 30 updates",
                  ["ppo.final_log_std=-2.5", "ppo.anneal_updates=30"]),
+    "statestd": ("the default with PPO's log std a head of its MLP (per outer step)",
+                 ["ppo.state_std=true"]),
 }
 TIMES = "process_wall.json"
 

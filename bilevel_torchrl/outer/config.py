@@ -59,6 +59,11 @@ class PPOConfig:
     """Updates (outer iterations) over which the cap moves to ``final_log_std``; with
     ``final_log_std`` set it must be >= 1."""
 
+    state_std: bool = False
+    """true: the log std is a second head of the policy's MLP (``init_log_std`` plus an
+    output that starts at 0), so it can differ between outer steps and move as fast as
+    the mean; false: one learned log std per action dimension, the same in every state."""
+
     def __post_init__(self):
         o = "PPOConfig"
         self.hidden = v.layers(f"{o}.hidden", self.hidden)
@@ -77,6 +82,7 @@ class PPOConfig:
             self.final_log_std = v.real("ppo.final_log_std", self.final_log_std, low=-10.0,
                                         high=self.init_log_std)
         self.anneal_updates = v.integer("ppo.anneal_updates", self.anneal_updates, 0)
+        self.state_std = v.boolean("ppo.state_std", self.state_std)
         if self.final_log_std is not None and self.anneal_updates < 1:
             raise ValueError(f"ppo.anneal_updates: must be >= 1 with ppo.final_log_std set, "
                              f"got {self.anneal_updates}")

@@ -20,20 +20,34 @@ from .config import PPOConfig
 
 
 class _LocScale(nn.Module):
-    """loc from an MLP, scale from a learned state-independent log std, capped at
-    ``log_std_cap`` (the exploration schedule's; 2 when there is none)."""
+    """loc from an MLP, scale from a learned log std, capped at ``log_std_cap`` (the
+    exploration schedule's; 2 when there is none). The log std is one parameter per action
+    dimension, or with ``state_std`` a second head of the MLP around ``init_log_std``."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden, init_log_std: float):
+    def __init__(self, obs_dim: int, act_dim: int, hidden, init_log_std: float,
+                 state_std: bool = False):
         super().__init__()
-        self.net = MLP(in_features=obs_dim, out_features=act_dim, num_cells=list(hidden),
-                       activation_class=nn.Tanh)
-        self.log_std = nn.Parameter(torch.full((act_dim,), float(init_log_std)))
+        self.act_dim, self.state_std = act_dim, state_std
+        self.net = MLP(in_features=obs_dim, out_features=act_dim * (2 if state_std else 1),
+                       num_cells=list(hidden), activation_class=nn.Tanh)
+        if state_std:
+            last = self.net[-1]
+            with torch.no_grad():  # the std head starts at init_log_std in every state
+                last.weight[act_dim:].zero_()
+                last.bias[act_dim:].zero_()
+            self.register_buffer("log_std_offset", torch.tensor(float(init_log_std)))
+        else:
+            self.log_std = nn.Parameter(torch.full((act_dim,), float(init_log_std)))
         self.register_buffer("log_std_cap", torch.tensor(2.0))  # in the state dict: resumes
 
+    def log_std_of(self, out: torch.Tensor | None = None) -> torch.Tensor:
+        raw = (self.log_std_offset + out[..., self.act_dim:]) if self.state_std else self.log_std
+        return torch.minimum(raw.clamp(-10.0, 2.0), self.log_std_cap)
+
     def forward(self, obs):
-        loc = self.net(obs)
-        log_std = torch.minimum(self.log_std.clamp(-10.0, 2.0), self.log_std_cap)
-        return loc, log_std.exp().expand_as(loc)
+        out = self.net(obs)
+        loc = out[..., :self.act_dim]
+        return loc, self.log_std_of(out).exp().expand_as(loc)
 
 
 class PPOConfigurator:
@@ -71,7 +85,8 @@ class PPOConfigurator:
         self.upper_discount = v.real("upper_discount", upper_discount, low=0.0, high=1.0,
                                      high_open=True)
         self.device = torch.device(device)
-        body = TensorDictModule(_LocScale(obs_dim, act_dim, cfg.hidden, cfg.init_log_std),
+        body = TensorDictModule(_LocScale(obs_dim, act_dim, cfg.hidden, cfg.init_log_std,
+                                           cfg.state_std),
                                 in_keys=["observation"], out_keys=["loc", "scale"])
         self.policy = ProbabilisticActor(
             body, in_keys=["loc", "scale"], out_keys=["action"], distribution_class=TanhNormal,
@@ -156,7 +171,9 @@ class PPOConfigurator:
         metrics["advantage_mean"] = float(batch["advantage"].mean())
         metrics["value_target_mean"] = float(batch["value_target"].mean())
         ls = self._loc_scale
-        metrics["log_std"] = float(torch.minimum(ls.log_std.detach(), ls.log_std_cap).mean())
+        with torch.no_grad():  # over the batch's states when the std depends on them
+            out = ls.net(flat["observation"]) if ls.state_std else None
+            metrics["log_std"] = float(ls.log_std_of(out).mean())
         return metrics
 
     # ------------------------------------------------------------- checkpoints
