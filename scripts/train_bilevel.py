@@ -121,6 +121,9 @@ def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> di
         print(f"stopped during outer iteration {trainer.iteration + 1}: outer step {p['k'] + 1} of "
               f"{cfg.upper.horizon}, {p['frames_done']} of {cfg.upper.phase_frames} inner frames "
               f"per lane done; continue with resume={cfg.run_dir}")
+    elif trainer.iteration < cfg.trainer.outer_iterations:  # stopped between iterations
+        print(f"stopped before outer iteration {trainer.iteration + 1}; continue with "
+              f"resume={cfg.run_dir}")
     if history:
         print(f"outer iterations: {trainer.iteration}, episode return "
               f"{last['episode_return']:.4f}, J_final {last['J_final']:.4f}")

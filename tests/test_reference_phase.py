@@ -116,3 +116,31 @@ def test_warm_up_draws_cover_the_box():
     for q in (xy[:, 0], xy[:, 1]):  # every quarter of each axis gets about a quarter
         counts = torch.histc(q, bins=4, min=-0.25, max=0.25)
         assert float(counts.min()) > 150
+
+
+def test_a_stop_inside_the_adapting_reference_ends_the_run_before_the_iteration():
+    """A stop request while the after-phase grid reference trains: its remaining points are
+    skipped, the run ends with no iteration done and the learner put back, and a rerun gives
+    the uninterrupted run's numbers (this learner draws no random numbers)."""
+    ref, _ = _trainer(reference_phase_frames=50)
+    ref.run()
+    t, lanes = _trainer(reference_phase_frames=50)
+    start = lanes.w.clone()
+    orig, calls = lanes.train, []
+
+    def train(frames):
+        calls.append(frames)
+        if len(calls) == 1:
+            t.request_stop()
+        return orig(frames)
+
+    lanes.train = train
+    assert t.run() == [] and t.iteration == 0 and t.partial is None
+    assert calls == [50]  # one chunk of the 9 grid points, then nothing
+    assert torch.equal(lanes.w, start) and lanes.trained == 0
+    t._stop = False
+    t.executor.groups[0]._stop.clear()
+    lanes.train = orig
+    t.run()
+    assert [h["episode_return"] for h in t.history] == [h["episode_return"] for h in ref.history]
+    assert t.history[0]["oracle_W_star"] == ref.history[0]["oracle_W_star"]

@@ -205,7 +205,8 @@ class LaneGroup:
         from the learner every outer episode starts from (``inner_reset="per_episode"``; else
         the learner as it is now), its lanes configured at up to ``num_lanes`` points at a
         time, ``frames`` inner frames trained, then J evaluated at each lane's point. The
-        learner is put back afterwards; the random streams go on."""
+        learner is put back afterwards; the random streams go on. After a stop request the
+        points not yet done get NaN (the trainer drops such a reference)."""
         l = self.num_lanes
         J, se = [], []
         with self._own_rng():
@@ -215,10 +216,14 @@ class LaneGroup:
             try:
                 for i in range(0, len(points), l):
                     chunk = points[i:i + l]
+                    if self._stop.is_set():
+                        J.append(torch.full((len(chunk),), float("nan")))
+                        se.append(torch.full((len(chunk),), float("nan")))
+                        continue
                     pad = torch.cat([chunk, chunk[-1:].expand(l - len(chunk), -1)])
                     self._load(start)
                     self.lower.configure(pad)
-                    self.lower.train(frames)
+                    self._train(frames)
                     j, s = self._evaluate_episodes(episodes)
                     J.append(j[:len(chunk)])
                     se.append(s[:len(chunk)])

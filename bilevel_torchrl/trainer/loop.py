@@ -134,7 +134,7 @@ class NestedTrainer:
             self.executor.restart()
         episodes = self.cfg.reference_episodes or self.cfg.eval_episodes
         source = self.executor if not self.cfg.reference_phase_frames else \
-            AfterPhase(self.executor, self.cfg.reference_phase_frames)
+            AfterPhase(self.executor, self.cfg.reference_phase_frames, lambda: self._stop)
         out = measure(self.oracle, self.oracle_kind, self.grid_sizes, source, self.upper,
                       episodes)
         self.timings["reference"] += time.perf_counter() - t0

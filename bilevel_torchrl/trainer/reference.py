@@ -13,6 +13,7 @@ import torch
 
 from ..box import GRID_ORACLE_MAX_DIM, ConfigBox
 from ..outer import GridOracle, SamplingOracle
+from .episode import Interrupted
 
 
 def oracle_grid_size(cfg, upper) -> int:
@@ -56,17 +57,20 @@ class AfterPhase:
     of ``frames`` from the learner every outer episode starts from
     (``evaluate_after_phase_stats``), not of the learner as it stands."""
 
-    def __init__(self, executor, frames: int):
+    def __init__(self, executor, frames: int, stopped=lambda: False):
         if not hasattr(executor, "evaluate_after_phase_stats"):
             raise ValueError(f"trainer.reference_phase_frames: the executor "
                              f"{type(executor).__name__} cannot train before it evaluates")
-        self.executor, self.frames = executor, int(frames)
+        self.executor, self.frames, self.stopped = executor, int(frames), stopped
 
     def evaluate_at(self, points, episodes):
         return self.evaluate_at_stats(points, episodes)[0]
 
     def evaluate_at_stats(self, points, episodes):
-        return self.executor.evaluate_after_phase_stats(points, self.frames, episodes)
+        out = self.executor.evaluate_after_phase_stats(points, self.frames, episodes)
+        if self.stopped():  # its remaining points were skipped: a stop between iterations
+            raise Interrupted
+        return out
 
 
 def measure(oracle, kind: str, grid_sizes, executor, upper, episodes: int) -> dict:
