@@ -52,6 +52,8 @@ SETTINGS = {
                  ["ppo.final_log_std=-2.5", "ppo.anneal_updates=30"]),
     "statestd": ("the default with PPO's log std a head of its MLP (per outer step)",
                  ["ppo.state_std=true"]),
+    "grid": ("the default with PPO's action a categorical over the 9 grid moves",
+             ["ppo.action=grid"]),
 }
 TIMES = "process_wall.json"
 

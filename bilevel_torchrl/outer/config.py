@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 from .. import _validate as v
 
+PPO_ACTIONS = ("continuous", "grid")
+
 
 @dataclass
 class PPOConfig:
@@ -59,6 +61,12 @@ class PPOConfig:
     """Updates (outer iterations) over which the cap moves to ``final_log_std``; with
     ``final_log_std`` set it must be >= 1."""
 
+    action: str = "continuous"
+    """continuous: a TanhNormal over [-max_shift, max_shift]^d; grid: a categorical over
+    the 3^d moves {-max_shift, 0, max_shift}^d (the grid oracle's lattice; d <= 4), whose
+    probabilities can settle on one move where a Gaussian keeps paying for its spread.
+    The ``*_log_std`` and ``state_std`` fields are the continuous head's."""
+
     state_std: bool = False
     """true: the log std is a second head of the policy's MLP (``init_log_std`` plus an
     output that starts at 0), so it can differ between outer steps and move as fast as
@@ -83,6 +91,7 @@ class PPOConfig:
                                         high=self.init_log_std)
         self.anneal_updates = v.integer("ppo.anneal_updates", self.anneal_updates, 0)
         self.state_std = v.boolean("ppo.state_std", self.state_std)
+        self.action = v.choice("ppo.action", self.action, PPO_ACTIONS)
         if self.final_log_std is not None and self.anneal_updates < 1:
             raise ValueError(f"ppo.anneal_updates: must be >= 1 with ppo.final_log_std set, "
                              f"got {self.anneal_updates}")

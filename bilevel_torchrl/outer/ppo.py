@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss
@@ -50,6 +50,38 @@ class _LocScale(nn.Module):
         return loc, self.log_std_of(out).exp().expand_as(loc)
 
 
+def grid_moves(act_dim: int) -> torch.Tensor:
+    """The 3^d moves ``{-1, 0, 1}^d`` ``[3^d, d]``, in units of ``max_shift`` (move
+    (3^d - 1) / 2 is 0: staying put)."""
+    if act_dim > 4:
+        raise ValueError(f"ppo.action: grid has 3^d moves and takes d <= 4, got d = {act_dim}")
+    axes = [torch.tensor([-1.0, 0.0, 1.0])] * act_dim
+    return torch.cartesian_prod(*axes).reshape(-1, act_dim)
+
+
+class _MoveToShift(nn.Module):
+    def __init__(self, moves: torch.Tensor, high):
+        super().__init__()
+        self.register_buffer("shifts", moves * torch.as_tensor(high, dtype=torch.float32))
+
+    def forward(self, move):
+        return self.shifts[move]
+
+
+def _grid_policy(obs_dim: int, act_dim: int, hidden, high):
+    """A categorical over the 3^d grid moves (``move``), then the shift it stands for
+    (``action``)."""
+    moves = grid_moves(act_dim)
+    logits = TensorDictModule(MLP(in_features=obs_dim, out_features=len(moves),
+                                  num_cells=list(hidden), activation_class=nn.Tanh),
+                              in_keys=["observation"], out_keys=["logits"])
+    actor = ProbabilisticActor(logits, in_keys=["logits"], out_keys=["move"],
+                               distribution_class=torch.distributions.Categorical,
+                               return_log_prob=True, log_prob_key="action_log_prob")
+    return TensorDictSequential(actor, TensorDictModule(_MoveToShift(moves, high),
+                                                        in_keys=["move"], out_keys=["action"]))
+
+
 class PPOConfigurator:
     """Upper-level learner: PPO (ClipPPOLoss + GAE) over shifts in [-max_shift, max_shift]^d.
 
@@ -85,23 +117,29 @@ class PPOConfigurator:
         self.upper_discount = v.real("upper_discount", upper_discount, low=0.0, high=1.0,
                                      high_open=True)
         self.device = torch.device(device)
-        body = TensorDictModule(_LocScale(obs_dim, act_dim, cfg.hidden, cfg.init_log_std,
-                                           cfg.state_std),
-                                in_keys=["observation"], out_keys=["loc", "scale"])
-        self.policy = ProbabilisticActor(
-            body, in_keys=["loc", "scale"], out_keys=["action"], distribution_class=TanhNormal,
-            distribution_kwargs={"low": low, "high": high},
-            return_log_prob=True,
-        ).to(self.device)
+        if cfg.action == "grid":
+            self.policy = _grid_policy(obs_dim, act_dim, cfg.hidden, high).to(self.device)
+            actor = self.policy[0]  # the categorical; the second module maps moves to shifts
+        else:
+            body = TensorDictModule(_LocScale(obs_dim, act_dim, cfg.hidden, cfg.init_log_std,
+                                               cfg.state_std),
+                                    in_keys=["observation"], out_keys=["loc", "scale"])
+            self.policy = actor = ProbabilisticActor(
+                body, in_keys=["loc", "scale"], out_keys=["action"],
+                distribution_class=TanhNormal, distribution_kwargs={"low": low, "high": high},
+                return_log_prob=True,
+            ).to(self.device)
         self.value = ValueOperator(
             MLP(in_features=obs_dim, out_features=1, num_cells=list(cfg.hidden),
                 activation_class=nn.Tanh),
             in_keys=["observation"],
         ).to(self.device)
-        self.loss = ClipPPOLoss(self.policy, self.value, clip_epsilon=cfg.clip_epsilon,
+        self.loss = ClipPPOLoss(actor, self.value, clip_epsilon=cfg.clip_epsilon,
                                 entropy_coeff=cfg.entropy_coeff, critic_coeff=cfg.critic_coeff,
                                 normalize_advantage=cfg.normalize_advantage,
                                 loss_critic_type="l2")
+        if cfg.action == "grid":
+            self.loss.set_keys(action="move", sample_log_prob="action_log_prob")
         self.advantage = GAE(gamma=self.upper_discount, lmbda=cfg.gae_lambda,
                              value_network=self.value, average_gae=False)
         self.optim = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr)
@@ -109,14 +147,14 @@ class PPOConfigurator:
         self._set_cap()
 
     @property
-    def _loc_scale(self) -> _LocScale:
-        return self.policy.module[0].module
+    def _loc_scale(self) -> _LocScale | None:
+        return None if self.cfg.action == "grid" else self.policy.module[0].module
 
     def _set_cap(self) -> None:
         """The log-std cap after ``updates`` updates (``ppo.final_log_std``): linear from
         ``init_log_std`` to ``final_log_std`` over ``anneal_updates``."""
         cfg = self.cfg
-        if cfg.final_log_std is None:
+        if cfg.final_log_std is None or self._loc_scale is None:
             return
         frac = min(1.0, self.updates / cfg.anneal_updates)
         cap = cfg.init_log_std + frac * (cfg.final_log_std - cfg.init_log_std)
@@ -171,9 +209,10 @@ class PPOConfigurator:
         metrics["advantage_mean"] = float(batch["advantage"].mean())
         metrics["value_target_mean"] = float(batch["value_target"].mean())
         ls = self._loc_scale
-        with torch.no_grad():  # over the batch's states when the std depends on them
-            out = ls.net(flat["observation"]) if ls.state_std else None
-            metrics["log_std"] = float(ls.log_std_of(out).mean())
+        if ls is not None:
+            with torch.no_grad():  # over the batch's states when the std depends on them
+                out = ls.net(flat["observation"]) if ls.state_std else None
+                metrics["log_std"] = float(ls.log_std_of(out).mean())
         return metrics
 
     # ------------------------------------------------------------- checkpoints
