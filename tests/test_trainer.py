@@ -315,3 +315,52 @@ def test_the_log_std_schedule_caps_the_exploration_noise_and_resumes():
         PPOConfig(final_log_std=-2.0)
     with pytest.raises(ValueError, match="ppo.final_log_std"):
         PPOConfig(init_log_std=-1.0, final_log_std=0.0, anneal_updates=3)
+
+
+def test_the_grid_action_samples_the_oracle_path_where_the_gaussian_pays_for_its_spread():
+    """ppo.action=grid: a categorical over {-max_shift, 0, max_shift}^2, the oracle's lattice.
+    On the tabular oracle its sampled episodes settle on W* (the policy becomes
+    deterministic), while the TanhNormal's sampled episodes stay below it."""
+    L, K = 16, 5
+    up = upper(max_shift=0.125, horizon=K, lambda_cost=0.5, start_config=(-0.25, -0.25),
+               phase_frames=0)
+    sampled = {}
+    for action in ("grid", "continuous"):
+        seed_everything(0)
+        ppo = PPOConfigurator(3, 0.125, PPOConfig(epochs=5, minibatch_size=40, lr=3e-3,
+                                                  init_log_std=-1.0, action=action))
+        tr = NestedTrainer(tcfg(outer_iterations=30, lanes=L, oracle_every=30), up,
+                           tabular_lanes(L)[0], ppo)
+        hist = tr.run()
+        W_star = hist[0]["oracle_W_star"]
+        sampled[action] = [h["episode_return"] for h in hist[-5:]]
+        if action == "grid":  # every sampled shift is a grid move
+            batch = tr.collect()
+            moves = batch["action"] / 0.125
+            assert torch.equal(moves, moves.round()) and float(moves.abs().max()) <= 1
+            assert torch.equal(batch["action"], ppo.policy[1].module.shifts[batch["move"]])
+    assert W_star > 1.0  # staying put (W_fixed = 0 here) is far from the best path
+    assert min(sampled["grid"]) == pytest.approx(W_star, abs=1e-3)
+    assert max(sampled["continuous"]) < W_star - 0.01
+    with pytest.raises(ValueError, match="ppo.action"):
+        PPOConfig(action="discrete")
+    with pytest.raises(ValueError, match="d <= 4"):
+        PPOConfigurator(3, 0.1, PPOConfig(action="grid"), act_dim=5)
+
+
+def test_the_state_std_head_starts_at_init_log_std_and_depends_on_the_state():
+    from tensordict import TensorDict
+
+    seed_everything(0)
+    ppo = PPOConfigurator(3, 0.05, PPOConfig(epochs=5, minibatch_size=8, lr=1e-2,
+                                             init_log_std=-1.0, state_std=True))
+    obs = torch.randn(6, 3)
+    _, scale = ppo._loc_scale(obs)
+    assert torch.allclose(scale.log(), torch.full((6, 2), -1.0))
+    b = ppo.act(TensorDict({"observation": torch.randn(4, 2, 3)}, [4, 2]))
+    b["next"] = TensorDict({"observation": torch.randn(4, 2, 3), "reward": torch.randn(4, 2, 1),
+                            "done": torch.ones(4, 2, 1, dtype=torch.bool),
+                            "terminated": torch.ones(4, 2, 1, dtype=torch.bool)}, [4, 2])
+    ppo.update(b)
+    _, scale = ppo._loc_scale(obs)
+    assert float(scale.log().std()) > 1e-4  # no longer one value for every state
