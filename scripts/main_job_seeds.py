@@ -54,6 +54,8 @@ SETTINGS = {
                  ["ppo.state_std=true"]),
     "grid": ("the default with PPO's action a categorical over the 9 grid moves",
              ["ppo.action=grid"]),
+    "grid_stay05": ("the grid action starting at staying put with probability 0.5",
+                    ["ppo.action=grid", "ppo.grid_stay_prob=0.5"]),
 }
 TIMES = "process_wall.json"
 

@@ -67,6 +67,12 @@ class PPOConfig:
     probabilities can settle on one move where a Gaussian keeps paying for its spread.
     The ``*_log_std`` and ``state_std`` fields are the continuous head's."""
 
+    grid_stay_prob: float | None = None
+    """With ``action: grid``, the initial policy's probability of staying put (move 0), the
+    other moves sharing the rest evenly, in every state (the policy head starts near
+    constant), as the Gaussian head starts at its mean 0; null: the MLP's own start
+    (about uniform over the 3^d moves)."""
+
     state_std: bool = False
     """true: the log std is a second head of the policy's MLP (``init_log_std`` plus an
     output that starts at 0), so it can differ between outer steps and move as fast as
@@ -92,6 +98,9 @@ class PPOConfig:
         self.anneal_updates = v.integer("ppo.anneal_updates", self.anneal_updates, 0)
         self.state_std = v.boolean("ppo.state_std", self.state_std)
         self.action = v.choice("ppo.action", self.action, PPO_ACTIONS)
+        if self.grid_stay_prob is not None:
+            self.grid_stay_prob = v.real("ppo.grid_stay_prob", self.grid_stay_prob, low=0.0,
+                                         high=1.0, low_open=True, high_open=True)
         if self.final_log_std is not None and self.anneal_updates < 1:
             raise ValueError(f"ppo.anneal_updates: must be >= 1 with ppo.final_log_std set, "
                              f"got {self.anneal_updates}")

@@ -7,6 +7,8 @@ by ``max_shift``.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
@@ -68,13 +70,20 @@ class _MoveToShift(nn.Module):
         return self.shifts[move]
 
 
-def _grid_policy(obs_dim: int, act_dim: int, hidden, high):
+def _grid_policy(obs_dim: int, act_dim: int, hidden, high, stay_prob: float | None = None):
     """A categorical over the 3^d grid moves (``move``), then the shift it stands for
-    (``action``)."""
+    (``action``). With ``stay_prob`` the head starts near constant: staying put (the
+    middle move) with that probability, the others evenly."""
     moves = grid_moves(act_dim)
-    logits = TensorDictModule(MLP(in_features=obs_dim, out_features=len(moves),
-                                  num_cells=list(hidden), activation_class=nn.Tanh),
-                              in_keys=["observation"], out_keys=["logits"])
+    net = MLP(in_features=obs_dim, out_features=len(moves), num_cells=list(hidden),
+              activation_class=nn.Tanh)
+    if stay_prob is not None:
+        n, last = len(moves), net[-1]
+        with torch.no_grad():
+            last.weight.mul_(0.01)
+            last.bias.zero_()
+            last.bias[(n - 1) // 2] = math.log(stay_prob * (n - 1) / (1.0 - stay_prob))
+    logits = TensorDictModule(net, in_keys=["observation"], out_keys=["logits"])
     actor = ProbabilisticActor(logits, in_keys=["logits"], out_keys=["move"],
                                distribution_class=torch.distributions.Categorical,
                                return_log_prob=True, log_prob_key="action_log_prob")
@@ -118,7 +127,8 @@ class PPOConfigurator:
                                      high_open=True)
         self.device = torch.device(device)
         if cfg.action == "grid":
-            self.policy = _grid_policy(obs_dim, act_dim, cfg.hidden, high).to(self.device)
+            self.policy = _grid_policy(obs_dim, act_dim, cfg.hidden, high,
+                                       cfg.grid_stay_prob).to(self.device)
             actor = self.policy[0]  # the categorical; the second module maps moves to shifts
         else:
             body = TensorDictModule(_LocScale(obs_dim, act_dim, cfg.hidden, cfg.init_log_std,
