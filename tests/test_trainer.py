@@ -364,3 +364,20 @@ def test_the_state_std_head_starts_at_init_log_std_and_depends_on_the_state():
     ppo.update(b)
     _, scale = ppo._loc_scale(obs)
     assert float(scale.log().std()) > 1e-4  # no longer one value for every state
+
+
+def test_the_grid_head_can_start_at_staying_put():
+    """ppo.grid_stay_prob: the initial policy stays put (move 0) with that probability in
+    every state, the 8 other moves sharing the rest."""
+    from tensordict import TensorDict
+
+    seed_everything(0)
+    ppo = PPOConfigurator(3, 0.05, PPOConfig(action="grid", grid_stay_prob=0.6))
+    td = ppo.act(TensorDict({"observation": torch.randn(4000, 3)}, [4000]))
+    probs = td["logits"].softmax(-1)
+    expect = torch.full((9,), 0.05)
+    expect[4] = 0.6
+    assert torch.allclose(probs, expect.expand(4000, 9), atol=5e-3)
+    assert abs(float((td["action"].abs().sum(-1) == 0).float().mean()) - 0.6) < 0.03
+    with pytest.raises(ValueError, match="ppo.grid_stay_prob"):
+        PPOConfig(action="grid", grid_stay_prob=1.0)
