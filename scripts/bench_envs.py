@@ -14,7 +14,10 @@ sampling (cheap in gymnasium, costly through TorchRL's specs) is not timed.
 Measurements are interleaved and repeated; the median of the repeats is
 printed, since other processes on a shared machine make single runs noisy.
 
-    python scripts/bench_envs.py [--frames 20000] [--repeats 3] [--alternatives]
+    python scripts/bench_envs.py [--frames 20000] [--repeats 3] [--alternatives] [--csv F]
+
+``--csv F`` also writes every median as a row (section, num_envs, system, steps_per_s):
+docs/envs.md's tables are rendered from docs/bench_envs.csv.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
+from bilevel_torchrl.checkpoint import atomic_write_csv
 from bilevel_torchrl.envs import DENSE_ID, make_reacher_env
 
 TARGET = (0.1, 0.1)
@@ -174,7 +178,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="measurements per figure")
     parser.add_argument("--alternatives", action="store_true",
                         help="also time the batching mechanisms not chosen")
+    parser.add_argument("--csv", default=None, help="also write the medians to this CSV")
     args = parser.parse_args()
+    rows = []
+
+    def keep(section, n, system, sps):
+        rows.append(dict(section=section, num_envs=n, system=system, steps_per_s=sps,
+                         frames=args.frames, repeats=args.repeats,
+                         threads=torch.get_num_threads()))
     warnings.filterwarnings("ignore")
     torch.manual_seed(0)
     np.random.seed(0)
@@ -187,6 +198,8 @@ def main() -> None:
         v5.append(gym_single("Reacher-v5", args.frames))
         cr.append(gym_single(DENSE_ID, args.frames, target=TARGET))
     v5, cr = statistics.median(v5), statistics.median(cr)
+    keep("single", 1, "Reacher-v5", v5)
+    keep("single", 1, "ConfigurableReacher", cr)
     print("\n== gymnasium, single env (steps/s) ==")
     print(f"{'Reacher-v5':>28}: {v5:10.0f}")
     print(f"{'ConfigurableReacher':>28}: {cr:10.0f}   ratio {cr / v5:5.2f}x "
@@ -207,6 +220,8 @@ def main() -> None:
             roll.append(torchrl_rollout(env, args.frames))
             coll.append(torchrl_collector(env, args.frames))
         raw, roll, coll = (statistics.median(x) for x in (raw, roll, coll))
+        for name, sps in (("gym vector", raw), ("TorchRL rollout", roll), ("collector", coll)):
+            keep("batched", n, name, sps)
         line = f"{n:>8} {raw:>11.0f} {roll:>16.0f} {raw / roll:>6.2f} {coll:>10.0f} " \
                f"{raw / coll:>6.2f}"
         if args.alternatives:
@@ -219,7 +234,12 @@ def main() -> None:
                 pe = median_of(lambda n=n: timed_then_closed(lambda: parallel_envs(n),
                                                              args.frames // 2), args.repeats)
             line += f" {gw:>20.0f} {se:>18.0f} {pe:>15.0f}"
+            for name, sps in (("GymWrapper(SyncVectorEnv)", gw), ("SerialEnv(GymEnv)", se),
+                              ("ParallelEnv(2 workers)", pe)):
+                keep("batched", n, name, sps)
         print(line)
+    if args.csv:
+        atomic_write_csv(rows, args.csv)
 
 
 if __name__ == "__main__":

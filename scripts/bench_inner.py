@@ -3,6 +3,7 @@
     python scripts/bench_inner.py --quick            # a few minutes
     python scripts/bench_inner.py                    # the full run (tens of minutes)
     python scripts/bench_inner.py --sections throughput solve --threads 1
+    python scripts/bench_inner.py --sections throughput --csv docs/bench_inner.csv
 
 Sections (each job runs in its own process, one at a time, so its peak RSS
 is its own and jobs do not share threads):
@@ -223,6 +224,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--sparse-seeds", type=int, default=None)
     ap.add_argument("--no-sb3", action="store_true", help="skip the SB3 jobs")
     ap.add_argument("--json", default=None, help="also write all results to this file")
+    ap.add_argument("--csv", default=None,
+                    help="also write a row per job here (rows of the sections not run kept)")
     a = ap.parse_args(argv)
     q = a.quick
     tp_frames = a.tp_frames or (300 if q else 1000)
@@ -322,7 +325,47 @@ def main(argv=None) -> dict:
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=1)
+    if a.csv:
+        write_csv(res, a.csv, threads=a.threads, tp_frames=tp_frames)
     return res
+
+
+def csv_rows(res: dict, **settings) -> list[dict]:
+    """A row per job: the section, the system, the round or seed, and its figures."""
+    rows = []
+    for system, runs in res.get("throughput", {}).get("rounds", {}).items():
+        rows += [dict(section="throughput", system=system, round=i, **x, **settings)
+                 for i, x in enumerate(runs)]
+    for key, system in (("solve_ours", "ours"), ("solve_sb3", "SB3")):
+        runs = res.get(key)
+        runs = [runs] if isinstance(runs, dict) else (runs or [])
+        for seed, r in enumerate(runs):
+            s = r["solved"] or {}
+            rows.append(dict(section="solve", system=system, seed=seed,
+                             frames=s.get("frames", ""), train_s=s.get("train_s", ""),
+                             eval_s=s.get("eval_s", ""), peak_rss_mb=r["peak_rss_mb"],
+                             **settings))
+    for key, system in (("sparse_sac", "SAC"), ("sparse_hurl", "HuRL")):
+        rows += [dict(section="sparse", system=system, seed=seed,
+                      **{k: v for k, v in r.items() if isinstance(v, int | float)}, **settings)
+                 for seed, r in enumerate(res.get(key, []))]
+    return rows
+
+
+def write_csv(res: dict, path: str, **settings) -> None:
+    """The rows of this run, beside an existing file's rows of the sections not run."""
+    import csv
+    import os
+
+    from bilevel_torchrl.checkpoint import atomic_write_csv
+
+    new = csv_rows(res, **settings)
+    ran = {r["section"] for r in new}
+    old = []
+    if os.path.exists(path):
+        with open(path, newline="") as f:
+            old = [r for r in csv.DictReader(f) if r["section"] not in ran]
+    atomic_write_csv(old + new, path)
 
 
 def _print_solve(name: str, r: dict, budget: int) -> None:

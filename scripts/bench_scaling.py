@@ -3,6 +3,7 @@
     python scripts/bench_scaling.py                         # default.yaml, 4 outer iterations
     python scripts/bench_scaling.py --iterations 31         # the whole default job per variant
     python scripts/bench_scaling.py --cost-model            # + the cost model of docs/scaling.md
+    python scripts/bench_scaling.py --csv docs/bench_scaling.csv --label NAME  # docs' tables
 
 Variants (``--variants``, EXECUTOR:G): serial:1, serial:2, ray:2 by default. Each builds the
 trainer of ``--config-name`` with ``executor`` and ``inner.lane_groups`` set, runs
@@ -11,6 +12,10 @@ reports build time (Ray: actors started and their learners built), wall time of 
 iterations, outer steps per second (lanes x K outer steps per iteration) and the ratios.
 With the reference on (``--oracle-every``), the final upper return is shown beside the grid
 oracle's W* and the normalized score S = (R - W_fixed) / (W* - W_fixed).
+
+``--csv F --label NAME`` also writes every row (variants, pieces, predictions, cluster
+checks) to F under NAME, keeping F's rows of other labels: docs/scaling.md's tables are
+rendered from docs/bench_scaling.csv.
 
 ``--cost-model`` measures the pieces of one outer step on a scaled ``paper.yaml`` (inner
 frame, SAC update and evaluation episode times at its network sizes, configurator update,
@@ -157,7 +162,7 @@ def predict(p: dict, lanes: int, K: int, N: int, eval_episodes: int, workers: in
     return lanes * K / iteration
 
 
-def cost_model(args) -> None:
+def cost_model(args) -> list[dict]:
     import ray
     from ray.cluster_utils import Cluster
 
@@ -173,10 +178,15 @@ def cost_model(args) -> None:
           f"{p['configurator_update_s']:.2f} s, data per outer step "
           f"{p['bytes_per_step'] / 1024:.1f} KiB")
     up, tr = paper.upper, paper.trainer
+    rows = [dict(section="pieces", **{k: float(x) for k, x in p.items()})]
     print(f"  prediction for paper.yaml (lanes {tr.lanes}, K {up.horizon}, N {up.phase_frames}, "
           f"{tr.eval_episodes} eval episodes), G = workers:")
     for w in [w for w in (1, 2, 4, 8, 16) if tr.lanes % w == 0]:
         s = predict(p, tr.lanes, up.horizon, up.phase_frames, tr.eval_episodes, w)
+        rows.append(dict(section="prediction", workers=w, predicted_steps_per_s=s,
+                         iteration_s=tr.lanes * up.horizon / s,
+                         iterations=tr.outer_iterations,
+                         run_s=tr.outer_iterations * tr.lanes * up.horizon / s))
         print(f"    {w} worker(s): {s:.4f} outer steps/s, {tr.lanes * up.horizon / s / 60:.1f} min "
               f"per outer iteration, {tr.outer_iterations * tr.lanes * up.horizon / s / 3600:.1f} h "
               f"for {tr.outer_iterations} iterations")
@@ -198,6 +208,9 @@ def cost_model(args) -> None:
         m = r["steady_steps_per_s"]
         print(f"    {w} node(s): measured {m:.4f} (steady), predicted {pred:.4f} outer steps/s "
               f"(measured / predicted {m / pred:.2f})")
+        rows.append(dict(section="cluster", workers=w, steady_steps_per_s=m,
+                         predicted_steps_per_s=pred))
+    return rows
 
 
 def main(argv=None) -> int:
@@ -208,6 +221,8 @@ def main(argv=None) -> int:
                     help="reference every this many iterations (0: none; the last row's W*/S need it)")
     ap.add_argument("--variants", nargs="+", default=["serial:1", "serial:2", "ray:2"])
     ap.add_argument("--cost-model", action="store_true")
+    ap.add_argument("--csv", default=None, help="also write the rows here, under --label")
+    ap.add_argument("--label", default="run", help="this run's name in --csv")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides for every variant")
     a = ap.parse_args(argv)
     print(f"machine: {os.cpu_count()} CPUs; torch {torch.__version__}; config {a.config_name}, "
@@ -219,9 +234,27 @@ def main(argv=None) -> int:
                                 None))
         print(f"  done {rows[-1]['variant']}: {rows[-1]['wall_s']:.1f} s", flush=True)
     table(rows)
+    out = [dict(section="variant", **{k: x for k, x in r.items() if k != "timings"},
+                **{f"timing_{k}": x for k, x in r["timings"].items()},
+                iterations=a.iterations, oracle_every=a.oracle_every) for r in rows]
     if a.cost_model:
-        cost_model(a)
+        out += cost_model(a)
+    if a.csv:
+        write_csv(out, a.csv, a.label, f"{a.config_name} {' '.join(a.overrides)}".strip())
     return 0
+
+
+def write_csv(rows: list[dict], path: str, label: str, config: str) -> None:
+    """``rows`` under ``label`` in the CSV at ``path``, its rows of other labels kept."""
+    import csv
+
+    from bilevel_torchrl.checkpoint import atomic_write_csv
+
+    old = []
+    if os.path.exists(path):
+        with open(path, newline="") as f:
+            old = [r for r in csv.DictReader(f) if r["label"] != label]
+    atomic_write_csv(old + [dict(label=label, config=config, **r) for r in rows], path)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ process's peak RSS above its level before each run) and speed-up ratios.
 
     python scripts/bench_tabular.py                 # m=1024, S=64, A=4, B=8, 200 sweeps
     python scripts/bench_tabular.py --m 128 --json  # smaller, machine-readable
+    python scripts/bench_tabular.py --csv docs/bench_tabular.csv  # the table of docs/benchmarks.md
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import time
 import numpy as np
 import torch
 
+from bilevel_torchrl.checkpoint import atomic_write_csv
 from bilevel_torchrl.tabular import lower_level_vi, upper_level_vi
 
 
@@ -98,6 +100,7 @@ def main():
     ap.add_argument("--lam", type=float, default=0.9)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true", help="print one JSON object instead")
+    ap.add_argument("--csv", default=None, help="also write the rows (and the settings) here")
     a = ap.parse_args()
 
     rng = np.random.default_rng(a.seed)
@@ -150,6 +153,8 @@ def main():
 
     meta = dict(m=a.m, S=a.S, A=a.A, B=a.B, iters=a.iters, torch=torch.__version__,
                 threads=torch.get_num_threads(), machine=platform.processor() or platform.machine())
+    if a.csv:
+        atomic_write_csv([{**x, **meta} for x in rows], a.csv)
     if a.json:
         print(json.dumps(dict(meta=meta, rows=rows), indent=2))
         return
