@@ -22,6 +22,7 @@ upper:
 
 ppo:
   init_log_std: -0.5  # the former default (this config's results)
+  action: continuous  # the former default (this config's results)
 
 sac:
   utd_ratio: 0.5  # the former default (this config's results)

@@ -89,7 +89,8 @@ ppo:
   init_log_std: -1.0        # PPO's exploration noise (pre-tanh); -0.5 explored longer
   final_log_std: null       # an exploration schedule: the log std capped, linearly from
   anneal_updates: 0         #   init_log_std to final_log_std over anneal_updates updates
-  action: continuous        # or grid: a categorical over the moves {-max_shift, 0, max_shift}^d
+  action: grid              # a categorical over the moves {-max_shift, 0, max_shift}^d; or
+                            #   continuous: a TanhNormal (init_log_std, the schedule, state_std)
   grid_stay_prob: null      # grid: the initial probability of staying put (null: ~uniform)
   state_std: false          # true: the log std a second head of the MLP (per outer step)
 

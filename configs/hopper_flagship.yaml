@@ -42,3 +42,4 @@ trainer:
 
 ppo:
   init_log_std: -0.5  # the former default (this config's results)
+  action: continuous  # the former default (this config's results)

@@ -33,6 +33,7 @@ upper:
 
 ppo:
   init_log_std: -0.5  # the former default (this config's results)
+  action: continuous  # the former default (this config's results)
   epochs: 10
   minibatch_size: 20         # the batch is lanes x K = 40 outer transitions
 

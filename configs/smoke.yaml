@@ -12,6 +12,7 @@ upper:
 
 ppo:
   init_log_std: -0.5  # the former default (this config's results)
+  action: continuous  # the former default (this config's results)
   epochs: 2
   minibatch_size: 4
 

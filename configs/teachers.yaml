@@ -24,3 +24,6 @@ trainer:
   figure_every: 0
   keep_checkpoints: 1
   progress: false
+
+ppo:
+  action: continuous  # the former default (this config's results)

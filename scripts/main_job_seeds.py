@@ -1,6 +1,6 @@
-"""The main job over seeds: S against wall time, the default beside the former default.
+"""The main job over seeds: S against wall time, the default beside the two before it.
 
-    python scripts/main_job_seeds.py                    # seeds 0 1 2 of both settings, one at a time
+    python scripts/main_job_seeds.py                    # seeds 0 1 2 of the three, one at a time
     python scripts/main_job_seeds.py --settings default --seeds 0
     python scripts/main_job_seeds.py --collect-only     # CSV and figure from the finished runs
 
@@ -32,30 +32,31 @@ from bilevel_torchrl.experiments.jobs import finished, launch, run_in_turn  # no
 #: The settings: "default" is configs/default.yaml as it is, "former" the default before it;
 #: the others are the levers measured on the way (docs/benchmarks.md), each as overrides of
 #: configs/default.yaml.
+C = ["ppo.action=continuous"]  # every setting measured before the grid action was the default
 FORMER = ["trainer.lanes=4", "upper.phase_frames=250", "sac.utd_ratio=0.5",
           "trainer.warmup_frames=0", "trainer.outer_iterations=30", "trainer.oracle_every=3",
-          "ppo.init_log_std=-0.5"]
+          "ppo.init_log_std=-0.5", *C]
 SETTINGS = {
     "default": ("configs/default.yaml", []),
     "former": ("4 lanes, N = 250, utd 0.5, no warm-up, 30 iterations, PPO log std -0.5", FORMER),
+    "continuous": ("the default with PPO's TanhNormal head (the default before the grid "
+                   "action)", C),
     "lanes4_n100": ("the former with N = 100, 50 iterations, PPO log std -1.0",
                     FORMER[:1] + ["sac.utd_ratio=0.5", "trainer.warmup_frames=0",
-                                  "trainer.outer_iterations=50", "trainer.oracle_every=7"]),
+                                  "trainer.outer_iterations=50", "trainer.oracle_every=7", *C]),
     "lanes4_warmup": ("4 lanes, utd 0.5, warm-up 2500 frames per lane, 46 iterations",
                       ["trainer.lanes=4", "sac.utd_ratio=0.5", "trainer.warmup_frames=2500",
-                       "trainer.outer_iterations=46"]),
-    "lanes8_utd05": ("the default with utd 0.5, 25 iterations (references every 4)",
+                       "trainer.outer_iterations=46", *C]),
+    "lanes8_utd05": ("continuous with utd 0.5, 25 iterations (references every 4)",
                      ["sac.utd_ratio=0.5", "trainer.outer_iterations=25",
-                      "trainer.oracle_every=4"]),
-    "logstd15": ("the default with PPO's initial log std -1.5", ["ppo.init_log_std=-1.5"]),
-    "anneal25": ("the default with PPO's log std capped from -1.0 down to -2.5 over 30 updates",
-                 ["ppo.final_log_std=-2.5", "ppo.anneal_updates=30"]),
-    "statestd": ("the default with PPO's log std a head of its MLP (per outer step)",
-                 ["ppo.state_std=true"]),
-    "grid": ("the default with PPO's action a categorical over the 9 grid moves",
-             ["ppo.action=grid"]),
-    "grid_stay05": ("the grid action starting at staying put with probability 0.5",
-                    ["ppo.action=grid", "ppo.grid_stay_prob=0.5"]),
+                      "trainer.oracle_every=4", *C]),
+    "logstd15": ("continuous with PPO's initial log std -1.5", ["ppo.init_log_std=-1.5", *C]),
+    "anneal25": ("continuous with PPO's log std capped from -1.0 down to -2.5 over 30 updates",
+                 ["ppo.final_log_std=-2.5", "ppo.anneal_updates=30", *C]),
+    "statestd": ("continuous with PPO's log std a head of its MLP (per outer step)",
+                 ["ppo.state_std=true", *C]),
+    "grid_stay05": ("the default with the grid head starting at staying put with probability 0.5",
+                    ["ppo.grid_stay_prob=0.5"]),
 }
 TIMES = "process_wall.json"
 
@@ -146,8 +147,8 @@ def plot(rows: list[dict], path: str) -> None:
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
-    styles = {"default": "-", "former": "--"}
-    for setting in ("default", "former"):  # the levers are in the CSV and their table
+    styles = {"default": "-", "continuous": ":", "former": "--"}
+    for setting in styles:  # the levers are in the CSV and their table
         notes = {r["process_note"] for r in rows if r["setting"] == setting and r["kind"] == "final"}
         for i, seed in enumerate(sorted({r["seed"] for r in rows if r["setting"] == setting})):
             c = [r for r in rows if r["setting"] == setting and r["seed"] == seed
@@ -167,7 +168,8 @@ def plot(rows: list[dict], path: str) -> None:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--settings", nargs="+", default=["default", "former"], choices=list(SETTINGS))
+    p.add_argument("--settings", nargs="+", default=["default", "continuous", "former"],
+                   choices=list(SETTINGS))
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--runs", default=os.path.join(ROOT, "runs", "main_job"))
     p.add_argument("--out", default=os.path.join(ROOT, "docs"))
