@@ -368,7 +368,10 @@ def check_resume(saved: Mapping, requested: BilevelConfig | Mapping,
     if isinstance(requested, BilevelConfig):
         requested = requested.to_dict()
     # A checkpoint of the older layout (inner: KIND, inner_sharing) is compared in today's.
-    old, new = _leaves(_migrate(dict(saved))), _leaves(_migrate(dict(requested)))
+    saved = dict(saved)
+    if isinstance(saved.get("ppo"), Mapping) and "action" not in saved["ppo"]:
+        saved["ppo"] = {**saved["ppo"], "action": "continuous"}  # made before the grid head
+    old, new = _leaves(_migrate(saved)), _leaves(_migrate(dict(requested)))
     errors, allowed = [], []
     for name in sorted(set(old) & set(new)):
         if old[name] == new[name]:

@@ -97,6 +97,17 @@ def test_fields_only_one_side_has_are_not_compared_and_unclassified_ones_are_fix
         check_resume(load_config().to_dict(), load_config({"trainer": {"lanes": 3}}))
 
 
+def test_a_run_made_before_the_grid_head_resumes_only_as_continuous():
+    """A checkpoint's config without ppo.action was a TanhNormal run: resuming it under
+    today's default (the grid head) names the field instead of failing in the state dict."""
+    saved = load_config({"ppo": {"action": "continuous"}}).to_dict()
+    del saved["ppo"]["action"]
+    with pytest.raises(ConfigError) as e:
+        check_resume(saved, load_config({"ppo": {"action": "grid"}}), "old.pt")
+    assert e.value.errors == ["ppo.action: 'continuous' in the checkpoint, 'grid' requested"]
+    assert check_resume(saved, load_config({"ppo": {"action": "continuous"}})) == []
+
+
 @pytest.fixture(scope="module")
 def sac_run(tmp_path_factory):
     """The smoke run (SAC, 2 lanes, replay buffer in the checkpoint), one outer iteration."""

@@ -344,6 +344,12 @@ def test_the_grid_action_samples_the_oracle_path_where_the_gaussian_pays_for_its
     assert max(sampled["continuous"]) < W_star - 0.01
     with pytest.raises(ValueError, match="ppo.action"):
         PPOConfig(action="discrete")
+    for bad, field in (({"state_std": True}, "ppo.state_std"),
+                       ({"final_log_std": -2.0, "anneal_updates": 3}, "ppo.final_log_std")):
+        with pytest.raises(ValueError, match=field):  # the Gaussian head's fields
+            PPOConfig(action="grid", **bad)
+    with pytest.raises(ValueError, match="ppo.grid_stay_prob"):
+        PPOConfig(action="continuous", grid_stay_prob=0.5)
     with pytest.raises(ValueError, match="d <= 4"):
         PPOConfigurator(3, 0.1, PPOConfig(action="grid"), act_dim=5)
 
@@ -363,7 +369,7 @@ def test_the_state_std_head_starts_at_init_log_std_and_depends_on_the_state():
                             "terminated": torch.ones(4, 2, 1, dtype=torch.bool)}, [4, 2])
     ppo.update(b)
     _, scale = ppo._loc_scale(obs)
-    assert float(scale.log().std()) > 1e-4  # no longer one value for every state
+    assert float(scale.detach().log().std()) > 1e-4  # no longer one value for every state
 
 
 def test_the_grid_head_can_start_at_staying_put():

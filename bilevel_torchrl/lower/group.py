@@ -216,14 +216,15 @@ class LaneGroup:
             try:
                 for i in range(0, len(points), l):
                     chunk = points[i:i + l]
-                    if self._stop.is_set():
+                    if not self._stop.is_set():
+                        pad = torch.cat([chunk, chunk[-1:].expand(l - len(chunk), -1)])
+                        self._load(start)
+                        self.lower.configure(pad)
+                        self._train(frames)
+                    if self._stop.is_set():  # skipped, or its phase cut short: no J
                         J.append(torch.full((len(chunk),), float("nan")))
                         se.append(torch.full((len(chunk),), float("nan")))
                         continue
-                    pad = torch.cat([chunk, chunk[-1:].expand(l - len(chunk), -1)])
-                    self._load(start)
-                    self.lower.configure(pad)
-                    self._train(frames)
                     j, s = self._evaluate_episodes(episodes)
                     J.append(j[:len(chunk)])
                     se.append(s[:len(chunk)])

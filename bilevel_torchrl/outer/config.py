@@ -101,6 +101,15 @@ class PPOConfig:
         if self.grid_stay_prob is not None:
             self.grid_stay_prob = v.real("ppo.grid_stay_prob", self.grid_stay_prob, low=0.0,
                                          high=1.0, low_open=True, high_open=True)
+            if self.action != "grid":
+                raise ValueError(f"ppo.grid_stay_prob: the grid head's (ppo.action: grid), "
+                                 f"got {self.grid_stay_prob} with ppo.action {self.action!r}")
+        if self.action == "grid":  # the Gaussian head's fields would be read by nothing
+            for name, off in (("state_std", False), ("final_log_std", None)):
+                if getattr(self, name) != off:
+                    raise ValueError(f"ppo.{name}: the TanhNormal head's (ppo.action: "
+                                     f"continuous), got {getattr(self, name)!r} with "
+                                     f"ppo.action 'grid'")
         if self.final_log_std is not None and self.anneal_updates < 1:
             raise ValueError(f"ppo.anneal_updates: must be >= 1 with ppo.final_log_std set, "
                              f"got {self.anneal_updates}")

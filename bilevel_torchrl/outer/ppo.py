@@ -64,7 +64,9 @@ def grid_moves(act_dim: int) -> torch.Tensor:
 class _MoveToShift(nn.Module):
     def __init__(self, moves: torch.Tensor, high):
         super().__init__()
-        self.register_buffer("shifts", moves * torch.as_tensor(high, dtype=torch.float32))
+        # not in the state dict: the shifts follow upper.max_shift, which a resume keeps
+        self.register_buffer("shifts", moves * torch.as_tensor(high, dtype=torch.float32).cpu(),
+                             persistent=False)
 
     def forward(self, move):
         return self.shifts[move]
@@ -173,16 +175,19 @@ class PPOConfigurator:
     # ------------------------------------------------------------------ acting
     @torch.no_grad()
     def act(self, td: TensorDictBase, deterministic: bool = False) -> TensorDictBase:
-        """Writes ``action`` and ``action_log_prob`` into ``td`` (sampled, or the
-        tanh of the Gaussian mean when ``deterministic``) and returns it; a ``td``
-        on another device is copied to the configurator's first."""
+        """Writes ``action`` and ``action_log_prob`` into ``td`` (sampled; when
+        ``deterministic`` the tanh of the Gaussian mean, or the grid head's most probable
+        move) and returns it; a ``td`` on another device is copied to the configurator's
+        and the result back."""
         from tensordict.nn import InteractionType, set_interaction_type
 
         mode = InteractionType.DETERMINISTIC if deterministic else InteractionType.RANDOM
-        if td.device is not None and td.device != self.device:
+        back = td.device if td.device is not None else torch.device("cpu")
+        if td.device != self.device:  # a td with no device holds the episode's CPU tensors
             td = td.to(self.device)
         with set_interaction_type(mode):
-            return self.policy(td)
+            td = self.policy(td)
+        return td if back == self.device else td.to(back)
 
     # ---------------------------------------------------------------- learning
     def update(self, batch: TensorDictBase, generator: torch.Generator | None = None) -> dict:
