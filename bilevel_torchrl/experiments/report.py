@@ -22,6 +22,7 @@ import statistics
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from .bench_tables import BENCH
 from .robustness import robustness_table
 
 DOCS = ("README.md", "docs")
@@ -196,11 +197,11 @@ def _final_rows(rows, setting):
 
 
 def main_job_table(data):
-    """The default and the former default, per seed and their medians."""
+    """The default and the two before it, per seed and their medians."""
     (rows,) = data
     out = [["setting", "seed", "last reference", "its wall s", "S (training episode)",
             "S_fresh", "final evaluation S", "S_fresh", "process wall s"]]
-    for setting in ("former", "default"):
+    for setting in ("former", "continuous", "default"):
         rs = _final_rows(rows, setting)
         for r in rs:
             out.append([setting, r["seed"], r["iteration"], _f(r["wall_s"], ".0f"),
@@ -254,23 +255,27 @@ def paper_levers_table(data):
     return out
 
 
-def sweep_levers_table(data):
-    """The continual sweep's PPO with the main job's levers against the former PPO, per
-    lambda_cost: S (final evaluation, against W*_fresh) per seed."""
-    new, old = data
-    out = [["lambda_cost", "PPO, levers: S median [seeds]", "PPO, former setting: S median [seeds]"]]
+def _sweep_columns(*headers: str):
+    """The continual sweep's PPO per lambda_cost, one column per CSV (``headers``): S (final
+    evaluation, against W*_fresh) median [per seed]; the rows are the first CSV's lambdas."""
+    def render(data):
+        out = [["lambda_cost"] + [f"{h}: S median [seeds]" for h in headers]]
 
-    def cell(rows, lam):
-        rs = _seeds([r for r in rows if r["variant"] == "continual" and r["method"] == "ppo"
-                     and float(r["lambda_cost"]) == lam])
-        if not rs:
-            return "-"
-        S = [r["normalized_score_fresh"] for r in rs]
-        return f"{_f(_median(S), '.2f')} [{', '.join(_f(x, '.2f') for x in S)}]"
+        def cell(rows, lam):
+            rs = _seeds([r for r in rows if r["variant"] == "continual" and r["method"] == "ppo"
+                         and float(r["lambda_cost"]) == lam])
+            if not rs:
+                return "-"
+            S = [r["normalized_score_fresh"] for r in rs]
+            return f"{_f(_median(S), '.2f')} [{', '.join(_f(x, '.2f') for x in S)}]"
 
-    for lam in sorted({float(r["lambda_cost"]) for r in new}):
-        out.append([_f(lam, "g"), cell(new, lam), cell(old, lam)])
-    return out
+        for lam in sorted({float(r["lambda_cost"]) for r in data[0]}):
+            out.append([_f(lam, "g")] + [cell(rows, lam) for rows in data])
+        return out
+    return render
+
+
+sweep_levers_table = _sweep_columns("PPO, levers", "PPO, former setting")
 
 
 SWEEP = "python scripts/sweep_cost.py --jobs 2"
@@ -327,6 +332,7 @@ TABLES: dict[str, Table] = {
                              "python scripts/teachers_compare.py --env hopper --jobs 2",
                              robustness_table),
 }
+TABLES.update({name: Table(*t) for name, t in BENCH.items()})  # the benchmarks' tables
 
 
 def markdown(cells: list[list[str]]) -> str:
