@@ -146,7 +146,7 @@ def plot(rows: list[dict], path: str) -> None:
     from bilevel_torchrl.plotting import pyplot, save_figure
 
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(8, 5.5))
     styles = {"default": "-", "continuous": ":", "former": "--"}
     for setting in styles:  # the levers are in the CSV and their table
         notes = {r["process_note"] for r in rows if r["setting"] == setting and r["kind"] == "final"}
@@ -162,7 +162,8 @@ def plot(rows: list[dict], path: str) -> None:
     ax.set_ylabel("S of the training episode")
     ax.set_ylim(-0.5, 1.3)
     ax.set_title("The main job: normalized score against wall time")
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.13))
+    fig.subplots_adjust(bottom=0.3)
     save_figure(fig, path)
 
 

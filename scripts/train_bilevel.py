@@ -142,7 +142,7 @@ def run(raw: dict, named: bool = True, job: tuple[int, str] | None = None) -> di
                   f"{t.get('eval_only_steps', 0):.0f} evaluation-only steps{buf}; judge it with "
                   f"scripts/robustness.py {cfg.run_dir} --out DIR")
     if final is not None:
-        print(f"final evaluation (the configurator's mean shifts on the final learner): "
+        print(f"final evaluation (the configurator's deterministic shifts on the final learner): "
               f"S {final['normalized_score']:.3f} (against W*_fresh "
               f"{final['normalized_score_fresh']:.3f}), upper return {final['upper_return']:.3f}")
     print(f"checkpoint: {summary['checkpoint']}")

@@ -32,7 +32,7 @@ def whole(tmp_path_factory):
 def test_final_evaluation_prints_S_with_progress_bars_and_leaves_the_run_as_it_was(whole):
     run, proc = whole
     assert "normalized score S at the last reference (iteration 2" in proc.stdout
-    assert "final evaluation (the configurator's mean shifts on the final learner): S" in proc.stdout
+    assert "final evaluation (the configurator's deterministic shifts on the final learner): S" in proc.stdout
     summary = json.loads((run / "summary.json").read_text())
     fe = summary["final_evaluation"]
     for k in ("normalized_score", "normalized_score_fresh", "upper_return", "oracle_W_star",
