@@ -32,7 +32,7 @@ def specs(tmp_path, lambdas, methods, overrides, seeds=(0,), variant="stationary
 @pytest.mark.parametrize("lam, end_x", [(0.5, 0.0), (1.45, -0.05), (2.3, -0.1), (3.1, -0.15),
                                         (4.5, -0.2)])
 def test_ppo_ends_within_one_grid_cell_of_the_exact_optimum_at_every_lambda(tmp_path, lam, end_x):
-    budget = ["trainer.outer_iterations=100", "trainer.lanes=16", "ppo.minibatch_size=32",
+    budget = ["trainer.outer_iterations=50", "trainer.lanes=16", "ppo.minibatch_size=32",
               "trainer.oracle_every=0", "trainer.keep_checkpoints=1"]
     (s,) = specs(tmp_path, (lam,), ["ppo"], ANALYTIC + budget)
     r = sweep.run_task(s)

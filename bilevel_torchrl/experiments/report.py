@@ -276,6 +276,8 @@ def _sweep_columns(*headers: str):
 
 
 sweep_levers_table = _sweep_columns("PPO, levers", "PPO, former setting")
+sweep_long_table = _sweep_columns("PPO, levers, 80 iterations", "PPO, levers, 40 iterations",
+                                  "PPO, former setting, 40 iterations")
 
 
 SWEEP = "python scripts/sweep_cost.py --jobs 2"
@@ -315,6 +317,13 @@ TABLES: dict[str, Table] = {
         "python scripts/sweep_cost.py --jobs 2 --lambdas 50 100 --methods ppo --variants "
         "continual --runs runs/sweep_levers --out docs/sweep_levers -- trainer.lanes=8 "
         "sac.utd_ratio=0.25 ppo.init_log_std=-1.0", sweep_levers_table),
+    "sweep_long": Table(
+        ("docs/sweep_long/sweep_cost.csv", "docs/sweep_levers/sweep_cost.csv",
+         "docs/sweep_cost.csv"),
+        "python scripts/sweep_cost.py --jobs 2 --lambdas 50 100 --methods ppo --variants "
+        "continual --runs runs/sweep_long --out docs/sweep_long --inner-init "
+        "runs/sweep_levers/inner_init/ckpt.pt -- trainer.lanes=8 sac.utd_ratio=0.25 "
+        "ppo.init_log_std=-1.0 trainer.outer_iterations=80", sweep_long_table),
     "hurl_sparse": Table(("docs/hurl_sparse.csv",), "python scripts/hurl_sparse_experiment.py "
                          "--seeds 10 --iterations 50 --out docs/hurl_sparse", hurl_sparse_table),
     "hurl_dense_hopper": Table(("docs/hurl_dense_hopper.csv",),
