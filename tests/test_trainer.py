@@ -339,6 +339,15 @@ def test_the_grid_action_samples_the_oracle_path_where_the_gaussian_pays_for_its
             moves = batch["action"] / 0.125
             assert torch.equal(moves, moves.round()) and float(moves.abs().max()) <= 1
             assert torch.equal(batch["action"], ppo.policy[1].module.shifts[batch["move"]])
+            state = ppo.state_dict()
+            assert not any(k.endswith("shifts") for k in state["policy"])  # rebuilt, not kept
+            state["policy"]["module.1.module.shifts"] = torch.zeros(9, 2)  # the first version kept it
+            again = PPOConfigurator(3, 0.125, ppo.cfg)
+            again.load_state_dict(state)
+            assert torch.equal(again.policy[1].module.shifts, ppo.policy[1].module.shifts)
+            td = again.act(batch[:, 0].exclude("action", "move"), deterministic=True)
+            assert torch.equal(td["move"], ppo.act(batch[:, 0].exclude("action", "move"),
+                                                   deterministic=True)["move"])
     assert W_star > 1.0  # staying put (W_fixed = 0 here) is far from the best path
     assert min(sampled["grid"]) == pytest.approx(W_star, abs=1e-3)
     assert max(sampled["continuous"]) < W_star - 0.01

@@ -236,7 +236,8 @@ class PPOConfigurator:
                 "optim": self.optim.state_dict(), "updates": self.updates}
 
     def load_state_dict(self, state: dict) -> None:
-        policy = dict(state["policy"])
+        # a grid head's checkpoint of the first version kept its shifts: they are rebuilt
+        policy = {k: val for k, val in state["policy"].items() if not k.endswith(".shifts")}
         cap = [k for k in self.policy.state_dict() if k.endswith("log_std_cap")]
         for k in cap:  # a checkpoint from before the schedule: no cap
             policy.setdefault(k, torch.tensor(2.0))
