@@ -143,6 +143,18 @@ def atomic_write_csv(rows: list[dict], path: str, fmt=None) -> str:
     return atomic_write(path, write, binary=False)
 
 
+def atomic_update_csv(rows: list[dict], path: str, replaced) -> str:
+    """``rows`` written to the CSV at ``path`` (atomically) after the file's earlier rows
+    for which ``replaced(row)`` is false: a rerun replaces its own part and keeps the rest."""
+    import csv
+
+    old = []
+    if os.path.exists(path):
+        with open(path, newline="") as f:
+            old = [r for r in csv.DictReader(f) if not replaced(r)]
+    return atomic_write_csv(old + rows, path)
+
+
 # ------------------------------------------------------------------ plain data
 def encode(obj):
     """``obj`` with every NumPy array or scalar inside dicts, lists and tuples replaced by

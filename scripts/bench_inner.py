@@ -354,18 +354,11 @@ def csv_rows(res: dict, **settings) -> list[dict]:
 
 def write_csv(res: dict, path: str, **settings) -> None:
     """The rows of this run, beside an existing file's rows of the sections not run."""
-    import csv
-    import os
-
-    from bilevel_torchrl.checkpoint import atomic_write_csv
+    from bilevel_torchrl.checkpoint import atomic_update_csv
 
     new = csv_rows(res, **settings)
     ran = {r["section"] for r in new}
-    old = []
-    if os.path.exists(path):
-        with open(path, newline="") as f:
-            old = [r for r in csv.DictReader(f) if r["section"] not in ran]
-    atomic_write_csv(old + new, path)
+    atomic_update_csv(new, path, lambda r: r["section"] in ran)
 
 
 def _print_solve(name: str, r: dict, budget: int) -> None:

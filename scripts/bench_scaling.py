@@ -246,15 +246,10 @@ def main(argv=None) -> int:
 
 def write_csv(rows: list[dict], path: str, label: str, config: str) -> None:
     """``rows`` under ``label`` in the CSV at ``path``, its rows of other labels kept."""
-    import csv
+    from bilevel_torchrl.checkpoint import atomic_update_csv
 
-    from bilevel_torchrl.checkpoint import atomic_write_csv
-
-    old = []
-    if os.path.exists(path):
-        with open(path, newline="") as f:
-            old = [r for r in csv.DictReader(f) if r["label"] != label]
-    atomic_write_csv(old + [dict(label=label, config=config, **r) for r in rows], path)
+    atomic_update_csv([dict(label=label, config=config, **r) for r in rows], path,
+                      lambda r: r["label"] == label)
 
 
 if __name__ == "__main__":
