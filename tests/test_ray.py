@@ -1,6 +1,7 @@
 """The Ray executor on a local Ray (2 CPUs): the same numbers as serial, stops that reach the
-actors, a killed actor replaced with no lost counters, checkpoints that cross executors,
-the grid of compare.py as Ray tasks, and clear errors."""
+actors, a killed actor replaced with no lost counters and one that keeps dying stopping the
+run, checkpoints that cross executors, the grid of compare.py as Ray tasks, and clear
+errors."""
 
 import os
 import signal
@@ -25,8 +26,10 @@ QUIET = ["trainer.progress=false", "trainer.figure_every=0"]
 
 @pytest.fixture(scope="module", autouse=True)
 def local_ray():
+    """This module's Ray; the scripts the tests start join it (``ray.address``) rather than
+    start one of their own, as a script on a cluster would."""
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
-    yield
+    yield ray.get_runtime_context().gcs_address
     ray.shutdown()
 
 
@@ -132,71 +135,63 @@ def test_per_episode_under_the_ray_executor(tmp_path):
 
 
 class KillGroup(Callback):
-    """SIGKILLs a lane group's actor process once, at (iteration, outer step)."""
+    """SIGKILLs a lane group's actor process once at each (iteration, outer step) of ``at``."""
 
-    def __init__(self, at, group=1):
-        self.at, self.group, self.killed = at, group, None
+    def __init__(self, *at, group=1):
+        self.at, self.group, self.killed = set(at), group, []
 
     def on_outer_step(self, trainer, k, result, step):
-        if self.killed is None and (trainer.iteration, k) == self.at:
-            self.killed = trainer.executor.pids[self.group]
-            os.kill(self.killed, signal.SIGKILL)
+        if (trainer.iteration, k) in self.at:
+            self.at.discard((trainer.iteration, k))
+            self.killed.append(trainer.executor.pids[self.group])
+            os.kill(self.killed[-1], signal.SIGKILL)
 
 
-@pytest.fixture(scope="module")
-def serial_reference(tmp_path_factory):
-    """The history of a serial run of 2 lane groups for 3 iterations: what an interrupted
-    Ray run must end at (shared by the tests below)."""
-    return run(smoke(tmp_path_factory.mktemp("ref"), "inner.lane_groups=2",
-                     "trainer.outer_iterations=3"))[1]
-
-
-def test_a_killed_actor_is_replaced_and_the_run_ends_as_an_uninterrupted_one(tmp_path,
-                                                                             serial_reference):
+def test_a_run_that_crosses_executors_and_loses_actors_ends_as_an_uninterrupted_one(tmp_path):
+    """Serial for one iteration; resumed on Ray, where a killed actor is replaced (its
+    iteration re-run) and a second kill, past ``max_group_restarts``, stops the run; resumed
+    serially again: the numbers and counters of one uninterrupted serial run."""
     over = ["inner.lane_groups=2", "trainer.outer_iterations=3"]
-    h_ref = serial_reference
-    kill = KillGroup(at=(1, 0))  # the second iteration's first outer step
-    tr, h = run(smoke(tmp_path / "ray", *over, "executor=ray"), [kill])
-    assert kill.killed is not None and kill.killed not in tr.executor.pids  # replaced
-    assert tr.group_restarts == 1
-    same_history(h_ref, h)  # only that iteration was lost, and it was re-run
-    state = load_latest(str(tmp_path / "ray"))[0]
+    h_ref = run(smoke(tmp_path / "serial", *over))[1]
+    run_dir = tmp_path / "x"
+    run(smoke(run_dir, *over, "trainer.outer_iterations=1"))
+    kill = KillGroup((1, 0), (2, 0))  # iterations 2 and 3, their first outer step
+    tr = make_trainer(smoke(run_dir, *over, "executor=ray", "trainer.max_group_restarts=1"),
+                      resume=str(run_dir))
+    tr.callbacks.append(kill)
+    from bilevel_torchrl.lower import GroupFailure
+
+    try:
+        with pytest.raises(GroupFailure, match=r"lane group\(s\) \[1\] failed"):
+            tr.run()
+        assert isinstance(tr.executor, RayExecutor) and tr.group_restarts == 1
+        assert len(kill.killed) == 2 and kill.killed[0] not in tr.executor.pids  # replaced
+    finally:
+        tr.close()
+    state = load_latest(str(run_dir))[0]
+    assert state["iteration"] == 2  # the replaced group's iteration was re-run and saved
+    tr = make_trainer(smoke(run_dir, *over), resume=str(run_dir))
+    try:
+        h = tr.run()
+    finally:
+        tr.close()
+    same_history(h_ref, h)
+    state = load_latest(str(run_dir))[0]
     assert state["iteration"] == 3 and state["outer_steps"] == 3 * 2
     assert state["inner_frames"] == 3 * 2 * 50 * 2
     frames = [g["lanes"]["learner"]["counters"]["frames"]
-              for g in read_group_states(str(tmp_path / "ray"), state)]
+              for g in read_group_states(str(run_dir), state)]
     assert frames == [3 * 2 * 50, 3 * 2 * 50]
+    for ws, wr in zip(learner_weights(tmp_path / "serial"), learner_weights(run_dir),
+                      strict=True):
+        assert all(torch.equal(ws[k], wr[k]) for k in ws)
 
 
-def test_a_group_that_keeps_dying_stops_the_run(tmp_path):
-    cfg = smoke(tmp_path / "ray", "inner.lane_groups=2", "trainer.outer_iterations=2",
-                "trainer.max_group_restarts=0", "executor=ray")
-    from bilevel_torchrl.lower import GroupFailure
-
-    with pytest.raises(GroupFailure, match=r"lane group\(s\) \[1\] failed"):
-        run(cfg, [KillGroup(at=(0, 0))])
-
-
-def test_checkpoints_cross_executors_both_ways(tmp_path, serial_reference):
-    over = ["inner.lane_groups=2"]
-    h_ref = serial_reference
-    # serial for one iteration, then ray, then serial again: the same numbers
-    run(smoke(tmp_path / "x", *over, "trainer.outer_iterations=1"))
-    for executor, its in (("ray", 2), ("serial", 3)):
-        cfg = smoke(tmp_path / "x", *over, f"trainer.outer_iterations={its}",
-                    f"executor={executor}")
-        tr = make_trainer(cfg, resume=str(tmp_path / "x"))
-        try:
-            h = tr.run()
-        finally:
-            tr.close()
-    same_history(h_ref, h)
-
-
-def test_sigint_reaches_the_actors_and_the_iteration_in_progress_is_checkpointed(tmp_path):
+def test_sigint_reaches_the_actors_and_the_iteration_in_progress_is_checkpointed(tmp_path,
+                                                                                 local_ray):
     run_dir = tmp_path / "run"
     p = subprocess.Popen([sys.executable, TRAIN, "--config-name", "smoke", f"run_dir={run_dir}",
-                          "executor=ray", "ray.num_cpus=2", "upper.phase_frames=100000",
+                          "executor=ray", f"ray.address={local_ray}", "upper.phase_frames=100000",
                           "trainer.oracle_every=0"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     t0 = time.time()
@@ -227,10 +222,11 @@ def test_an_unreachable_ray_address_fails_before_any_work(tmp_path):
     assert not run_dir.exists() and time.time() - t0 < 60
 
 
-def test_compare_runs_its_grid_as_ray_tasks(tmp_path):
+def test_compare_runs_its_grid_as_ray_tasks(tmp_path, local_ray):
     out = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "compare.py"),
                           "--config-name", "smoke", "--seeds", "0", "1", "--methods", "fixed",
-                          "random", "--executor", "ray", "--out", str(tmp_path / "out"),
+                          "random", "--executor", "ray", "--ray-address", local_ray,
+                          "--out", str(tmp_path / "out"),
                           "--runs", str(tmp_path / "runs"), "--", "inner=analytic"],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert out.returncode == 0, out.stderr
