@@ -320,7 +320,7 @@ TABLES: dict[str, Table] = {
     "sweep_long": Table(
         ("docs/sweep_long/sweep_cost.csv", "docs/sweep_levers/sweep_cost.csv",
          "docs/sweep_cost.csv"),
-        "python scripts/sweep_cost.py --jobs 2 --lambdas 10 25 50 100 --methods ppo --variants "
+        "python scripts/sweep_cost.py --jobs 2 --lambdas 0 10 25 50 100 --methods ppo --variants "
         "continual --runs runs/sweep_long --out docs/sweep_long --inner-init "
         "runs/sweep_levers/inner_init/ckpt.pt -- trainer.lanes=8 sac.utd_ratio=0.25 "
         "ppo.init_log_std=-1.0 trainer.outer_iterations=80", sweep_long_table),
