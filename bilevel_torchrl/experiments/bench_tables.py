@@ -7,18 +7,11 @@ from __future__ import annotations
 import math
 import statistics
 
-
-def _num(x) -> float:
-    return math.nan if x in ("", None) else float(x)
-
-
-def _f(x, spec: str) -> str:
-    x = _num(x)
-    return "-" if math.isnan(x) else format(x, spec)
+from .cells import fmt, num
 
 
 def _ratio(a, b, spec: str = ".2f") -> str:
-    a, b = _num(a), _num(b)
+    a, b = num(a), num(b)
     return "-" if math.isnan(a) or math.isnan(b) or b == 0 else f"{format(a / b, spec)}x"
 
 
@@ -31,8 +24,8 @@ def tabular_table(data):
     (rows,) = data
     out = [["level", "implementation", "seconds", "peak MiB", "speed-up vs the level's loop"]]
     for r in rows:
-        sp = "1.0x (the loop)" if r["speedup"] in ("", None) else f"{_f(r['speedup'], '.1f')}x"
-        out.append([r["level"], r["impl"], _f(r["seconds"], ".3f"), _f(r["peak_mib"], ".1f"), sp])
+        sp = "1.0x (the loop)" if r["speedup"] in ("", None) else f"{fmt(r['speedup'], '.1f')}x"
+        out.append([r["level"], r["impl"], fmt(r["seconds"], ".3f"), fmt(r["peak_mib"], ".1f"), sp])
     return out
 
 
@@ -40,7 +33,7 @@ def tabular_table(data):
 def envs_single_table(data):
     (rows,) = data
     by = {r["system"]: r for r in rows if r["section"] == "single"}
-    v5, cr = _num(by["Reacher-v5"]["steps_per_s"]), _num(by["ConfigurableReacher"]["steps_per_s"])
+    v5, cr = num(by["Reacher-v5"]["steps_per_s"]), num(by["ConfigurableReacher"]["steps_per_s"])
     return [["env", "steps/s", "against Reacher-v5"],
             ["Reacher-v5", f"{v5:.0f}", ""],
             ["ConfigurableReacher", f"{cr:.0f}",
@@ -61,10 +54,10 @@ def envs_batched_table(data):
     for n in sorted({int(r["num_envs"]) for r in rows}):
         sps = {r["system"]: r["steps_per_s"] for r in rows if int(r["num_envs"]) == n}
         g = sps["gym vector"]
-        line = [str(n), _f(g, ".0f"), _f(sps["TorchRL rollout"], ".0f"),
-                _ratio(g, sps["TorchRL rollout"])[:-1], _f(sps["collector"], ".0f"),
+        line = [str(n), fmt(g, ".0f"), fmt(sps["TorchRL rollout"], ".0f"),
+                _ratio(g, sps["TorchRL rollout"])[:-1], fmt(sps["collector"], ".0f"),
                 _ratio(g, sps["collector"])[:-1]]
-        out.append(line + [_f(sps.get(s), ".0f") for s in systems[3:]])
+        out.append(line + [fmt(sps.get(s), ".0f") for s in systems[3:]])
     return out
 
 
@@ -74,7 +67,7 @@ INNER_NAMES = {"ours[fused]": "ours, `fused`", "ours[torchrl]": "ours, `torchrl`
 
 
 def _median(rows, key) -> float:
-    vals = [_num(r.get(key)) for r in rows]
+    vals = [num(r.get(key)) for r in rows]
     vals = [x for x in vals if not math.isnan(x)]
     return statistics.median(vals) if vals else math.nan
 
@@ -92,11 +85,11 @@ def inner_throughput_table(data):
     for s, rs in _throughput(rows).items():
         upd = _median(rs, "update_ms")
         col = _median(rs, "collect_ms_per_frame")
-        out.append([INNER_NAMES[s], _f(_median(rs, "steps_per_s"), ".1f"),
-                    ", ".join(_f(r["steps_per_s"], ".1f") for r in rs),
+        out.append([INNER_NAMES[s], fmt(_median(rs, "steps_per_s"), ".1f"),
+                    ", ".join(fmt(r["steps_per_s"], ".1f") for r in rs),
                     "" if math.isnan(upd) else f"{upd:.1f} ms",
                     "" if math.isnan(col) else f"{col:.2f} ms/frame",
-                    f"{max(_num(r['peak_rss_mb']) for r in rs):.0f} MB"])
+                    f"{max(num(r['peak_rss_mb']) for r in rs):.0f} MB"])
     return out
 
 
@@ -109,8 +102,8 @@ def inner_ratio_table(data):
     return [["threads per job", "timed frames per round x rounds", "ours, fused update",
              "ours, TorchRL SACLoss", "SB3 SAC", "fused / SB3"],
             [r0["threads"] or "default", f"{r0['tp_frames']} x {len(next(iter(tp.values())))}",
-             _f(med.get("ours[fused]"), ".1f"), _f(med.get("ours[torchrl]"), ".1f"),
-             _f(sb3, ".1f"), f"**{_ratio(med.get('ours[fused]'), sb3)}**"]]
+             fmt(med.get("ours[fused]"), ".1f"), fmt(med.get("ours[torchrl]"), ".1f"),
+             fmt(sb3, ".1f"), f"**{_ratio(med.get('ours[fused]'), sb3)}**"]]
 
 
 def inner_solve_table(data):
@@ -121,9 +114,9 @@ def inner_solve_table(data):
             continue
         solved = r["frames"] not in ("", None)
         out.append([r["system"], r["seed"], r["frames"] if solved else "not solved",
-                    f"{_f(r['train_s'], '.1f')} s" if solved else "-",
-                    f"{_f(r['eval_s'], '.1f')} s" if solved else "-",
-                    f"{_f(r['peak_rss_mb'], '.0f')} MB"])
+                    f"{fmt(r['train_s'], '.1f')} s" if solved else "-",
+                    f"{fmt(r['eval_s'], '.1f')} s" if solved else "-",
+                    f"{fmt(r['peak_rss_mb'], '.0f')} MB"])
     return out
 
 
@@ -135,12 +128,12 @@ def inner_sparse_table(data):
         rs = [r for r in rows if r["section"] == "sparse" and r["system"] == s]
         if not rs:
             continue
-        sr = [_num(r["success_rate"]) for r in rs]
+        sr = [num(r["success_rate"]) for r in rs]
         out.append([label, f"{statistics.mean(sr):.2f} [{', '.join(f'{x:.2f}' for x in sr)}]",
-                    f"{statistics.mean(_num(r['reach_rate']) for r in rs):.2f}",
-                    f"{statistics.mean(_num(r['return']) for r in rs):.1f}",
-                    f"{statistics.mean(_num(r['train_s']) for r in rs):.0f} s",
-                    f"{max(_num(r['peak_rss_mb']) for r in rs):.0f} MB"])
+                    f"{statistics.mean(num(r['reach_rate']) for r in rs):.2f}",
+                    f"{statistics.mean(num(r['return']) for r in rs):.1f}",
+                    f"{statistics.mean(num(r['train_s']) for r in rs):.0f} s",
+                    f"{max(num(r['peak_rss_mb']) for r in rs):.0f} MB"])
     return out
 
 
@@ -157,9 +150,9 @@ def scaling_variants_table(label: str):
         out = [["variant", "build s", "wall s", "outer steps/s (all / steady)",
                 "x serial G = 1 (all / steady)", "S at the last reference (iteration)"]]
         for r in vs:
-            S = "-" if r["S"] in ("", None) else f"{_f(r['S'], '.3f')} ({r['ref_iteration']})"
-            out.append([r["variant"], _f(r["build_s"], ".1f"), _f(r["wall_s"], ".1f"),
-                        f"{_f(r['steps_per_s'], '.2f')} / {_f(r['steady_steps_per_s'], '.2f')}",
+            S = "-" if r["S"] in ("", None) else f"{fmt(r['S'], '.3f')} ({r['ref_iteration']})"
+            out.append([r["variant"], fmt(r["build_s"], ".1f"), fmt(r["wall_s"], ".1f"),
+                        f"{fmt(r['steps_per_s'], '.2f')} / {fmt(r['steady_steps_per_s'], '.2f')}",
                         f"{_ratio(r['steps_per_s'], base['steps_per_s'])} / "
                         f"{_ratio(r['steady_steps_per_s'], base['steady_steps_per_s'])}", S])
         return out
@@ -170,23 +163,23 @@ def scaling_pieces_table(data):
     (rows,) = data
     (p,) = _label(rows, "cost_model", "pieces")
     return [["piece", "measured"],
-            ["t_frame, collecting one inner frame", f"{_num(p['collect_per_frame']) * 1e3:.2f} ms"],
-            ["t_update, one SAC update", f"{_num(p['update_s']) * 1e3:.2f} ms"],
+            ["t_frame, collecting one inner frame", f"{num(p['collect_per_frame']) * 1e3:.2f} ms"],
+            ["t_update, one SAC update", f"{num(p['update_s']) * 1e3:.2f} ms"],
             ["t_episode, one 50-step evaluation episode",
-             f"{_num(p['eval_episode_s']) * 1e3:.1f} ms"],
-            ["t_other, per outer step", f"{_num(p['step_overhead_s']) * 1e3:.0f} ms"],
-            ["t_ppo, one configurator update", f"{_num(p['configurator_update_s']):.3f} s"],
+             f"{num(p['eval_episode_s']) * 1e3:.1f} ms"],
+            ["t_other, per outer step", f"{num(p['step_overhead_s']) * 1e3:.0f} ms"],
+            ["t_ppo, one configurator update", f"{num(p['configurator_update_s']):.3f} s"],
             ["data moved per outer step (targets down, `InnerResult` up)",
-             f"{_num(p['bytes_per_step']) / 1024:.1f} KiB"]]
+             f"{num(p['bytes_per_step']) / 1024:.1f} KiB"]]
 
 
 def scaling_prediction_table(data):
     (rows,) = data
     out = [["workers = G", "outer steps/s", "per outer iteration", "iterations, no reference"]]
     for r in _label(rows, "cost_model", "prediction"):
-        out.append([r["workers"], _f(r["predicted_steps_per_s"], ".2f"),
-                    f"{_f(r['iteration_s'], '.1f')} s",
-                    f"{r['iterations']}: {_num(r['run_s']) / 60:.1f} min"])
+        out.append([r["workers"], fmt(r["predicted_steps_per_s"], ".2f"),
+                    f"{fmt(r['iteration_s'], '.1f')} s",
+                    f"{r['iterations']}: {num(r['run_s']) / 60:.1f} min"])
     return out
 
 
@@ -194,8 +187,8 @@ def scaling_cluster_table(data):
     (rows,) = data
     out = [["nodes", "measured (steady)", "predicted", "measured / predicted"]]
     for r in _label(rows, "cost_model", "cluster"):
-        out.append([r["workers"], _f(r["steady_steps_per_s"], ".2f"),
-                    _f(r["predicted_steps_per_s"], ".2f"),
+        out.append([r["workers"], fmt(r["steady_steps_per_s"], ".2f"),
+                    fmt(r["predicted_steps_per_s"], ".2f"),
                     _ratio(r["steady_steps_per_s"], r["predicted_steps_per_s"])[:-1]])
     return out
 
@@ -207,8 +200,8 @@ def paper_timing_table(data):
     for label, name in (("paper_n250", "N = 250 inner frames"),
                         ("paper_n100", "N = 100 inner frames (chosen)")):
         (r,) = _label(rows, label, "variant")
-        out.append([name, f"{_f(r['timing_inner'], '.1f')} s",
-                    f"{_f(r['timing_reference'], '.1f')} s", f"{_f(r['build_s'], '.1f')} s"])
+        out.append([name, f"{fmt(r['timing_inner'], '.1f')} s",
+                    f"{fmt(r['timing_reference'], '.1f')} s", f"{fmt(r['build_s'], '.1f')} s"])
     return out
 
 

@@ -23,7 +23,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from .bench_tables import BENCH
+from .cells import by_seed, fmt, median_of, where
 from .robustness import robustness_table
+from .sweep_tables import SWEEPS
 
 DOCS = ("README.md", "docs")
 BLOCK = re.compile(r"<!-- table (?P<name>[\w-]+):[^\n]*-->\n(?P<body>.*?)<!-- end table (?P=name) -->",
@@ -42,29 +44,6 @@ def read_csv(path: str) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def _f(x, spec: str) -> str:
-    """A number as ``spec``; an empty or NaN field as "-"."""
-    if x in ("", None):
-        return "-"
-    x = float(x)
-    return "-" if math.isnan(x) else format(x, spec)
-
-
-def _median(xs) -> float:
-    """The median of the numbers among ``xs`` (empty fields and NaN skipped; NaN when none)."""
-    vals = [float(x) for x in xs if x not in ("", None)]
-    vals = [x for x in vals if not math.isnan(x)]  # an undefined S (no gap) is left out
-    return statistics.median(vals) if vals else math.nan
-
-
-def _where(rows: list[dict], **eq) -> list[dict]:
-    return [r for r in rows if all(r[k] == str(v) for k, v in eq.items())]
-
-
-def _seeds(rows: list[dict]) -> list[dict]:
-    return sorted(rows, key=lambda r: int(r["seed"]))
-
-
 # ------------------------------------------------------------------ the renderers
 def cost_bands_table(data):
     (rows,) = data
@@ -72,9 +51,9 @@ def cost_bands_table(data):
             "shift distance (m)"]]
     for r in rows:
         hi = float(r["lambda_high"])
-        span = f"{_f(r['lambda_low'], 'g')} to {_f(hi, 'g')}" if math.isfinite(hi) \
-            else f"above {_f(r['lambda_low'], 'g')}"
-        out.append([span, r["path"], r["moves"], _f(r["shift_distance"], ".3f")])
+        span = f"{fmt(r['lambda_low'], 'g')} to {fmt(hi, 'g')}" if math.isfinite(hi) \
+            else f"above {fmt(r['lambda_low'], 'g')}"
+        out.append([span, r["path"], r["moves"], fmt(r["shift_distance"], ".3f")])
     return out
 
 
@@ -85,9 +64,9 @@ def configurators_table(data):
     last = max(int(r["iteration"]) for r in rows)
     out = [["configurator", f"upper return, iteration {last} (seeds 0, 1, 2)", "median"]]
     for m, label in names.items():
-        rs = _seeds(_where(rows, method=m, iteration=last))
+        rs = by_seed(where(rows, method=m, iteration=last))
         vals = [float(r["episode_return"]) for r in rs]
-        out.append([label, ", ".join(_f(v, ".2f") for v in vals), _f(_median(vals), ".2f")])
+        out.append([label, ", ".join(fmt(v, ".2f") for v in vals), fmt(median_of(vals), ".2f")])
     return out
 
 
@@ -95,11 +74,11 @@ def paper_scores_table(data):
     (rows,) = data
     methods = ("ppo", "fixed", "random", "grid_oracle")
     out = [["seed", "PPO", "fixed", "random", "grid oracle"]]
-    for r in _seeds(rows):
-        out.append([r["seed"]] + [f"{_f(r[f'{m}_S'], '.2f')} / {_f(r[f'{m}_S_fresh'], '.2f')}"
+    for r in by_seed(rows):
+        out.append([r["seed"]] + [f"{fmt(r[f'{m}_S'], '.2f')} / {fmt(r[f'{m}_S_fresh'], '.2f')}"
                                   for m in methods])
-    out.append(["median"] + [f"{_f(_median(r[f'{m}_S'] for r in rows), '.2f')} / "
-                             f"{_f(_median(r[f'{m}_S_fresh'] for r in rows), '.2f')}"
+    out.append(["median"] + [f"{fmt(median_of(r[f'{m}_S'] for r in rows), '.2f')} / "
+                             f"{fmt(median_of(r[f'{m}_S_fresh'] for r in rows), '.2f')}"
                              for m in methods])
     return out
 
@@ -109,51 +88,22 @@ def _physics_rows(rows):
             "S median [per seed]", "S_fresh median (seeds where defined)"]]
     for obj in ("cooperative", "adversarial"):
         for m, label in (("grid_oracle", "grid oracle"), ("ppo", "PPO")):
-            rs = _seeds(_where(rows, objective=obj, method=m))
+            rs = by_seed(where(rows, objective=obj, method=m))
             if not rs:
                 continue
             S = [float(r["normalized_score"]) for r in rs]
             out.append([
                 obj, label, ", ".join(sorted({r["iteration"] for r in rs})),
-                ", ".join(_f(r["J_final"], ".1f") for r in rs),
-                f"{_f(_median(r['config_final/torso_mass'] for r in rs), '.1f')} kg, "
-                f"{_f(_median(r['config_final/friction'] for r in rs), '.2f')}",
-                f"{_f(_median(S), '.2f')} [{', '.join(_f(s, '.2f') for s in S)}]",
-                _f(_median(r["normalized_score_fresh"] for r in rs), ".2f")])
+                ", ".join(fmt(r["J_final"], ".1f") for r in rs),
+                f"{fmt(median_of(r['config_final/torso_mass'] for r in rs), '.1f')} kg, "
+                f"{fmt(median_of(r['config_final/friction'] for r in rs), '.2f')}",
+                f"{fmt(median_of(S), '.2f')} [{', '.join(fmt(s, '.2f') for s in S)}]",
+                fmt(median_of(r["normalized_score_fresh"] for r in rs), ".2f")])
     return out
 
 
 def hopper_physics_table(data):
     return _physics_rows(data[0])
-
-
-def _sweep_table(variant):
-    def render(data):
-        summary, runs = data
-        out = [["lambda_cost", "PPO S median [seeds 0, 1, 2]", "oracle S", "PPO shift (m)",
-                "oracle shift (m)", "W*_fresh - W_fixed (oracle runs, median)",
-                "W* bias (oracle runs)"]]
-        lams = sorted({float(r["lambda_cost"]) for r in summary if r["variant"] == variant})
-        for lam in lams:
-            def s(method, col, lam=lam):
-                (r,) = [r for r in summary if r["variant"] == variant and r["method"] == method
-                        and float(r["lambda_cost"]) == lam]
-                return r[col]
-            ppo = _seeds([r for r in runs if r["variant"] == variant and r["method"] == "ppo"
-                          and float(r["lambda_cost"]) == lam])
-            orc = [r for r in runs if r["variant"] == variant and r["method"] == "grid_oracle"
-                   and float(r["lambda_cost"]) == lam]
-            gap = _median(float(r["oracle_W_star_fresh"]) - float(r["oracle_W_fixed"]) for r in orc)
-            out.append([
-                _f(lam, "g"),
-                f"{_f(s('ppo', 'normalized_score_fresh_p50'), '.2f')} "
-                f"[{', '.join(_f(r['normalized_score_fresh'], '.2f') for r in ppo)}]",
-                _f(s("grid_oracle", "normalized_score_fresh_p50"), ".2f"),
-                _f(s("ppo", "shift_distance_p50"), ".3f"),
-                _f(s("grid_oracle", "shift_distance_p50"), ".3f"),
-                _f(gap, ".1f"), _f(s("grid_oracle", "W_star_bias_p50"), ".2f")])
-        return out
-    return render
 
 
 def hurl_sparse_table(data):
@@ -163,12 +113,12 @@ def hurl_sparse_table(data):
     out = [["method", "seeds", "iteration", "frames", "success rate p50 [p25, p75]",
             "return p50 [p25, p75]"]]
     for m, label in labels.items():
-        (r,) = _where(rows, method=m, iteration=last)
+        (r,) = where(rows, method=m, iteration=last)
         out.append([label, r["seeds"], r["iteration"], f"{int(r['frames']):,}".replace(",", " "),
-                    f"{_f(r['success_rate_p50'], '.3f')} [{_f(r['success_rate_p25'], '.3f')}, "
-                    f"{_f(r['success_rate_p75'], '.3f')}]",
-                    f"{_f(r['return_p50'], '.1f')} [{_f(r['return_p25'], '.1f')}, "
-                    f"{_f(r['return_p75'], '.1f')}]"])
+                    f"{fmt(r['success_rate_p50'], '.3f')} [{fmt(r['success_rate_p25'], '.3f')}, "
+                    f"{fmt(r['success_rate_p75'], '.3f')}]",
+                    f"{fmt(r['return_p50'], '.1f')} [{fmt(r['return_p25'], '.1f')}, "
+                    f"{fmt(r['return_p75'], '.1f')}]"])
     return out
 
 
@@ -187,13 +137,13 @@ def hurl_dense_table(data):
         mean = statistics.fmean(float(x["return_p50"]) for x in rs if int(x["iteration"]) >= 1)
         out.append([label, r["seeds"], "-" if m == "bc" else r["iteration"],
                     f"{int(r['frames']):,}".replace(",", " "),
-                    f"{_f(r['return_p50'], '.1f')} [{_f(r['return_p25'], '.1f')}, "
-                    f"{_f(r['return_p75'], '.1f')}]", _f(mean, ".1f")])
+                    f"{fmt(r['return_p50'], '.1f')} [{fmt(r['return_p25'], '.1f')}, "
+                    f"{fmt(r['return_p75'], '.1f')}]", fmt(mean, ".1f")])
     return out
 
 
 def _final_rows(rows, setting):
-    return _seeds(_where(rows, setting=setting, kind="final"))
+    return by_seed(where(rows, setting=setting, kind="final"))
 
 
 def main_job_table(data):
@@ -204,15 +154,15 @@ def main_job_table(data):
     for setting in ("former", "continuous", "default"):
         rs = _final_rows(rows, setting)
         for r in rs:
-            out.append([setting, r["seed"], r["iteration"], _f(r["wall_s"], ".0f"),
-                        _f(r["normalized_score"], ".3f"), _f(r["normalized_score_fresh"], ".3f"),
-                        _f(r["final_S"], ".3f"), _f(r["final_S_fresh"], ".3f"),
-                        f"{_f(r['process_wall_s'], '.0f')} ({r['process_note']})"])
+            out.append([setting, r["seed"], r["iteration"], fmt(r["wall_s"], ".0f"),
+                        fmt(r["normalized_score"], ".3f"), fmt(r["normalized_score_fresh"], ".3f"),
+                        fmt(r["final_S"], ".3f"), fmt(r["final_S_fresh"], ".3f"),
+                        f"{fmt(r['process_wall_s'], '.0f')} ({r['process_note']})"])
         if rs:
-            out.append([f"**{setting}**", "**median**", "", _f(_median(r["wall_s"] for r in rs), ".0f")]
-                       + [f"**{_f(_median(r[c] for r in rs), '.3f')}**" for c in
+            out.append([f"**{setting}**", "**median**", "", fmt(median_of(r["wall_s"] for r in rs), ".0f")]
+                       + [f"**{fmt(median_of(r[c] for r in rs), '.3f')}**" for c in
                           ("normalized_score", "normalized_score_fresh", "final_S", "final_S_fresh")]
-                       + [_f(_median(r["process_wall_s"] for r in rs), ".0f")])
+                       + [fmt(median_of(r["process_wall_s"] for r in rs), ".0f")])
     return out
 
 
@@ -225,10 +175,10 @@ def main_job_levers_table(data):
     for setting in dict.fromkeys(r["setting"] for r in rows):
         rs = _final_rows(rows, setting)
         out.append([setting, rs[0]["description"], ", ".join(r["seed"] for r in rs),
-                    f"{', '.join(_f(r['normalized_score'], '.2f') for r in rs)} "
+                    f"{', '.join(fmt(r['normalized_score'], '.2f') for r in rs)} "
                     f"({', '.join(sorted({r['iteration'] for r in rs}))})",
-                    ", ".join(_f(r["final_S"], ".2f") for r in rs),
-                    f"{', '.join(_f(r['process_wall_s'], '.0f') for r in rs)} "
+                    ", ".join(fmt(r["final_S"], ".2f") for r in rs),
+                    f"{', '.join(fmt(r['process_wall_s'], '.0f') for r in rs)} "
                     f"({', '.join(sorted({r['process_note'] for r in rs}))})"])
     return out
 
@@ -240,47 +190,21 @@ def paper_levers_table(data):
     out = [["seed", "PPO, levers: S / S_fresh at the last reference (iteration)",
             "final evaluation S / S_fresh", "PPO, former setting: S / S_fresh (iteration)"]]
     olds = {r["seed"]: r for r in old}
-    rows = _seeds(new)
+    rows = by_seed(new)
     for r in rows:
         o = olds.get(r["seed"], {})
         out.append([r["seed"],
-                    f"{_f(r['ppo_S'], '.2f')} / {_f(r['ppo_S_fresh'], '.2f')} ({r['ppo_iteration']})",
-                    f"{_f(r.get('ppo_final_S'), '.2f')} / {_f(r.get('ppo_final_S_fresh'), '.2f')}",
-                    f"{_f(o.get('ppo_S'), '.2f')} / {_f(o.get('ppo_S_fresh'), '.2f')} "
+                    f"{fmt(r['ppo_S'], '.2f')} / {fmt(r['ppo_S_fresh'], '.2f')} ({r['ppo_iteration']})",
+                    f"{fmt(r.get('ppo_final_S'), '.2f')} / {fmt(r.get('ppo_final_S_fresh'), '.2f')}",
+                    f"{fmt(o.get('ppo_S'), '.2f')} / {fmt(o.get('ppo_S_fresh'), '.2f')} "
                     f"({o.get('ppo_iteration', '-')})"])
-    med = lambda c, rs: _f(_median(r.get(c) for r in rs), ".2f")  # noqa: E731
+    med = lambda c, rs: fmt(median_of(r.get(c) for r in rs), ".2f")  # noqa: E731
     out.append(["median", f"{med('ppo_S', rows)} / {med('ppo_S_fresh', rows)}",
                 f"{med('ppo_final_S', rows)} / {med('ppo_final_S_fresh', rows)}",
                 f"{med('ppo_S', old)} / {med('ppo_S_fresh', old)}"])
     return out
 
 
-def _sweep_columns(*headers: str):
-    """The continual sweep's PPO per lambda_cost, one column per CSV (``headers``): S (final
-    evaluation, against W*_fresh) median [per seed]; the rows are the first CSV's lambdas."""
-    def render(data):
-        out = [["lambda_cost"] + [f"{h}: S median [seeds]" for h in headers]]
-
-        def cell(rows, lam):
-            rs = _seeds([r for r in rows if r["variant"] == "continual" and r["method"] == "ppo"
-                         and float(r["lambda_cost"]) == lam])
-            if not rs:
-                return "-"
-            S = [r["normalized_score_fresh"] for r in rs]
-            return f"{_f(_median(S), '.2f')} [{', '.join(_f(x, '.2f') for x in S)}]"
-
-        for lam in sorted({float(r["lambda_cost"]) for r in data[0]}):
-            out.append([_f(lam, "g")] + [cell(rows, lam) for rows in data])
-        return out
-    return render
-
-
-sweep_levers_table = _sweep_columns("PPO, levers", "PPO, former setting")
-sweep_long_table = _sweep_columns("PPO, levers, 80 iterations", "PPO, levers, 40 iterations",
-                                  "PPO, former setting, 40 iterations")
-
-
-SWEEP = "python scripts/sweep_cost.py --jobs 2"
 TABLES: dict[str, Table] = {
     "cost_bands": Table(("docs/cost_bands.csv",), "python scripts/report.py --bands",
                         cost_bands_table),
@@ -302,28 +226,12 @@ TABLES: dict[str, Table] = {
         "docs/hopper_physics_adapt -- upper.phase_frames=200 trainer.outer_iterations=25 "
         "trainer.lanes=2 trainer.oracle_every=24 trainer.figure_every=24 "
         "trainer.reward_scale=1.0 trainer.reference_phase_frames=200", hopper_physics_table),
-    "sweep_continual": Table(("docs/sweep_cost_summary.csv", "docs/sweep_cost.csv"), SWEEP,
-                             _sweep_table("continual")),
-    "sweep_stationary": Table(("docs/sweep_cost_summary.csv", "docs/sweep_cost.csv"), SWEEP,
-                              _sweep_table("stationary")),
     "paper_levers": Table(
         ("docs/paper_levers/comparison_scores.csv", "docs/paper/comparison_scores.csv"),
         "python scripts/compare.py --config-name paper --methods ppo --seeds 0 1 2 --out "
         "docs/paper_levers --runs runs/paper_levers --executor ray -- trainer.lanes=8 "
         "trainer.warmup_frames=1250 sac.utd_ratio=0.25 ppo.init_log_std=-1.0 "
         "trainer.outer_iterations=46 trainer.final_evaluation=true", paper_levers_table),
-    "sweep_levers": Table(
-        ("docs/sweep_levers/sweep_cost.csv", "docs/sweep_cost.csv"),
-        "python scripts/sweep_cost.py --jobs 2 --lambdas 50 100 --methods ppo --variants "
-        "continual --runs runs/sweep_levers --out docs/sweep_levers -- trainer.lanes=8 "
-        "sac.utd_ratio=0.25 ppo.init_log_std=-1.0", sweep_levers_table),
-    "sweep_long": Table(
-        ("docs/sweep_long/sweep_cost.csv", "docs/sweep_levers/sweep_cost.csv",
-         "docs/sweep_cost.csv"),
-        "python scripts/sweep_cost.py --jobs 2 --lambdas 0 10 25 50 100 --methods ppo --variants "
-        "continual --runs runs/sweep_long --out docs/sweep_long --inner-init "
-        "runs/sweep_levers/inner_init/ckpt.pt -- trainer.lanes=8 sac.utd_ratio=0.25 "
-        "ppo.init_log_std=-1.0 trainer.outer_iterations=80", sweep_long_table),
     "hurl_sparse": Table(("docs/hurl_sparse.csv",), "python scripts/hurl_sparse_experiment.py "
                          "--seeds 10 --iterations 50 --out docs/hurl_sparse", hurl_sparse_table),
     "hurl_dense_hopper": Table(("docs/hurl_dense_hopper.csv",),
@@ -341,7 +249,8 @@ TABLES: dict[str, Table] = {
                              "python scripts/teachers_compare.py --env hopper --jobs 2",
                              robustness_table),
 }
-TABLES.update({name: Table(*t) for name, t in BENCH.items()})  # the benchmarks' tables
+# the benchmarks' and the cost sweep's tables
+TABLES.update({name: Table(*t) for name, t in {**BENCH, **SWEEPS}.items()})
 
 
 def markdown(cells: list[list[str]]) -> str:

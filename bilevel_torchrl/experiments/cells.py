@@ -1,0 +1,34 @@
+"""The cells of the rendered results tables (:mod:`.report`, :mod:`.sweep_tables`,
+:mod:`.bench_tables`): numbers as text, medians that skip missing fields, row filters."""
+
+from __future__ import annotations
+
+import math
+import statistics
+
+
+def num(x) -> float:
+    """A CSV field as a float; an empty field as NaN."""
+    return math.nan if x in ("", None) else float(x)
+
+
+def fmt(x, spec: str) -> str:
+    """A number as ``spec``; an empty or NaN field as "-"."""
+    x = num(x)
+    return "-" if math.isnan(x) else format(x, spec)
+
+
+def median_of(xs) -> float:
+    """The median of the numbers among ``xs`` (empty fields and NaN skipped; NaN when none)."""
+    vals = [x for x in (num(x) for x in xs) if not math.isnan(x)]  # an undefined S is left out
+    return statistics.median(vals) if vals else math.nan
+
+
+def where(rows: list[dict], **eq) -> list[dict]:
+    """The rows whose fields equal ``eq`` (compared as text)."""
+    return [r for r in rows if all(r[k] == str(v) for k, v in eq.items())]
+
+
+def by_seed(rows: list[dict]) -> list[dict]:
+    """The rows in seed order."""
+    return sorted(rows, key=lambda r: int(r["seed"]))
