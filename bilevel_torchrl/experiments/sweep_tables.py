@@ -62,7 +62,32 @@ sweep_long_table = sweep_columns("PPO, levers, 80 iterations", "PPO, levers, 40 
                                   "PPO, former setting, 40 iterations")
 
 
+def settings_at(lam: float, *labels: str):
+    """PPO's continual runs at one lambda_cost, one row per CSV (setting ``labels``): S
+    (final evaluation, against W*_fresh) median [per seed], the shift of each seed's path
+    (0: it stayed put) and each seed's gap W*_fresh - W_fixed."""
+    def render(data):
+        out = [["setting", "S median [seeds 0, 1, 2]", "shift (m) per seed",
+                "W*_fresh - W_fixed per seed"]]
+        for label, rows in zip(labels, data, strict=True):
+            rs = by_seed([r for r in rows if r["variant"] == "continual" and r["method"] == "ppo"
+                          and float(r["lambda_cost"]) == lam])
+            S = [r["normalized_score_fresh"] for r in rs]
+            gaps = [float(r["oracle_W_star_fresh"]) - float(r["oracle_W_fixed"]) for r in rs]
+            out.append([label, f"{fmt(median_of(S), '.2f')} [{', '.join(fmt(x, '.2f') for x in S)}]",
+                        ", ".join(fmt(r["shift_distance"], ".3f") for r in rs),
+                        ", ".join(fmt(g, ".1f") for g in gaps)])
+        return out
+    return render
+
+
 SWEEP = "python scripts/sweep_cost.py --jobs 2"
+GRID = ("python scripts/sweep_cost.py --jobs 2 --lambdas 100 --methods ppo --variants continual "
+        "--runs RUNS --out docs/sweep_grid/entE --inner-init runs/sweep_levers/inner_init/ckpt.pt "
+        "-- trainer.lanes=8 sac.utd_ratio=0.25 ppo.action=grid ppo.entropy_coeff=E "
+        "trainer.outer_iterations=80, for E = 0.001 (RUNS runs/sweep_long_grid; run with "
+        "ppo.init_log_std=-1.0 in place of ppo.entropy_coeff=E: the grid head reads no log "
+        "std, and 0.001 is the default), 0.01 and 0.03 (RUNS runs/sweep_grid_entE)")
 # name: (the CSVs, the command that writes them, the renderer)
 SWEEPS = {
     "sweep_continual": (("docs/sweep_cost_summary.csv", "docs/sweep_cost.csv"), SWEEP,
@@ -81,4 +106,10 @@ SWEEPS = {
         "continual --runs runs/sweep_long --out docs/sweep_long --inner-init "
         "runs/sweep_levers/inner_init/ckpt.pt -- trainer.lanes=8 sac.utd_ratio=0.25 "
         "ppo.init_log_std=-1.0 trainer.outer_iterations=80", sweep_long_table),
+    "sweep_grid": (
+        ("docs/sweep_grid/ent0.001/sweep_cost.csv", "docs/sweep_grid/ent0.01/sweep_cost.csv",
+         "docs/sweep_grid/ent0.03/sweep_cost.csv", "docs/sweep_long/sweep_cost.csv"), GRID,
+        settings_at(100.0, "grid head, ppo.entropy_coeff 0.001 (the default's)",
+                    "grid head, ppo.entropy_coeff 0.01", "grid head, ppo.entropy_coeff 0.03",
+                    "TanhNormal head, log std -1.0 (the table above)")),
 }
