@@ -87,7 +87,9 @@ GRID = ("python scripts/sweep_cost.py --jobs 2 --lambdas 100 --methods ppo --var
         "-- trainer.lanes=8 sac.utd_ratio=0.25 ppo.action=grid ppo.entropy_coeff=E "
         "trainer.outer_iterations=80, for E = 0.001 (RUNS runs/sweep_long_grid; run with "
         "ppo.init_log_std=-1.0 in place of ppo.entropy_coeff=E: the grid head reads no log "
-        "std, and 0.001 is the default), 0.01 and 0.03 (RUNS runs/sweep_grid_entE)")
+        "std, and 0.001 is the default), 0.01 and 0.03 (RUNS runs/sweep_grid_entE); and with "
+        "ppo.lr=1e-3 in place of ppo.entropy_coeff=E (RUNS runs/sweep_grid_lr1e-3, --out "
+        "docs/sweep_grid/lr1e-3)")
 # name: (the CSVs, the command that writes them, the renderer)
 SWEEPS = {
     "sweep_continual": (("docs/sweep_cost_summary.csv", "docs/sweep_cost.csv"), SWEEP,
@@ -108,8 +110,10 @@ SWEEPS = {
         "ppo.init_log_std=-1.0 trainer.outer_iterations=80", sweep_long_table),
     "sweep_grid": (
         ("docs/sweep_grid/ent0.001/sweep_cost.csv", "docs/sweep_grid/ent0.01/sweep_cost.csv",
-         "docs/sweep_grid/ent0.03/sweep_cost.csv", "docs/sweep_long/sweep_cost.csv"), GRID,
+         "docs/sweep_grid/ent0.03/sweep_cost.csv", "docs/sweep_grid/lr1e-3/sweep_cost.csv",
+         "docs/sweep_long/sweep_cost.csv"), GRID,
         settings_at(100.0, "grid head, ppo.entropy_coeff 0.001 (the default's)",
                     "grid head, ppo.entropy_coeff 0.01", "grid head, ppo.entropy_coeff 0.03",
+                    "grid head, ppo.lr 1e-3 (the default's 3e-3), entropy 0.001",
                     "TanhNormal head, log std -1.0 (the table above)")),
 }
