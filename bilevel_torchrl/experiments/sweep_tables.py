@@ -6,6 +6,18 @@ from __future__ import annotations
 from .cells import by_seed, fmt, median_of
 
 
+def _runs(rows: list[dict], variant: str, method: str, lam: float) -> list[dict]:
+    """The rows of one variant, method and lambda_cost, in seed order."""
+    return by_seed([r for r in rows if r["variant"] == variant and r["method"] == method
+                    and float(r["lambda_cost"]) == lam])
+
+
+def _S_cell(rs: list[dict]) -> str:
+    """S (final evaluation, against W*_fresh) as "median [per seed]"."""
+    S = [r["normalized_score_fresh"] for r in rs]
+    return f"{fmt(median_of(S), '.2f')} [{', '.join(fmt(x, '.2f') for x in S)}]"
+
+
 def sweep_table(variant: str):
     """One variant of the sweep: PPO's S per lambda_cost (median and seeds) beside the grid
     oracle's, both paths' shift, the oracle's gap W*_fresh - W_fixed and its W* bias."""
@@ -20,10 +32,8 @@ def sweep_table(variant: str):
                 (r,) = [r for r in summary if r["variant"] == variant and r["method"] == method
                         and float(r["lambda_cost"]) == lam]
                 return r[col]
-            ppo = by_seed([r for r in runs if r["variant"] == variant and r["method"] == "ppo"
-                          and float(r["lambda_cost"]) == lam])
-            orc = [r for r in runs if r["variant"] == variant and r["method"] == "grid_oracle"
-                   and float(r["lambda_cost"]) == lam]
+            ppo = _runs(runs, variant, "ppo", lam)
+            orc = _runs(runs, variant, "grid_oracle", lam)
             gap = median_of(float(r["oracle_W_star_fresh"]) - float(r["oracle_W_fixed"]) for r in orc)
             out.append([
                 fmt(lam, "g"),
@@ -44,12 +54,8 @@ def sweep_columns(*headers: str):
         out = [["lambda_cost"] + [f"{h}: S median [seeds]" for h in headers]]
 
         def cell(rows, lam):
-            rs = by_seed([r for r in rows if r["variant"] == "continual" and r["method"] == "ppo"
-                         and float(r["lambda_cost"]) == lam])
-            if not rs:
-                return "-"
-            S = [r["normalized_score_fresh"] for r in rs]
-            return f"{fmt(median_of(S), '.2f')} [{', '.join(fmt(x, '.2f') for x in S)}]"
+            rs = _runs(rows, "continual", "ppo", lam)
+            return _S_cell(rs) if rs else "-"
 
         for lam in sorted({float(r["lambda_cost"]) for r in data[0]}):
             out.append([fmt(lam, "g")] + [cell(rows, lam) for rows in data])
@@ -70,11 +76,9 @@ def settings_at(lam: float, *labels: str):
         out = [["setting", "S median [seeds 0, 1, 2]", "shift (m) per seed",
                 "W*_fresh - W_fixed per seed"]]
         for label, rows in zip(labels, data, strict=True):
-            rs = by_seed([r for r in rows if r["variant"] == "continual" and r["method"] == "ppo"
-                          and float(r["lambda_cost"]) == lam])
-            S = [r["normalized_score_fresh"] for r in rs]
+            rs = _runs(rows, "continual", "ppo", lam)
             gaps = [float(r["oracle_W_star_fresh"]) - float(r["oracle_W_fixed"]) for r in rs]
-            out.append([label, f"{fmt(median_of(S), '.2f')} [{', '.join(fmt(x, '.2f') for x in S)}]",
+            out.append([label, _S_cell(rs),
                         ", ".join(fmt(r["shift_distance"], ".3f") for r in rs),
                         ", ".join(fmt(g, ".1f") for g in gaps)])
         return out
