@@ -30,6 +30,8 @@ import numpy as np
 import tensordict  # noqa: F401  (registers TensorDict with the weights-only unpickler)
 import torch
 
+from . import provenance
+
 FORMAT_VERSION = 2
 """1: NumPy arrays pickled as such; 2: NumPy arrays encoded as plain data (:func:`encode`)."""
 _NAME = "ckpt_{:08d}.pt"
@@ -125,11 +127,18 @@ def atomic_write_json(obj, path: str, indent: int = 1) -> str:
     return atomic_write(path, lambda f: json.dump(obj, f, indent=indent), binary=False)
 
 
-def atomic_write_csv(rows: list[dict], path: str, fmt=None) -> str:
+def atomic_write_csv(rows: list[dict], path: str, fmt=None, record_environment: bool = True) -> str:
     """``rows`` as a CSV at ``path``, atomically; columns in first-seen order, each value
-    through ``fmt`` when given."""
+    through ``fmt`` when given. With ``record_environment`` each row without a ``measured_on`` gets
+    the id of this process's environment, and ``environments.json`` beside the CSV describes
+    every id its rows name (:mod:`bilevel_torchrl.provenance`)."""
     import csv
 
+    if record_environment:
+        folder = os.path.dirname(os.path.abspath(path))
+        rows, envs = provenance.tag_rows(rows, folder)
+        if envs is not None:
+            atomic_write_json(envs, os.path.join(folder, provenance.ENVIRONMENTS))
     cols: list[str] = []
     for r in rows:
         cols += [k for k in r if k not in cols]
