@@ -9,6 +9,7 @@ import sys
 import tarfile
 
 import _script  # tests/_script.py: scripts as forked processes
+import pytest
 
 from bilevel_torchrl.checkpoint import load_checkpoint
 from bilevel_torchrl.config import compose, load_config
@@ -51,7 +52,16 @@ def test_an_old_run_resumes_to_the_numbers_of_an_uninterrupted_run(tmp_path):
                                                "trainer.outer_iterations=3"]))
     _, fresh = _run(new)
     keys = ("episode_return", "J_mean", "J_final", "cost_mean", "oracle_W_star")
-    assert [[h[k] for k in keys] for h in resumed] == [[h[k] for k in keys] for h in fresh]
+    got = [[h[k] for k in keys] for h in resumed]
+    want = [[h[k] for k in keys] for h in fresh]
+    # The old run's two iterations were computed on another machine, whose BLAS took other
+    # code paths (float32 sums in another order): the closed-form analytic lane then differs
+    # in the last bits of float32 (seen: 2.4e-7 relative), never more. 1e-5 relative is about
+    # 80 float32 ulps: room for that rounding, and far below any change of the arithmetic a
+    # new version of the code could make (the layering's promise: no result changed).
+    assert len(got) == len(want) == 3
+    for i, (g, w) in enumerate(zip(got, want, strict=True)):
+        assert g == pytest.approx(w, rel=1e-5, abs=1e-6), (i, keys)
 
 
 def test_evaluate_reads_an_old_run(tmp_path):
