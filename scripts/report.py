@@ -6,6 +6,9 @@
 
 A table is marked in its markdown file by ``<!-- table NAME: ... -->`` and
 ``<!-- end table NAME -->``; the opening comment names the CSV and the command that wrote it.
+A number in prose is marked ``<!-- value NAME -->...<!-- end value -->`` (the values of
+``experiments.doc_tables.VALUES``). Any other measured number in the docs' prose fails
+``tests/test_report.py`` (``experiments.prose``).
 """
 
 from __future__ import annotations

@@ -193,25 +193,10 @@ def scaling_cluster_table(data):
     return out
 
 
-def paper_timing_table(data):
-    (rows,) = data
-    out = [["setting", "inner (10 outer steps, both groups in parallel)",
-            "grid reference (11 x 11 and the fresh path)", "Ray start and actors"]]
-    for label, name in (("paper_n250", "N = 250 inner frames"),
-                        ("paper_n100", "N = 100 inner frames (chosen)")):
-        (r,) = _label(rows, label, "variant")
-        out.append([name, f"{fmt(r['timing_inner'], '.1f')} s",
-                    f"{fmt(r['timing_reference'], '.1f')} s", f"{fmt(r['build_s'], '.1f')} s"])
-    return out
-
-
 _INNER_TP = ("python scripts/bench_inner.py --sections throughput --threads 2 --tp-frames 600 "
              "--tp-rounds 2 --csv docs/bench_inner.csv")
 _INNER_LONG = "python scripts/bench_inner.py --sections solve sparse --csv docs/bench_inner.csv"
 _SCALING = "python scripts/bench_scaling.py --csv docs/bench_scaling.csv"
-_PAPER = (f"{_SCALING} --config-name paper --iterations 1 --oracle-every 1 --variants ray:2 "
-          "--label paper_n100; the same with --label paper_n250 upper.phase_frames=250")
-
 #: name: (CSVs, the command that writes them, the renderer), for :data:`.report.TABLES`
 BENCH = {
     "bench_tabular": (("docs/bench_tabular.csv",),
@@ -241,5 +226,4 @@ BENCH = {
     "scaling_cluster": (("docs/bench_scaling.csv",),
                         f"{_SCALING} --variants serial:1 --iterations 1 --cost-model "
                         "--label cost_model", scaling_cluster_table),
-    "paper_timing": (("docs/bench_scaling.csv",), _PAPER, paper_timing_table),
 }

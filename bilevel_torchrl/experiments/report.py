@@ -24,12 +24,15 @@ from dataclasses import dataclass
 
 from .bench_tables import BENCH
 from .cells import by_seed, fmt, median_of, where
+from .doc_tables import ROOT_TABLES, VALUES, render_value
+from .intervals import iqm_ci
 from .robustness import robustness_table
 from .sweep_tables import SWEEPS
 
 DOCS = ("README.md", "docs")
 BLOCK = re.compile(r"<!-- table (?P<name>[\w-]+):[^\n]*-->\n(?P<body>.*?)<!-- end table (?P=name) -->",
                    re.S)
+VALUE = re.compile(r"<!-- value (?P<name>[\w.-]+) -->(?P<body>.*?)<!-- end value -->", re.S)
 
 
 @dataclass(frozen=True)
@@ -146,40 +149,22 @@ def _final_rows(rows, setting):
     return by_seed(where(rows, setting=setting, kind="final"))
 
 
-def main_job_table(data):
-    """The default and the two before it, per seed and their medians."""
+def main_job_seeds_table(data):
+    """configs/default.yaml over ten or more seeds: per seed, then IQM [95% CI] (rliable)."""
     (rows,) = data
-    out = [["setting", "seed", "last reference", "its wall s", "S (training episode)",
-            "S_fresh", "final evaluation S", "S_fresh", "process wall s"]]
-    for setting in ("former", "continuous", "default"):
-        rs = _final_rows(rows, setting)
-        for r in rs:
-            out.append([setting, r["seed"], r["iteration"], fmt(r["wall_s"], ".0f"),
-                        fmt(r["normalized_score"], ".3f"), fmt(r["normalized_score_fresh"], ".3f"),
-                        fmt(r["final_S"], ".3f"), fmt(r["final_S_fresh"], ".3f"),
-                        f"{fmt(r['process_wall_s'], '.0f')} ({r['process_note']})"])
-        if rs:
-            out.append([f"**{setting}**", "**median**", "", fmt(median_of(r["wall_s"] for r in rs), ".0f")]
-                       + [f"**{fmt(median_of(r[c] for r in rs), '.3f')}**" for c in
-                          ("normalized_score", "normalized_score_fresh", "final_S", "final_S_fresh")]
-                       + [fmt(median_of(r["process_wall_s"] for r in rs), ".0f")])
-    return out
+    rs = _final_rows(rows, "default")
+    out = [["seed", "S, last training episode", "final evaluation S", "process wall s",
+            "environment"]]
+    for r in rs:
+        out.append([r["seed"], fmt(r["normalized_score"], ".3f"), fmt(r["final_S"], ".3f"),
+                    f"{fmt(r['process_wall_s'], '.0f')} ({r['process_note']})", f"`{r['measured_on']}`"])
 
+    def interval(col):
+        m, lo, hi = iqm_ci([float(r[col]) for r in rs])
+        return f"**{m:.3f} [{lo:.3f}, {hi:.3f}]**"
 
-def main_job_levers_table(data):
-    """Every setting measured, one row each: S per seed at the last reference and in the
-    final evaluation."""
-    (rows,) = data
-    out = [["setting", "what differs", "seeds", "S at the last reference (iteration)",
-            "final evaluation S", "process wall s"]]
-    for setting in dict.fromkeys(r["setting"] for r in rows):
-        rs = _final_rows(rows, setting)
-        out.append([setting, rs[0]["description"], ", ".join(r["seed"] for r in rs),
-                    f"{', '.join(fmt(r['normalized_score'], '.2f') for r in rs)} "
-                    f"({', '.join(sorted({r['iteration'] for r in rs}))})",
-                    ", ".join(fmt(r["final_S"], ".2f") for r in rs),
-                    f"{', '.join(fmt(r['process_wall_s'], '.0f') for r in rs)} "
-                    f"({', '.join(sorted({r['process_note'] for r in rs}))})"])
+    out.append([f"IQM [95% CI], n = {len(rs)}", interval("normalized_score"), interval("final_S"),
+                "", ""])
     return out
 
 
@@ -208,10 +193,10 @@ def paper_levers_table(data):
 TABLES: dict[str, Table] = {
     "cost_bands": Table(("docs/cost_bands.csv",), "python scripts/report.py --bands",
                         cost_bands_table),
-    "main_job": Table(("docs/main_job.csv",), "python scripts/main_job_seeds.py",
-                      main_job_table),
-    "main_job_levers": Table(("docs/main_job.csv",), "python scripts/main_job_seeds.py "
-                             "--settings SETTING ...", main_job_levers_table),
+    "main_job_seeds": Table(("docs/main_job_seeds/main_job.csv",),
+                            "python scripts/main_job_seeds.py --settings default --seeds 0 1 2 3 4 "
+                            "5 6 7 8 9 --jobs 2 --runs runs/main_job_seeds --out docs/main_job_seeds",
+                            main_job_seeds_table),
     "configurators_lambda05": Table(
         ("docs/comparison.csv",), "python scripts/compare.py --seeds 0 1 2 -- "
         "upper.lambda_cost=0.5 trainer.outer_iterations=10", configurators_table),
@@ -262,11 +247,21 @@ def markdown(cells: list[list[str]]) -> str:
 
 def render(name: str, root: str) -> str:
     """The whole block of table ``name``: its opening comment, the table, its end."""
-    t = TABLES[name]
-    data = [read_csv(os.path.join(root, p)) for p in t.csvs]
-    head = (f"<!-- table {name}: rendered by `python scripts/report.py` from "
-            f"{', '.join(t.csvs)} (written by `{t.command}`) -->\n")
-    return head + markdown(t.render(data)) + f"<!-- end table {name} -->"
+    if name in ROOT_TABLES:
+        source, command, fn = ROOT_TABLES[name]
+        cells = fn(root)
+    else:
+        t = TABLES[name]
+        source, command = ", ".join(t.csvs), t.command
+        cells = t.render([read_csv(os.path.join(root, p)) for p in t.csvs])
+    written = f" (written by `{command}`)" if command else ""
+    head = f"<!-- table {name}: rendered by `python scripts/report.py` from {source}{written} -->\n"
+    return head + markdown(cells) + f"<!-- end table {name} -->"
+
+
+def table_names() -> list[str]:
+    """Every table the report renders."""
+    return sorted([*TABLES, *ROOT_TABLES])
 
 
 def doc_files(root: str) -> list[str]:
@@ -281,27 +276,39 @@ def doc_files(root: str) -> list[str]:
 
 
 def update_docs(root: str, check: bool = False) -> dict[str, list[str]]:
-    """Re-render every marked table of the docs under ``root``. Returns ``{"changed": [...],
-    "unknown": [...], "found": [...]}`` (table names; ``changed`` as ``file: name``); writes
-    the changed files unless ``check``."""
-    changed, unknown, found = [], [], []
+    """Re-render every marked table and inline value of the docs under ``root``. Returns
+    ``{"changed": [...], "unknown": [...], "found": [...], "values": [...]}`` (table and value
+    names; ``changed`` as ``file: name``); writes the changed files unless ``check``."""
+    changed, unknown, found, values = [], [], [], []
     for path in doc_files(root):
         with open(path) as f:
             text = f.read()
+        rel = os.path.relpath(path, root)
 
-        def sub(m, path=path):
+        def sub(m, rel=rel):
             name = m.group("name")
             found.append(name)
-            if name not in TABLES:
-                unknown.append(f"{os.path.relpath(path, root)}: {name}")
+            if name not in TABLES and name not in ROOT_TABLES:
+                unknown.append(f"{rel}: {name}")
                 return m.group(0)
             new = render(name, root)
             if new != m.group(0):
-                changed.append(f"{os.path.relpath(path, root)}: {name}")
+                changed.append(f"{rel}: {name}")
             return new
 
-        new_text = BLOCK.sub(sub, text)
+        def sub_value(m, rel=rel):
+            name = m.group("name")
+            values.append(name)
+            if name not in VALUES:
+                unknown.append(f"{rel}: value {name}")
+                return m.group(0)
+            new = f"<!-- value {name} -->{render_value(name, root)}<!-- end value -->"
+            if new != m.group(0):
+                changed.append(f"{rel}: value {name}")
+            return new
+
+        new_text = VALUE.sub(sub_value, BLOCK.sub(sub, text))
         if new_text != text and not check:
             with open(path, "w") as f:
                 f.write(new_text)
-    return {"changed": changed, "unknown": unknown, "found": found}
+    return {"changed": changed, "unknown": unknown, "found": found, "values": values}
