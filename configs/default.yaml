@@ -3,9 +3,8 @@
 # grid oracle moves it into the arm's reach and stops there. PPO picks each shift from the
 # oracle's 9 grid moves; 8 lanes, N = 100, 31 outer iterations after a warm-up of the learner
 # on uniform targets; the run ends with the final evaluation (S of PPO's most probable moves
-# against the grid oracle on the final learner). Measured S and wall times, seeds 0-2,
-# beside the two defaults before it: docs/benchmarks.md, "The bi-level main job"
-# (scripts/main_job_seeds.py). The configs that inherit this one (compare, paper, sweep,
+# against the grid oracle on the final learner). Measured S and wall times over seeds 0-9:
+# docs/benchmarks.md, "The bi-level main job" (scripts/main_job_seeds.py). The configs that inherit this one (compare, paper, sweep,
 # hopper_flagship, smoke, teachers) pin the former values they were measured with.
 # Every field is documented where its dataclass defines it (docs/config.md).
 # Time units: inner frames (env steps of one sub-env), outer steps, outer iterations.

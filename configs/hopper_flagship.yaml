@@ -6,9 +6,9 @@
 # oracle (exact bi-level VI on the grid: under the adversarial objective, the grid search's
 # worst case). Stationary upper MDP and N = 0: the agent is the pretrained one in every
 # outer step, so J is a fixed function of the physics and the grid oracle is exact up to
-# J's evaluation noise. With N > 0 the agent adapts to each physics first (the variant of
-# docs/bilevel.md: `-- upper.phase_frames=200 trainer.outer_iterations=25 trainer.lanes=2
-# trainer.oracle_every=5 trainer.figure_every=5 trainer.reward_scale=1.0`).
+# J's evaluation noise. With N > 0 the agent adapts to each physics first: the variant whose
+# command heads the table `hopper_physics_adapt` of docs/bilevel.md (TABLES in
+# bilevel_torchrl/experiments/report.py).
 defaults:
   - default
   - override env: hopper_physics

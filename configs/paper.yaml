@@ -5,12 +5,8 @@
 # (lambda_cost = 25, the default), two lane groups as Ray actors (one per core of a 2-core
 # machine). Sized so that the comparison of configs/paper.yaml's figure,
 #   python scripts/compare.py --config-name paper --seeds 0 1 2 --out docs/paper --runs runs/paper
-# (4 configurators x 3 seeds = 12 runs), takes under 2 hours on 2 CPU cores: one outer
-# iteration (4 lanes x 10 outer steps x 100 inner frames, two groups in parallel) measured
-# 10 s on a loaded 2-core machine, the grid reference 4 s, building the Ray actors 13 s:
-# about 8.6 min per run of 45 iterations, 1.7 h for the 12 (docs/benchmarks.md). Measured with
-# --executor ray (2 runs at a time): 7654 s for the 12 while the cost sweep shared the cores;
-# the last pair, alone, 8.7 min (about 52 min for the 12 on a quiet machine); docs/paper/.
+# (4 configurators x 3 seeds = 12 runs), fits a few hours on 2 CPU cores (the inner phases'
+# time against upper.phase_frames=250: table `levers` of docs/benchmarks.md).
 defaults:
   - default
   - _self_

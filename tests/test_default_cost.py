@@ -156,7 +156,8 @@ def test_every_row_of_the_cost_band_table(setting):
         if math.isfinite(hi):
             nxt = _parse_path(rows[i + 1]["path"])
             assert torch.allclose(best_path(cfg, points, J, hi * 1.01), nxt, atol=1e-6), (r, hi)
-    # The default lambda_cost sits inside a band, a factor of about 1.5 from either edge.
+    # The default lambda_cost sits inside a band, more than 1.5x above its lower edge and 1.4x
+    # below its upper one (docs/cost_bands.csv).
     lam = cfg.upper.lambda_cost
     (band,) = [r for r in rows if float(r["lambda_low"]) < lam < float(r["lambda_high"])]
     assert lam / float(band["lambda_low"]) > 1.5 and float(band["lambda_high"]) / lam > 1.4

@@ -48,7 +48,9 @@ def test_each_row_names_the_environment_that_wrote_it(tmp_path):
 
 
 def test_an_arithmetic_setting_gives_another_environment(monkeypatch):
+    monkeypatch.delenv("MKL_CBWR", raising=False)
     base = provenance.environment()
+    assert "MKL_CBWR" not in base
     monkeypatch.setenv("MKL_CBWR", "COMPATIBLE")
     other = provenance.environment()
     assert other["MKL_CBWR"] == "COMPATIBLE"
