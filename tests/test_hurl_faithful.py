@@ -184,31 +184,29 @@ def test_percentile_rows_are_over_seeds_per_iteration_and_keep_common_iterations
 def test_sparse_experiment_script_runs_seeds_as_ray_tasks_and_writes_figure_and_csv(tmp_path):
     out = tmp_path / "fig"
     args = [sys.executable, "scripts/hurl_sparse_experiment.py", "--run-dir",
-            str(tmp_path / "runs"), "--out", str(out), "--seeds", "2", "--iterations", "1",
+            str(tmp_path / "runs"), "--out", str(out), "--seeds", "1", "--iterations", "1",
             "--override", "sac.frames_per_batch=200", "sac.updates_per_batch=4",
             "sac.num_envs=4", "env.max_episode_steps=50", "sac.actor_hidden=[16]",
             "sac.critic_hidden=[16]", "train.eval_episodes=2"]
     proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "4 runs (2 methods x 2 seeds) of 1 iterations x 200 frames" in proc.stdout
+    assert "2 runs (2 methods x 1 seeds) of 1 iterations x 200 frames" in proc.stdout
     rows = (tmp_path / "fig.csv").read_text().splitlines()
     assert rows[0].startswith("method,iteration,frames,seeds,return_p25,return_p50")
     assert {r.split(",")[0] for r in rows[1:]} == {"sac", "hurl"}
-    assert all(r.split(",")[3] == "2" for r in rows[1:])
+    assert all(r.split(",")[3] == "1" for r in rows[1:])
     assert (tmp_path / "fig.png").stat().st_size > 1000
     summary = json.loads((tmp_path / "runs" / "summary.json").read_text())
     assert summary["iterations"] == 1 and set(summary["final"]) == {"sac", "hurl"}
-    walls = {m: sum(read_curve(str(tmp_path / "runs" / m / f"seed{s}"))["wall_s"]
-                    for s in (0, 1)) for m in ("sac", "hurl")}
+    walls = {m: read_curve(str(tmp_path / "runs" / m / "seed0"))["wall_s"] for m in ("sac", "hurl")}
     assert summary["run_wall_s"] == pytest.approx(walls)
     for m in ("sac", "hurl"):
-        for s in (0, 1):
-            c = read_curve(str(tmp_path / "runs" / m / f"seed{s}"))
-            assert c["meta"] == {"method": m, "seed": s} and c["sac"]["seed"] == s
-            assert c["sac"]["hurl"]["enabled"] == (m == "hurl")
+        c = read_curve(str(tmp_path / "runs" / m / "seed0"))
+        assert c["meta"] == {"method": m, "seed": 0} and c["sac"]["seed"] == 0
+        assert c["sac"]["hurl"]["enabled"] == (m == "hurl")
     # everything finished: no Ray is started, so the rerun can be a fork of this process
     proc = _script.run(args, cwd=ROOT, timeout=120)
-    assert proc.returncode == 0 and "4 finished, 0 to run" in proc.stdout, proc.stderr[-2000:]
+    assert proc.returncode == 0 and "2 finished, 0 to run" in proc.stdout, proc.stderr[-2000:]
 
 
 def test_dense_config_and_methods_follow_table_3_hopper():

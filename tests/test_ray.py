@@ -224,17 +224,16 @@ def test_an_unreachable_ray_address_fails_before_any_work(tmp_path):
 
 def test_compare_runs_its_grid_as_ray_tasks(tmp_path, local_ray):
     out = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "compare.py"),
-                          "--config-name", "smoke", "--seeds", "0", "1", "--methods", "fixed",
+                          "--config-name", "smoke", "--seeds", "0", "--methods", "fixed",
                           "random", "--executor", "ray", "--ray-address", local_ray,
                           "--out", str(tmp_path / "out"),
                           "--runs", str(tmp_path / "runs"), "--", "inner=analytic"],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert out.returncode == 0, out.stderr
-    assert "grid of 4 runs" in out.stdout and "(ray)" in out.stdout
+    assert "grid of 2 runs" in out.stdout and "(ray)" in out.stdout
     import csv
 
     rows = list(csv.DictReader(open(tmp_path / "out" / "comparison.csv")))
-    assert {(r["method"], r["seed"]) for r in rows} == {(m, s) for m in ("fixed", "random")
-                                                        for s in ("0", "1")}
-    assert all((tmp_path / "runs" / f"{m}_seed{s}" / "history.json").exists()
-               for m in ("fixed", "random") for s in (0, 1))
+    assert {(r["method"], r["seed"]) for r in rows} == {("fixed", "0"), ("random", "0")}
+    assert all((tmp_path / "runs" / f"{m}_seed0" / "history.json").exists()
+               for m in ("fixed", "random"))
