@@ -3,8 +3,15 @@
 
 from __future__ import annotations
 
+import csv
 import math
 import statistics
+
+
+def read_csv(path: str) -> list[dict]:
+    """A CSV's rows as dicts of text."""
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
 
 
 def num(x) -> float:

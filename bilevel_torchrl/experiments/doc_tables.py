@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import csv
 import glob
 import json
 import os
@@ -19,13 +18,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from ..provenance import COLUMN, ENVIRONMENTS, PACKAGES
-from .cells import fmt, median_of, num
-from .intervals import iqm_ci
-
-
-def _read(path: str) -> list[dict]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+from .cells import fmt, median_of, num, read_csv, where
+from .intervals import iqm_text
 
 
 # ------------------------------------------------------------------ environments
@@ -45,7 +39,7 @@ def environments_table(root: str) -> list[list[str]]:
         if path.startswith(os.path.join(root, "docs", "levers_")):
             continue  # the levers' list, not a measurement
         rel = os.path.relpath(path, os.path.join(root, "docs"))
-        rows = _read(path)
+        rows = read_csv(path)
         ids = sorted({r.get(COLUMN) or "" for r in rows})
         if ids == [""] or not rows:
             unrecorded.append(rel)
@@ -78,7 +72,7 @@ def _select(rows: list[dict], spec: str) -> list[dict]:
 def lever_effect(root: str, lever: dict) -> tuple[str, str]:
     """The lever's metric as ``median [n]``, and its baseline's (``-`` when none)."""
     def cell(path, spec):
-        rs = _select(_read(os.path.join(root, path)), spec)
+        rs = _select(read_csv(os.path.join(root, path)), spec)
         if not rs:
             raise ValueError(f"levers: {lever['setting']!r}: no row of {path} matches {spec!r}")
         return f"{fmt(median_of(r.get(lever['metric']) for r in rs), '.2f')} [n={len(rs)}]"
@@ -94,7 +88,7 @@ def levers_table(root: str) -> list[list[str]]:
     out = [["setting", "what it changed", "metric", "median [n]", "baseline median [n]",
             "data"]]
     for path in sorted(glob.glob(os.path.join(root, "docs", "levers_*.csv"))):
-        for lever in _read(path):
+        for lever in read_csv(path):
             mine, base = lever_effect(root, lever)
             out.append([lever["setting"], lever["change"], f"`{lever['metric']}`", mine, base,
                         lever["source"].removeprefix("docs/")])
@@ -127,14 +121,13 @@ class Value:
 
 
 def _finals(rows):
-    return [r for r in rows if r["kind"] == "final" and r["setting"] == "default"]
+    return where(rows, setting="default", kind="final")
 
 
 def _interval(col):
     def render(rows):
         xs = [num(r[col]) for r in _finals(rows)]
-        m, lo, hi = iqm_ci(xs)
-        return f"{m:.3f} [{lo:.3f}, {hi:.3f}] (n = {len(xs)})"
+        return f"{iqm_text(xs)} (n = {len(xs)})"
     return render
 
 
@@ -159,4 +152,4 @@ VALUES: dict[str, Value] = {
 
 def render_value(name: str, root: str) -> str:
     v = VALUES[name]
-    return v.render(_read(os.path.join(root, v.csv)))
+    return v.render(read_csv(os.path.join(root, v.csv)))

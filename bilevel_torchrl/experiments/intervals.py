@@ -49,3 +49,9 @@ def iqm_ci(xs, reps: int = REPS, seed: int = SEED) -> tuple[float, float, float]
     if x.ndim != 1 or len(x) < 2 or not np.isfinite(x).all():
         raise ValueError(f"iqm_ci: needs two or more finite scores, got {x.tolist()}")
     return _iqm_ci(tuple(x.tolist()), reps, seed)
+
+
+def iqm_text(xs, digits: int = 3) -> str:
+    """``IQM [low, high]`` of ``xs`` as text, ``digits`` decimals."""
+    m, lo, hi = iqm_ci(xs)
+    return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"

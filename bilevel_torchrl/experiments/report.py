@@ -14,7 +14,6 @@ lists the tables that differ (``tests/test_report.py`` fails on any).
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import re
@@ -23,9 +22,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from .bench_tables import BENCH
-from .cells import by_seed, fmt, median_of, where
+from .cells import by_seed, fmt, median_of, read_csv, where
 from .doc_tables import ROOT_TABLES, VALUES, render_value
-from .intervals import iqm_ci
+from .intervals import iqm_text
 from .robustness import robustness_table
 from .sweep_tables import SWEEPS
 
@@ -40,11 +39,6 @@ class Table:
     csvs: tuple[str, ...]      # relative to the project root
     command: str               # what writes the CSVs
     render: Callable[[list[list[dict]]], list[list[str]]]  # rows of cells, the header first
-
-
-def read_csv(path: str) -> list[dict]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
 
 
 # ------------------------------------------------------------------ the renderers
@@ -160,8 +154,7 @@ def main_job_seeds_table(data):
                     f"{fmt(r['process_wall_s'], '.0f')} ({r['process_note']})", f"`{r['measured_on']}`"])
 
     def interval(col):
-        m, lo, hi = iqm_ci([float(r[col]) for r in rs])
-        return f"**{m:.3f} [{lo:.3f}, {hi:.3f}]**"
+        return f"**{iqm_text(float(r[col]) for r in rs)}**"
 
     out.append([f"IQM [95% CI], n = {len(rs)}", interval("normalized_score"), interval("final_S"),
                 "", ""])
