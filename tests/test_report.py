@@ -72,17 +72,17 @@ def test_every_inline_value_is_in_the_docs_and_renders_from_its_csv(tmp_path):
     # a CSV that changes under an inline value is caught
     shutil.copytree(os.path.join(ROOT, "docs"), tmp_path / "docs")
     shutil.copy(os.path.join(ROOT, "README.md"), tmp_path / "README.md")
-    path = tmp_path / VALUES["main_job.final_S.worst"].csv
+    path = tmp_path / VALUES["main_job.wall"].csv
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     finals = [r for r in rows if r["kind"] == "final"]
-    min(finals, key=lambda r: float(r["final_S"]))["final_S"] = "0.1"  # a worse worst seed
+    max(finals, key=lambda r: float(r["process_wall_s"]))["process_wall_s"] = "999.0"
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
     changed = update_docs(str(tmp_path), check=True)["changed"]
-    assert "README.md: value main_job.final_S.worst" in changed
+    assert "README.md: value main_job.wall" in changed
 
 
 def test_the_docs_stay_short():
@@ -104,11 +104,11 @@ def test_the_iqm_interval_is_rliables_and_reproducible():
     # the IQM by hand: the mean of the middle half (10 runs: drop the 2 lowest and 2 highest)
     middle = sorted(xs)[2:8]
     state = np.random.get_state()
-    m, lo, hi = iqm_ci(xs)
+    m, lo, hi = iqm_ci(xs, reps=200)
     assert m == pytest.approx(sum(middle) / 6, rel=1e-12) and lo < m < hi
     assert np.random.get_state()[1].tolist() == state[1].tolist()  # the caller's RNG untouched
     from bilevel_torchrl.experiments import intervals
     intervals._iqm_ci.cache_clear()
-    assert iqm_ci(xs) == (m, lo, hi)  # the same draws every time
+    assert iqm_ci(xs, reps=200) == (m, lo, hi)  # the same draws every time
     # every bootstrap IQM lies between the extremes of the middle halves a resample can have
     assert min(xs) <= lo and hi <= max(xs)
