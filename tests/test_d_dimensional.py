@@ -84,22 +84,31 @@ def test_reacher_box_keeps_the_float_arithmetic():
 # ----------------------------------------------------------- grid oracle, brute force
 def _brute_force(points, shifts, box, J, lam, K, lam_c, start):
     """Every shift sequence from grid point ``start``: the best K-step discounted return,
-    stepping with NumPy (clip the shift, then the box; snap per axis on the product grid)."""
+    stepping with NumPy (clip the shift, then the box; snap per axis on the product grid).
+    Each (point, shift) step is computed once, then every sequence is walked through them."""
     P = points.numpy()
     axes = [np.unique(P[:, i]) for i in range(P.shape[1])]
     index = {tuple(p): i for i, p in enumerate(np.round(P, 12))}
     lo, hi, ms = box.low.numpy(), box.high.numpy(), box.max_shift_vec.numpy()
     w = np.ones(P.shape[1]) if box.weights is None else box.weights.numpy()
+
+    def step(i, b):
+        s = np.clip(shifts[b].numpy(), -ms, ms)
+        q = np.clip(P[i] + s, lo, hi)
+        p = np.array([ax[np.abs(ax - x).argmin()] for ax, x in zip(axes, q, strict=True)])
+        j = index[tuple(np.round(p, 12))]
+        return j, float(J[j]) - lam_c * float(np.linalg.norm(w * s))
+
+    table = {(i, b): step(i, b) for i in range(len(P)) for b in range(len(shifts))}
+    stay = {b for b in range(len(shifts)) if np.allclose(shifts[b].numpy(), 0)}
     best, fixed = -math.inf, None
     for seq in itertools.product(range(len(shifts)), repeat=K):
-        p, ret = P[start], 0.0
+        i, ret = start, 0.0
         for k, b in enumerate(seq):
-            s = np.clip(shifts[b].numpy(), -ms, ms)
-            q = np.clip(p + s, lo, hi)
-            p = np.array([ax[np.abs(ax - x).argmin()] for ax, x in zip(axes, q, strict=True)])
-            ret += lam ** k * (float(J[index[tuple(np.round(p, 12))]]) - lam_c * np.linalg.norm(w * s))
+            i, r = table[i, b]
+            ret += lam ** k * r
         best = max(best, ret)
-        if all(np.allclose(shifts[b].numpy(), 0) for b in seq):
+        if stay.issuperset(seq):
             fixed = ret
     return best, fixed
 
