@@ -31,6 +31,7 @@ import pytest
 
 from bilevel_torchrl.checkpoint import atomic_write_csv
 from bilevel_torchrl.experiments import robustness as rob
+from bilevel_torchrl.experiments.cells import read_csv as read
 from bilevel_torchrl.provenance import COLUMN
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -63,9 +64,15 @@ physics = _script("physics_experiment")
 teachers = _script("teachers_compare")
 
 
-def read(path: str) -> list[dict]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+def assert_caught(path, pick, col, delta, check, match) -> None:
+    """One number of the per-run CSV at ``path`` (row ``pick(rows)``, column ``col``) moved by
+    ``delta``: ``check()`` must then fail with ``match``."""
+    rows = read(path)
+    i = pick(rows)
+    rows[i][col] = str(float(rows[i][col]) + delta)
+    atomic_write_csv(rows, str(path), record_environment=False)
+    with pytest.raises(AssertionError, match=match):
+        check()
 
 
 def header(path: str) -> list[str]:
@@ -161,12 +168,9 @@ def test_a_changed_grid_point_is_caught(tmp_path):
     for name in ("robustness.csv", "robustness_runs.csv", "robustness_summary.csv"):
         shutil.copy(os.path.join(src, name), folder / name)
     check_robustness(str(folder), tmp_path)  # the copy passes
-    rows = read(folder / "robustness.csv")
-    rows[5]["J"] = str(float(rows[5]["J"]) + 0.01)  # one run's J at one grid point
-    atomic_write_csv(rows, str(folder / "robustness.csv"), record_environment=False)
-    with pytest.raises(AssertionError, match=r"robustness_runs.csv: 1 cell\(s\) differ:\n"
-                                             r"row 2, mean_J"):
-        check_robustness(str(folder), tmp_path)
+    assert_caught(folder / "robustness.csv", lambda rows: 5, "J", 0.01,  # one run, one point
+                  lambda: check_robustness(str(folder), tmp_path),
+                  r"robustness_runs.csv: 1 cell\(s\) differ:\nrow 2, mean_J")
 
 
 # ------------------------------------------------------------------------------ cost sweep
@@ -194,11 +198,8 @@ def test_a_changed_sweep_run_is_caught(tmp_path):
     for name in ("sweep_cost.csv", "sweep_cost_summary.csv"):
         shutil.copy(os.path.join(DOCS, "sweep_levers", name), tmp_path / name)
     check_sweep(str(tmp_path), tmp_path)
-    rows = read(tmp_path / "sweep_cost.csv")
-    rows[0]["J_final"] = str(float(rows[0]["J_final"]) + 0.01)
-    atomic_write_csv(rows, str(tmp_path / "sweep_cost.csv"), record_environment=False)
-    with pytest.raises(AssertionError, match=r"row 2, J_final_p"):
-        check_sweep(str(tmp_path), tmp_path)
+    assert_caught(tmp_path / "sweep_cost.csv", lambda rows: 0, "J_final", 0.01,
+                  lambda: check_sweep(str(tmp_path), tmp_path), r"row 2, J_final_p")
 
 
 # ----------------------------------------------------------------------- comparison scores
@@ -240,13 +241,14 @@ def test_a_changed_reference_is_caught(tmp_path):
     for name in ("comparison.csv", "comparison_scores.csv"):
         shutil.copy(os.path.join(DOCS, "paper", name), tmp_path / name)
     check_scores(str(tmp_path), tmp_path)
-    rows = read(tmp_path / "comparison.csv")
-    (i,) = [i for i, r in enumerate(rows) if r["method"] == "random" and r["seed"] == "1"
-            and r["iteration"] == "41"]
-    rows[i]["normalized_score_fresh"] = str(float(rows[i]["normalized_score_fresh"]) + 1e-9)
-    atomic_write_csv(rows, str(tmp_path / "comparison.csv"), record_environment=False)
-    with pytest.raises(AssertionError, match=r"1 cell\(s\) differ:\nrow 3, random_S_fresh"):
-        check_scores(str(tmp_path), tmp_path)
+    def last_reference(rows):
+        (i,) = [i for i, r in enumerate(rows) if r["method"] == "random" and r["seed"] == "1"
+                and r["iteration"] == "41"]
+        return i
+
+    assert_caught(tmp_path / "comparison.csv", last_reference, "normalized_score_fresh", 1e-9,
+                  lambda: check_scores(str(tmp_path), tmp_path),
+                  r"1 cell\(s\) differ:\nrow 3, random_S_fresh")
 
 
 # ------------------------------------------------------------------------- physics summary
@@ -277,13 +279,11 @@ def test_a_changed_physics_run_is_caught(tmp_path):
                     out / obj / "comparison.csv")
     shutil.copy(os.path.join(DOCS, "hopper_physics", "summary.csv"), out / "summary.csv")
     check_physics(str(out), tmp_path)
-    path = out / "adversarial" / "comparison.csv"
-    rows = read(path)
-    last = max(i for i, r in enumerate(rows) if r["method"] == "ppo" and r["seed"] == "2")
-    rows[last]["J_final"] = str(float(rows[last]["J_final"]) + 0.01)
-    atomic_write_csv(rows, str(path), record_environment=False)
-    with pytest.raises(AssertionError, match=r"1 cell\(s\) differ:\nrow \d+, J_final"):
-        check_physics(str(out), tmp_path)
+    assert_caught(out / "adversarial" / "comparison.csv",
+                  lambda rows: max(i for i, r in enumerate(rows)
+                                   if r["method"] == "ppo" and r["seed"] == "2"),
+                  "J_final", 0.01, lambda: check_physics(str(out), tmp_path),
+                  r"1 cell\(s\) differ:\nrow \d+, J_final")
 
 
 # -------------------------------------------------------------------------------- coverage

@@ -12,12 +12,11 @@
 from __future__ import annotations
 
 import glob
-import json
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..provenance import COLUMN, ENVIRONMENTS, PACKAGES
+from ..provenance import COLUMN, PACKAGES, read_environments
 from .cells import fmt, median_of, num, read_csv, where
 from .intervals import iqm_text
 
@@ -44,11 +43,7 @@ def environments_table(root: str) -> list[list[str]]:
         if ids == [""] or not rows:
             unrecorded.append(rel)
             continue
-        known = {}
-        envs_path = os.path.join(os.path.dirname(path), ENVIRONMENTS)
-        if os.path.exists(envs_path):
-            with open(envs_path) as f:
-                known = json.load(f)
+        known = read_environments(os.path.dirname(path))
         for i in ids:
             uses.setdefault(i or f"(a row without {COLUMN})", []).append(rel)
             if i in known:
