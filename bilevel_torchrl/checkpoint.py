@@ -120,11 +120,25 @@ def save_data(obj, path: str) -> str:
     return atomic_write(path, lambda f: f.write(data))
 
 
-def atomic_write_json(obj, path: str, indent: int = 1) -> str:
-    """``obj`` as JSON at ``path``, atomically (results and curves of experiment scripts)."""
+def json_safe(x):
+    """``x`` with every NaN and infinity as None: the project's JSON is strict."""
+    import math
+
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [json_safe(v) for v in x]
+    return x
+
+
+def atomic_write_json(obj, path: str, indent: int | None = 1) -> str:
+    """``obj`` as strict JSON at ``path`` (NaN and infinities as null), atomically."""
     import json
 
-    return atomic_write(path, lambda f: json.dump(obj, f, indent=indent), binary=False)
+    return atomic_write(path, lambda f: json.dump(json_safe(obj), f, indent=indent,
+                                                   allow_nan=False), binary=False)
 
 
 def atomic_write_csv(rows: list[dict], path: str, fmt=None, record_environment: bool = True) -> str:

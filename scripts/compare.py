@@ -1,27 +1,29 @@
 """Compare configurators on configurable Reacher: PPO, fixed, random shifts, the grid oracle.
 
 Each (method, seed) is one run of the nested trainer with the same config
-(`--config-name`, Hydra overrides after `--`); the figure shows the 25th, 50th
-and 75th percentiles over seeds of the upper return per outer episode.
+(`--config-name`, Hydra overrides after `--`), placed by the experiment runner
+(``bilevel_torchrl.experiments.runner``); the figure shows the 25th, 50th and 75th
+percentiles over seeds of the upper return per outer episode.
 
-    python scripts/compare.py --seeds 0 1 2                       # configs/compare.yaml
+    python scripts/compare.py                                     # configs/compare.yaml, seeds 0-9
     python scripts/compare.py --config-name smoke --seeds 0 1 --out /tmp/cmp
     python scripts/compare.py --methods ppo fixed -- upper.lambda_cost=0.2
-    python scripts/compare.py --executor ray --seeds 0 1 2        # the grid as Ray tasks
+    python scripts/compare.py --jobs 2                            # two runs at a time
+    python scripts/compare.py --ray-address HOST:PORT             # the grid as Ray tasks
 
 Writes <out>/comparison.csv (one row per method, seed and outer iteration),
 <out>/comparison_scores.csv (per seed, each method's normalized score on the last grid
-reference, paired by seed; also printed) and <out>/comparison.png ("Performance
-comparison of configurable Reacher").
+reference and of its final evaluation, paired by seed; also printed),
+<out>/comparison_summary.csv (per score and method: n, IQM, median and mean [95% CI] over
+seeds, and the probability of improvement over ``--baseline`` [95% CI], from rliable),
+<out>/comparison_profile.png (the performance profile of the final evaluation's S) and
+<out>/comparison.png ("Performance comparison of configurable Reacher").
 
-Each run keeps its own folder <runs>/<method>_seed<seed> (checkpoints, history.json). A rerun
-skips the runs whose history.json is complete and resumes the ones that stopped part-way,
-so a long grid can be stopped and continued.
-
-``--executor ray`` runs the (method, seed) grid as concurrent Ray tasks (``--cpus-per-run``
-CPUs each, on a local Ray or the cluster of ``--ray-address``); inside a task, the run's lane
-groups run in the task's process (``executor=serial``), since the grid itself is what fills
-the CPUs.
+Each run keeps its own folder <runs>/<method>_seed<seed> (checkpoints, summary.json,
+history.json). A rerun skips the finished runs and resumes the ones that stopped part-way,
+so a long grid can be stopped and continued. Under Ray (``--ray``, ``--ray-address``) each run
+is a task of ``--cpus-per-run`` CPUs whose lane groups run in the task's process
+(``executor=serial``, the same numbers), since the grid itself is what fills the CPUs.
 """
 
 from __future__ import annotations
@@ -35,58 +37,25 @@ import numpy as np
 
 from bilevel_torchrl.checkpoint import atomic_write_csv
 from bilevel_torchrl.config import compose, split_overrides
+from bilevel_torchrl.experiments import runner
+from bilevel_torchrl.experiments.intervals import ci_text, performance_profile, summarize
+from bilevel_torchrl.experiments.runner import Run
+from bilevel_torchrl.experiments.tasks import read_history, read_summary
 from bilevel_torchrl.trainer import CONFIGURATORS
 
 METHODS = CONFIGURATORS  # the trainer's configurators, in their order
-FINAL = "final_evaluation.json"  # a run's final evaluation, beside its history.json
 LABELS = {"ppo": "PPO configurator", "fixed": "fixed configuration", "random": "random shifts",
           "grid_oracle": "grid oracle (bi-level VI)"}
 
 
-def run_one(raw: dict) -> list[dict]:
-    """One run of the grid, resumed from its folder's checkpoints when it has some; its
-    history is written to <run_dir>/history.json when it finishes."""
-    import json
-
-    from bilevel_torchrl.checkpoint import list_checkpoints
-    from bilevel_torchrl.config import load_config
-    from bilevel_torchrl.factory import make_trainer
-
-    cfg = load_config(raw)
-    done = os.path.join(cfg.run_dir, "history.json")
-    if os.path.exists(done):
-        with open(done) as f:
-            hist = json.load(f)
-        if len(hist) == cfg.trainer.outer_iterations:
-            return hist
-    trainer = make_trainer(cfg, resume=cfg.run_dir if list_checkpoints(cfg.run_dir) else None)
-    try:
-        hist = trainer.run()
-        finished = len(hist) == cfg.trainer.outer_iterations and trainer.partial is None
-        if finished and cfg.trainer.final_evaluation:
-            from bilevel_torchrl.checkpoint import atomic_write_json
-            from bilevel_torchrl.trainer import final_evaluation
-
-            # before history.json: a run cut here is resumed (its last iteration's checkpoint)
-            atomic_write_json(final_evaluation(trainer), os.path.join(cfg.run_dir, FINAL))
-    finally:
-        trainer.close()
-    if len(hist) == cfg.trainer.outer_iterations:
-        from bilevel_torchrl.checkpoint import atomic_write_json
-
-        atomic_write_json(hist, done)
-    return hist
-
-
-def read_final(run_dir: str) -> dict | None:
-    """A run's final evaluation (``trainer.final_evaluation``), or None."""
-    import json
-
-    path = os.path.join(run_dir, FINAL)
-    if not os.path.exists(path):
-        return None
-    with open(path) as f:
-        return json.load(f)
+def grid(config_name: str, methods, seeds, runs: str, overrides: list[str],
+         config_dir: str | None = None) -> list[Run]:
+    """The runs: every method x seed, in <runs>/<method>_seed<seed>."""
+    return [Run(os.path.join(runs, f"{m}_seed{s}"), "bilevel",
+                {"config_name": config_name, "config_dir": config_dir,
+                 "overrides": [*overrides, f"trainer.configurator={m}", f"trainer.seed={s}"]},
+                {"method": m, "seed": s})
+            for m in methods for s in seeds]
 
 
 def paired_scores(hists: dict, finals: dict | None = None) -> list[dict]:
@@ -113,8 +82,7 @@ def paired_scores(hists: dict, finals: dict | None = None) -> list[dict]:
 
 
 def print_scores(scores: list[dict]) -> None:
-    """The paired table: S (against W*) and S_fresh (against W* on fresh episodes) per seed,
-    then the median over seeds."""
+    """The paired table: S (against W*) and S_fresh (against W* on fresh episodes) per seed."""
     methods = [m for m in METHODS if any(f"{m}_S" in r for r in scores)]
     fmt = lambda v: "      -" if v is None else f"{v:7.3f}"  # noqa: E731
     print("normalized score S = (R - W_fixed) / (W* - W_fixed) on the last reference, per seed "
@@ -123,13 +91,6 @@ def print_scores(scores: list[dict]) -> None:
     for r in scores:
         print(f"{r['seed']:>4} " + "".join(f"  {fmt(r.get(f'{m}_S'))}/{fmt(r.get(f'{m}_S_fresh'))}"
                                             for m in methods))
-    med = []
-    for m in methods:
-        vals = [r[f"{m}_S"] for r in scores if r.get(f"{m}_S") is not None and r[f"{m}_S"] == r[f"{m}_S"]]
-        fresh = [r[f"{m}_S_fresh"] for r in scores
-                 if r.get(f"{m}_S_fresh") is not None and r[f"{m}_S_fresh"] == r[f"{m}_S_fresh"]]
-        med.append((float(np.median(vals)) if vals else None, float(np.median(fresh)) if fresh else None))
-    print("med  " + "".join(f"  {fmt(a)}/{fmt(b)}" for a, b in med))
 
 
 def plot(rows: list[dict], path: str, title: str) -> None:
@@ -154,48 +115,8 @@ def plot(rows: list[dict], path: str, title: str) -> None:
     save_figure(fig, path)
 
 
-def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    argv, overrides = split_overrides(argv)
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--config-name", default="compare")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
-    ap.add_argument("--out", default="docs", help="folder of comparison.csv and comparison.png")
-    ap.add_argument("--runs", default="runs/compare", help="folder of the runs' events/checkpoints")
-    ap.add_argument("--executor", default="serial", choices=("serial", "ray"),
-                    help="serial: one run after another; ray: the runs as concurrent Ray tasks")
-    ap.add_argument("--cpus-per-run", type=float, default=1.0, help="CPUs of each Ray task")
-    ap.add_argument("--ray-address", default=None, help="null: a local Ray; auto or HOST:PORT")
-    a = ap.parse_args(argv)
-    os.makedirs(a.out, exist_ok=True)
-    jobs = {}
-    for m in a.methods:
-        for s in a.seeds:
-            extra = ["executor=serial"] if a.executor == "ray" else []
-            jobs[(m, s)] = compose(a.config_name, overrides + extra + [
-                f"trainer.configurator={m}", f"trainer.seed={s}", "trainer.progress=false",
-                f"run_dir={os.path.abspath(os.path.join(a.runs, f'{m}_seed{s}'))}"])
-    t0 = time.perf_counter()
-    hists = {}
-
-    def report(key, hist):
-        hists[key] = hist
-        print(f"{key[0]:>12} seed {key[1]}: final upper return {hist[-1]['episode_return']:.3f} "
-              f"({time.perf_counter() - t0:.0f} s since the start)", flush=True)
-
-    if a.executor == "ray":
-        from bilevel_torchrl.config import RayConfig
-        from bilevel_torchrl.lower import run_tasks
-
-        key_of = {id(raw): key for key, raw in jobs.items()}
-        run_tasks(run_one, [{"raw": raw} for raw in jobs.values()], RayConfig(address=a.ray_address),
-                  cpus_per_task=a.cpus_per_run,
-                  on_result=lambda job, hist: report(key_of[id(job["raw"])], hist),
-                  describe=lambda job: job["raw"]["run_dir"])
-    else:
-        for key, raw in jobs.items():
-            report(key, run_one(raw))
+def history_rows(hists: dict) -> list[dict]:
+    """One row per method, seed and outer iteration of the runs' histories."""
     rows = []
     for (m, s), hist in sorted(hists.items(), key=lambda kv: (METHODS.index(kv[0][0]), kv[0][1])):
         for h in hist:
@@ -218,15 +139,87 @@ def main(argv=None) -> int:
                          **{k: val for k, val in h.items()
                             if k.startswith("config_final/") or k in ("target_x_final",
                                                                        "target_y_final")}})
-    print(f"grid of {len(jobs)} runs: {time.perf_counter() - t0:.0f} s ({a.executor})")
+    return rows
+
+
+def summary_rows(scores: list[dict], baseline: str = "fixed") -> list[dict]:
+    """Per score (S on the last reference, S of the final evaluation, each against W* and the
+    fresh W*) and method: n, IQM, median and mean [95% CI] over seeds and the probability of
+    improvement over ``baseline`` (:func:`~bilevel_torchrl.experiments.intervals.summarize`)."""
+    out = []
+    for metric in SCORES:
+        per = {m: [r[f"{m}_{metric}"] for r in scores if r.get(f"{m}_{metric}") is not None]
+               for m in METHODS if any(f"{m}_{metric}" in r for r in scores)}
+        if per:
+            base = baseline if baseline in per else None
+            out += [{"metric": metric, **row} for row in summarize(per, baseline=base)]
+    return out
+
+
+SCORES = ("final_S", "final_S_fresh", "S", "S_fresh")  # the columns of comparison_scores.csv
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    argv, overrides = split_overrides(argv)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--config-name", default="compare")
+    ap.add_argument("--config-dir", default=None, help="folder of the config (default: configs/)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
+    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    ap.add_argument("--baseline", default="fixed", choices=METHODS,
+                    help="the method each other is compared with (probability of improvement)")
+    ap.add_argument("--out", default="docs", help="folder of comparison.csv and comparison.png")
+    ap.add_argument("--runs", default="runs/compare", help="folder of the runs' events/checkpoints")
+    runner.add_arguments(ap)
+    a = ap.parse_args(argv)
+    placement = runner.placement_from(a, ap)
+    from bilevel_torchrl.config import ConfigError, load_config
+
+    try:  # every bad field, before any run starts
+        raw = compose(a.config_name, overrides, *([a.config_dir] if a.config_dir else []))
+        load_config(raw)
+    except ConfigError as err:
+        print(f"compare.py: {err}", file=sys.stderr)
+        return 2
+    os.makedirs(a.out, exist_ok=True)
+    runs = grid(a.config_name, a.methods, a.seeds, os.path.abspath(a.runs), overrides,
+                a.config_dir and os.path.abspath(a.config_dir))
+    t0 = time.perf_counter()
+
+    def report(run, rec):
+        f = rec["result"]["final"]
+        print(f"{run.labels['method']:>12} seed {run.labels['seed']}: final upper return "
+              f"{f.get('episode_return', float('nan')):.3f} ({time.perf_counter() - t0:.0f} s "
+              f"since the start)", flush=True)
+
+    try:
+        runner.run_grid(runs, placement, on_result=report)
+    except runner.GridError as err:
+        print(f"compare.py: {err}", file=sys.stderr)
+        return 1
+    hists = {(r.labels["method"], r.labels["seed"]): read_history(r.folder) for r in runs}
+    finals = {(r.labels["method"], r.labels["seed"]): read_summary(r.folder)["final_evaluation"]
+              for r in runs}
+    rows = history_rows(hists)
+    print(f"grid of {len(runs)} runs: {time.perf_counter() - t0:.0f} s ({placement.kind})")
     csv_path = atomic_write_csv(rows, os.path.join(a.out, "comparison.csv"))
-    finals = {key: read_final(raw["run_dir"]) for key, raw in jobs.items()}
     scores = paired_scores(hists, finals)
     if scores:
         atomic_write_csv(scores, os.path.join(a.out, "comparison_scores.csv"))
+        summary = summary_rows(scores, a.baseline)
+        atomic_write_csv(summary, os.path.join(a.out, "comparison_summary.csv"))
         print_scores(scores)
+        for r in summary:
+            poi = "" if r["poi"] == "" else f", P(> {a.baseline}) {ci_text(r, 2, 'poi')}"
+            print(f"{r['metric']:>14} {r['method']:>12}: IQM {ci_text(r)} (n = {r['n']}){poi}")
+        final = {m: [r[f"{m}_final_S"] for r in scores if r.get(f"{m}_final_S") is not None]
+                 for m in a.methods}
+        if sum(len(v) >= 2 for v in final.values()):
+            performance_profile(final, os.path.join(a.out, "comparison_profile.png"),
+                                "S of the final evaluation", "Configurators over seeds")
     png = os.path.join(a.out, "comparison.png")
-    env_id = (next(iter(jobs.values())).get("env") or {}).get("id") or "Reacher"
+    env_id = (raw.get("env") or {}).get("id") or "Reacher"
     plot(rows, png, f"Performance comparison of configurable {env_id}")
     print(f"wrote {csv_path} and {png}")
     return 0

@@ -35,6 +35,7 @@ import sys
 import time
 
 from bilevel_torchrl.config import compose
+from bilevel_torchrl.experiments import runner
 from bilevel_torchrl.experiments.curves import (
     final_summary,
     gather_curves,
@@ -42,11 +43,10 @@ from bilevel_torchrl.experiments.curves import (
     percentile_rows,
     plot_percentiles,
     read_curve,
-    run_curve,
     write_rows_csv,
     write_summary,
 )
-from bilevel_torchrl.experiments.inner_init import make_offline_data, ray_map
+from bilevel_torchrl.experiments.runner import Run
 
 METHODS = ("bc", "sac", "sac_bc", "hurl_zero", "hurl_mc")
 LABELS = {"bc": "BC", "sac": "SAC", "sac_bc": "SAC w/ BC", "hurl_zero": "HuRL-zero",
@@ -109,11 +109,12 @@ def main(argv=None) -> None:
     ap.add_argument("--frames-per-policy", type=int, default=5000)
     ap.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1")
     ap.add_argument("--iterations", type=int, default=20, help="RL iterations per run")
-    ap.add_argument("--num-cpus", type=int, default=2)
     ap.add_argument("--plot-only", action="store_true")
+    runner.add_arguments(ap)
     a = ap.parse_args(argv)
+    placement = runner.placement_from(a, ap)
     for name in ("behavior_iterations", "policy_every", "frames_per_policy", "seeds",
-                 "iterations", "num_cpus"):
+                 "iterations"):
         if getattr(a, name) < 1:
             ap.error(f"--{name.replace('_', '-')}: must be >= 1, got {getattr(a, name)}")
     cfg = compose(a.config_name, a.override)
@@ -135,12 +136,18 @@ def main(argv=None) -> None:
     print(f"budget: {json.dumps(budget)}", flush=True)
     t0 = time.perf_counter()
 
-    def log(job, res):
-        what = job.get("meta") or {"data": os.path.basename(job.get("path", ""))}
+    def log(run, rec):
+        res = rec["result"]
         tail = (f"iteration {res['records'][-1]['iteration']}, return "
                 f"{res['records'][-1]['return']:.1f} ({res['wall_s']:.0f} s)"
                 if isinstance(res, dict) and "records" in res else res)
-        print(f"[{time.perf_counter() - t0:7.0f} s] {what}: {tail}", flush=True)
+        print(f"[{time.perf_counter() - t0:7.0f} s] {run.labels}: {tail}", flush=True)
+
+    def grid(runs):
+        try:
+            runner.run_grid(runs, placement, on_result=log)
+        except runner.GridError as err:
+            raise SystemExit(f"hurl_dense_pipeline.py: {err}") from None
 
     # 1. Behaviour policies.
     bdir = os.path.join(a.run_dir, "behavior")
@@ -148,12 +155,12 @@ def main(argv=None) -> None:
     bsac["seed"] = a.behavior_seed
     bsac["hurl"]["enabled"] = False
     if not is_done(bdir, a.behavior_iterations):
-        ray_map(run_curve, [{"run_dir": bdir, "sac": bsac, "env": cfg["env"],
-                             "iterations": a.behavior_iterations,
-                             "eval_episodes": int(cfg["train"]["eval_episodes"]),
-                             "policy_every": a.policy_every,
-                             "meta": {"method": "behavior", "seed": a.behavior_seed}}],
-                num_cpus=a.num_cpus, on_result=log)
+        job = {"run_dir": bdir, "sac": bsac, "env": cfg["env"],
+               "iterations": a.behavior_iterations,
+               "eval_episodes": int(cfg["train"]["eval_episodes"]),
+               "policy_every": a.policy_every,
+               "meta": {"method": "behavior", "seed": a.behavior_seed}}
+        grid([Run(bdir, "curve", job, job["meta"])])
     policies = sorted(glob.glob(os.path.join(bdir, "policies", "actor_*.pt")))
     policies = [p for p in policies
                 if int(os.path.basename(p)[6:10]) <= a.behavior_iterations][:n_pol]
@@ -161,18 +168,16 @@ def main(argv=None) -> None:
     seeds = list(range(a.seeds))
     data = {s: os.path.join(a.run_dir, "data", f"seed{s}_{a.frames_per_policy}.pt")
             for s in seeds}
-    ray_map(make_offline_data, [
-        {"path": data[s], "policies": policies, "env": cfg["env"],
-         "frames_per_policy": a.frames_per_policy, "gamma": float(cfg["sac"]["gamma"]),
-         "seed": s} for s in seeds if not os.path.exists(data[s])],
-        num_cpus=a.num_cpus, on_result=log)
+    # each data file's run keeps its records in a folder of its own beside it
+    grid([Run(data[s] + ".run", "offline_data",
+              {"path": os.path.abspath(data[s]), "policies": policies, "env": cfg["env"],
+               "frames_per_policy": a.frames_per_policy, "gamma": float(cfg["sac"]["gamma"]),
+               "seed": s}, {"data": os.path.basename(data[s])})
+          for s in seeds if not os.path.exists(data[s])])
     # 3. The comparison; the longest runs first.
     jobs = [method_job(cfg, a.run_dir, m, s, a.iterations, data[s])
             for m in ("hurl_mc", "hurl_zero", "sac_bc", "sac", "bc") for s in seeds]
-    todo = [j for j in jobs if not is_done(j["run_dir"], j["iterations"])]
-    print(f"{len(jobs)} runs, {len(jobs) - len(todo)} finished, {len(todo)} to run on "
-          f"{a.num_cpus} CPUs", flush=True)
-    ray_map(run_curve, todo, num_cpus=a.num_cpus, on_result=log)
+    grid([Run(j["run_dir"], "curve", j, j["meta"]) for j in jobs])
     report(a.run_dir, a.out, budget, time.perf_counter() - t0)
 
 

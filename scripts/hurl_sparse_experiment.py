@@ -1,7 +1,7 @@
 """Seed 001's sparse-Reacher experiment: SAC against HuRL (distance heuristic), many seeds.
 
     python scripts/hurl_sparse_experiment.py                      # 10 seeds, the yaml's budget
-    python scripts/hurl_sparse_experiment.py --seeds 10 --iterations 50 --num-cpus 2
+    python scripts/hurl_sparse_experiment.py --seeds 10 --iterations 50 --jobs 2
     python scripts/hurl_sparse_experiment.py --plot-only          # figure from what finished
 
 Every run uses ``configs/hurl_sparse_reacher.yaml`` (Table 2; ``--override`` adds Hydra
@@ -23,17 +23,16 @@ import sys
 import time
 
 from bilevel_torchrl.config import compose
+from bilevel_torchrl.experiments import runner
 from bilevel_torchrl.experiments.curves import (
     final_summary,
     gather_curves,
-    is_done,
     percentile_rows,
     plot_percentiles,
-    run_curve,
     write_rows_csv,
     write_summary,
 )
-from bilevel_torchrl.experiments.inner_init import ray_map
+from bilevel_torchrl.experiments.runner import Run
 
 METHODS = ("sac", "hurl")
 LABELS = {"sac": "SAC", "hurl": "HuRL (distance heuristic, lam0 0.5)"}
@@ -82,12 +81,13 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", type=int, default=10, help="seeds 0 .. N-1")
     ap.add_argument("--iterations", type=int, default=None,
                     help="iterations per run (default: train.total_frames / frames_per_batch)")
-    ap.add_argument("--num-cpus", type=int, default=2, help="concurrent Ray tasks")
     ap.add_argument("--config-name", default="hurl_sparse_reacher")
     ap.add_argument("--override", nargs="*", default=[], help="Hydra overrides of the config")
     ap.add_argument("--plot-only", action="store_true")
+    runner.add_arguments(ap)
     a = ap.parse_args(argv)
-    for name in ("seeds", "num_cpus"):
+    placement = runner.placement_from(a, ap)
+    for name in ("seeds",):
         if getattr(a, name) < 1:
             ap.error(f"--{name.replace('_', '-')}: must be >= 1, got {getattr(a, name)}")
     cfg = compose(a.config_name, a.override)
@@ -107,20 +107,24 @@ def main(argv=None) -> None:
     for j in jobs:
         SACConfig.from_dict(j["sac"])
     InnerEnvConfig.from_dict(cfg["env"])
-    todo = [j for j in jobs if not is_done(j["run_dir"], iterations)]
     print(f"{len(jobs)} runs ({len(METHODS)} methods x {a.seeds} seeds) of {iterations} "
-          f"iterations x {fpb} frames; {len(jobs) - len(todo)} finished, {len(todo)} to run "
-          f"on {a.num_cpus} CPUs", flush=True)
+          f"iterations x {fpb} frames", flush=True)
     t0 = time.perf_counter()
 
-    def done(job, curve):
+    def done(run, rec):
+        curve = rec["result"]
         r = curve["records"][-1]
-        print(f"[{time.perf_counter() - t0:7.0f} s] {job['meta']['method']} seed "
-              f"{job['meta']['seed']}: iteration {r['iteration']}, return {r['return']:.1f}, "
+        print(f"[{time.perf_counter() - t0:7.0f} s] {run.labels['method']} seed "
+              f"{run.labels['seed']}: iteration {r['iteration']}, return {r['return']:.1f}, "
               f"success {r.get('success_rate', float('nan')):.2f} ({curve['wall_s']:.0f} s)",
               flush=True)
 
-    ray_map(run_curve, todo, num_cpus=a.num_cpus, on_result=done)
+    try:
+        runner.run_grid([Run(j["run_dir"], "curve", j, j["meta"]) for j in jobs], placement,
+                        on_result=done)
+    except runner.GridError as err:
+        print(f"hurl_sparse_experiment.py: {err}", file=sys.stderr)
+        return 1
     report(a.run_dir, a.out, iterations, time.perf_counter() - t0)
 
 

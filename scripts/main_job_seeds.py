@@ -1,17 +1,21 @@
-"""The main job over seeds: S against wall time, the default beside the two before it.
+"""The main job over seeds: S against wall time, the default beside the settings measured on the way.
 
-    python scripts/main_job_seeds.py                    # seeds 0 1 2 of the three, one at a time
+    python scripts/main_job_seeds.py --settings default --jobs 2   # seeds 0-9, two at a time
     python scripts/main_job_seeds.py --settings default --seeds 0
-    python scripts/main_job_seeds.py --collect-only     # CSV and figure from the finished runs
+    python scripts/main_job_seeds.py --settings default --ray-address HOST:PORT  # on a cluster
+    python scripts/main_job_seeds.py --collect-only     # CSVs and figures from the finished runs
 
-Each run is `scripts/train_bilevel.py` (the command `make train` runs) with
-configs/default.yaml and the setting's overrides, in <runs>/<setting>/seed<s>; runs go one
-at a time (``--jobs 2``: two at a time, which halves the cores each one has), so that the
-wall time is the job's own. A finished run (its summary.json) is skipped, a cut one resumed.
-Writes <out>/main_job.csv (per run: every reference's S against the run's wall time, and one
-``final`` row with the last reference, the final evaluation and the process's wall time) and
-<out>/main_job.png; docs/benchmarks.md renders its table from the CSV
-(``python scripts/report.py``).
+Each run is ``bilevel_torchrl.api.train`` (what `make train` runs) with configs/default.yaml and
+the setting's overrides, in <runs>/<setting>/seed<s>, placed by the experiment runner
+(``bilevel_torchrl.experiments.runner``): ``--jobs N`` local processes at a time (N = 2 halves
+the cores each one has, so its wall time is not the job's own), or Ray tasks (``--ray``,
+``--ray-address``). A finished run is skipped, a cut one resumed. Writes to <out>:
+main_job.csv (per run: every reference's S against the run's wall time, and one ``final`` row
+with the last reference, the final evaluation and the run's wall time), main_job_summary.csv
+(per setting and score: n, IQM, median and mean [95% CI], P(better than the default) [95% CI],
+from rliable), main_job.png (S against wall time) and main_job_profile.png (the performance
+profile of the final evaluation's S); docs/benchmarks.md and the README render theirs from
+the CSVs (``python scripts/report.py``).
 """
 
 from __future__ import annotations
@@ -19,15 +23,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
-import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from bilevel_torchrl.checkpoint import atomic_write_csv, list_checkpoints, load_checkpoint  # noqa: E402
-from bilevel_torchrl.experiments.jobs import finished, launch, run_in_turn  # noqa: E402
+from bilevel_torchrl.checkpoint import atomic_write_csv  # noqa: E402
+from bilevel_torchrl.experiments import runner  # noqa: E402
+from bilevel_torchrl.experiments.intervals import ci_text, performance_profile, summarize  # noqa: E402
+from bilevel_torchrl.experiments.runner import Run, read_result  # noqa: E402
+from bilevel_torchrl.experiments.tasks import finished, read_history, read_summary  # noqa: E402
 
 #: The settings: "default" is configs/default.yaml as it is, "former" the default before it;
 #: the others are the levers measured on the way (docs/benchmarks.md), each as overrides of
@@ -36,6 +41,7 @@ C = ["ppo.action=continuous"]  # every setting measured before the grid action w
 FORMER = ["trainer.lanes=4", "upper.phase_frames=250", "sac.utd_ratio=0.5",
           "trainer.warmup_frames=0", "trainer.outer_iterations=30", "trainer.oracle_every=3",
           "ppo.init_log_std=-0.5", *C]
+RAY2 = ["executor=ray", "inner.lane_groups=2"]
 SETTINGS = {
     "default": ("configs/default.yaml", []),
     "former": ("4 lanes, N = 250, utd 0.5, no warm-up, 30 iterations, PPO log std -0.5", FORMER),
@@ -57,32 +63,34 @@ SETTINGS = {
                  ["ppo.state_std=true", *C]),
     "grid_stay05": ("the default with the grid head starting at staying put with probability 0.5",
                     ["ppo.grid_stay_prob=0.5"]),
+    "ray2": ("the default on both cores: two lane groups of 4 lanes, each a Ray actor",
+             RAY2),
+    "ray2_ref6": ("ray2 with 6 episodes behind each grid point's J, references at iterations 1 "
+                  "and 31 only", [*RAY2, "trainer.oracle_every=30", "trainer.reference_episodes=6"]),
+    "ray2_it46": ("ray2 with 46 outer iterations", [*RAY2, "trainer.outer_iterations=46"]),
 }
-TIMES = "process_wall.json"
+TIMES = "process_wall.json"  # the wall time of a run started by this script before the runner
 
 
-def run(setting: str, seed: int, runs: str, jobs: int = 1) -> subprocess.Popen | None:
-    folder = os.path.join(runs, setting, f"seed{seed}")
-    if finished(folder):
-        return None
-    args = [sys.executable, os.path.join(ROOT, "scripts", "train_bilevel.py"),
-            f"run_dir={folder}", f"trainer.seed={seed}", "trainer.progress=false",
-            *SETTINGS[setting][1]]
-    if list_checkpoints(folder):
-        args.append(f"resume={folder}")
-    p = launch(args, folder, ROOT)
-    p.jobs = jobs
-    return p
+def grid(settings, seeds, runs: str) -> list[Run]:
+    """The runs: every setting x seed, in <runs>/<setting>/seed<s>."""
+    return [Run(os.path.join(runs, setting, f"seed{seed}"), "bilevel",
+                {"config_name": "default", "overrides": [*SETTINGS[setting][1],
+                                                         f"trainer.seed={seed}"]},
+                {"setting": setting, "seed": seed})
+            for setting in settings for seed in seeds]
 
 
-def finish(p: subprocess.Popen) -> None:
-    rc = p.wait()
-    p.log.close()
-    if rc != 0:
-        raise SystemExit(f"main_job_seeds.py: {p.folder} exited {rc} (see its stdout.log)")
-    with open(os.path.join(p.folder, TIMES), "w") as f:
-        json.dump({"process_wall_s": time.perf_counter() - p.t0,
-                   "note": "alone" if p.jobs == 1 else f"{p.jobs} runs at a time"}, f)
+def process_wall(folder: str) -> tuple[float | None, str]:
+    """The run's wall time and how it ran (alone, or beside others)."""
+    if os.path.exists(os.path.join(folder, TIMES)):
+        with open(os.path.join(folder, TIMES)) as f:
+            t = json.load(f)
+        return t["process_wall_s"], t.get("note", "alone")
+    rec = read_result(folder)
+    if rec is None or rec["wall_s"] < 1.0:  # done before the runner saw it: no wall of its own
+        return None, ""
+    return rec["wall_s"], rec.get("note", "")
 
 
 def evaluate_finished(folder: str) -> dict:
@@ -115,15 +123,9 @@ def collect(runs: str, settings, seeds) -> list[dict]:
             folder = os.path.join(runs, setting, f"seed{seed}")
             if not finished(folder):  # cut runs are resumed by the next run, not reported
                 continue
-            with open(os.path.join(folder, "summary.json")) as f:
-                summary = json.load(f)
-            wall, note = None, ""
-            if os.path.exists(os.path.join(folder, TIMES)):
-                with open(os.path.join(folder, TIMES)) as f:
-                    t = json.load(f)
-                wall, note = t["process_wall_s"], t.get("note", "alone")
-            hist = load_checkpoint(list_checkpoints(folder)[-1])["history"]
-            refs = [h for h in hist if "normalized_score" in h]
+            summary = read_summary(folder)
+            wall, note = process_wall(folder)
+            refs = [h for h in read_history(folder) if "normalized_score" in h]
             for h in refs:
                 rows.append({"setting": setting, "seed": seed, "kind": "curve",
                              "iteration": h["iteration"], "wall_s": h.get("time/wall_s"),
@@ -167,29 +169,61 @@ def plot(rows: list[dict], path: str) -> None:
     save_figure(fig, path)
 
 
+def summary_rows(rows: list[dict]) -> list[dict]:
+    """IQM, median and mean [95% CI] and n per setting of both scores (S of the last
+    reference's training episode, S of the final evaluation), and each setting's probability
+    of improvement over the default (:func:`~bilevel_torchrl.experiments.intervals.summarize`)."""
+    finals = [r for r in rows if r["kind"] == "final"]
+    out = []
+    for metric in ("final_S", "normalized_score"):
+        scores = {}
+        for r in finals:
+            scores.setdefault(r["setting"], []).append(r[metric])
+        base = "default" if "default" in scores else None
+        out += [{"metric": metric, **row} for row in summarize(scores, baseline=base)]
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--settings", nargs="+", default=["default", "continuous", "former"],
                    choices=list(SETTINGS))
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--seeds", nargs="+", type=int, default=list(range(10)))
     p.add_argument("--runs", default=os.path.join(ROOT, "runs", "main_job"))
-    p.add_argument("--out", default=os.path.join(ROOT, "docs"))
-    p.add_argument("--jobs", type=int, default=1, help="runs at a time")
+    p.add_argument("--out", default=os.path.join(ROOT, "docs", "main_job_seeds"))
     p.add_argument("--collect-only", action="store_true")
+    runner.add_arguments(p)
     a = p.parse_args(argv)
+    placement = runner.placement_from(a, p)
     if not a.collect_only:
-        run_in_turn([(s, seed, a.runs, a.jobs) for s in a.settings for seed in a.seeds], run,
-                    finish, a.jobs)
+        def done(run, rec):
+            r = rec["result"].get("final_evaluation") or {}
+            print(f"{run.labels['setting']} seed {run.labels['seed']}: final evaluation S "
+                  f"{r.get('normalized_score')}", flush=True)
+
+        try:
+            runner.run_grid(grid(a.settings, a.seeds, a.runs), placement, on_result=done)
+        except runner.GridError as err:
+            print(f"main_job_seeds.py: {err}", file=sys.stderr)
+            return 1
     rows = collect(a.runs, list(SETTINGS), a.seeds)  # every setting that has runs
+    if not rows:
+        print(f"main_job_seeds.py: no finished runs under {a.runs}", file=sys.stderr)
+        return 1
     os.makedirs(a.out, exist_ok=True)
     atomic_write_csv(rows, os.path.join(a.out, "main_job.csv"))
-    if rows:
-        plot(rows, os.path.join(a.out, "main_job.png"))
+    summary = summary_rows(rows)
+    atomic_write_csv(summary, os.path.join(a.out, "main_job_summary.csv"))
+    plot(rows, os.path.join(a.out, "main_job.png"))
+    finals = {}
     for r in rows:
         if r["kind"] == "final":
-            print(f"{r['setting']} seed {r['seed']}: S {r['normalized_score']:.3f} at iteration "
-                  f"{r['iteration']} ({r['wall_s']:.0f} s), final evaluation S "
-                  f"{r['final_S'] if r['final_S'] is None else round(r['final_S'], 3)}")
+            finals.setdefault(r["setting"], []).append(r["final_S"])
+    performance_profile(finals, os.path.join(a.out, "main_job_profile.png"),
+                        "S of the final evaluation", "The main job's settings over seeds")
+    for r in summary:
+        poi = "" if r["poi"] == "" else f", P(> default) {ci_text(r, 2, 'poi')}"
+        print(f"{r['metric']:>16} {r['method']:>14}: IQM {ci_text(r)} (n = {r['n']}){poi}")
     return 0
 
 

@@ -35,6 +35,7 @@ if ROOT not in sys.path:  # run as a script from anywhere
 
 from bilevel_torchrl.checkpoint import atomic_write_csv  # noqa: E402
 from bilevel_torchrl.config import compose, load_config, split_overrides  # noqa: E402
+from bilevel_torchrl.experiments import runner  # noqa: E402
 from bilevel_torchrl.experiments.inner_init import resolve_inner_init  # noqa: E402
 from bilevel_torchrl.trainer import CONFIGURATORS  # noqa: E402
 
@@ -137,9 +138,10 @@ def main(argv=None) -> int:
     ap.add_argument("--inner-init", default="auto",
                     help="auto (pretrain once into <runs>/inner_init), none, or a checkpoint")
     ap.add_argument("--pretrain-frames", type=int, default=30000)
-    ap.add_argument("--executor", default="ray", choices=("serial", "ray"))
     ap.add_argument("--plot-only", action="store_true")
+    runner.add_arguments(ap)
     a = ap.parse_args(argv)
+    runner.placement_from(a, ap)  # a bad value stops here, before any work
     if not a.plot_only:
         cfg = load_config(compose(a.config_name, overrides))  # every bad field, before any work
         inner_init = resolve_inner_init(a.inner_init, cfg, a.runs, a.pretrain_frames, ROOT,
@@ -153,7 +155,7 @@ def main(argv=None) -> int:
                                                   if inner_init else [])
             compare.main(["--config-name", a.config_name, "--seeds", *map(str, a.seeds),
                           "--methods", *a.methods, "--out", os.path.join(a.out, obj),
-                          "--runs", os.path.join(a.runs, obj), "--executor", a.executor,
+                          "--runs", os.path.join(a.runs, obj), *runner.arguments_of(a),
                           "--", *overrides, *extra])
     rows = summarize(a.out, a.objectives)
     if not rows:

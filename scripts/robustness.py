@@ -105,9 +105,11 @@ def main(argv=None) -> int:
     except (CheckpointError, ValueError) as err:
         print(f"robustness.py: {err}", file=sys.stderr)
         return 2
+    from bilevel_torchrl.experiments.intervals import ci_text
+
     for m in summary:
-        print(f"{m['method']} ({m['seeds']} run(s)): median mean J {m['mean_J']:.3f}, worst "
-              f"{m['worst_J']:.3f}, CVaR10 {m['cvar10_J']:.3f}")
+        if m["metric"] in ("mean_J", "worst_J", "cvar10_J"):
+            print(f"{m['method']} ({m['n']} run(s)): {m['metric']} IQM {ci_text(m)}")
     print(f"wrote {a.out}/robustness.csv, robustness_runs.csv, robustness_summary.csv")
     return 0
 

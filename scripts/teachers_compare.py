@@ -1,14 +1,16 @@
 """The teachers' comparison: fixed, DR, PLR, robust PLR, ACCEL and the adversarial PPO
 configurator, at equal inner frames over seeds, judged on a held-out grid.
 
-    python scripts/teachers_compare.py --env reacher              # seeds 0 1 2, one run at a time
+    python scripts/teachers_compare.py --env reacher              # seeds 0-9, one run at a time
     python scripts/teachers_compare.py --env hopper --jobs 2      # two runs at a time
+    python scripts/teachers_compare.py --env reacher --ray-address HOST:PORT   # on a cluster
     python scripts/teachers_compare.py --env reacher --collect-only
 
-Each run is `scripts/train_bilevel.py` with configs/teachers.yaml (Reacher's targets) or
-configs/teachers_hopper.yaml (Hopper's mass and friction) and the method's overrides, in
-<runs>/<env>/<method>/seed<s>: a finished run (its summary.json) is skipped, a cut one
-resumed. Then every finished run is evaluated by scripts/robustness.py on the held-out grid
+Each run is ``bilevel_torchrl.api.train`` (what `scripts/train_bilevel.py` runs) with
+configs/teachers.yaml (Reacher's targets) or configs/teachers_hopper.yaml (Hopper's mass and
+friction) and the method's overrides, in <runs>/<env>/<method>/seed<s>, placed by the
+experiment runner (``bilevel_torchrl.experiments.runner``): a finished run is skipped, a cut
+one resumed. Then every finished run is evaluated by scripts/robustness.py on the held-out grid
 (``--points`` per dimension), written to <out>/<env>/ (robustness*.csv, robustness.png,
 robustness_bars.png); docs/teachers.md renders its tables from robustness_summary.csv
 (``python scripts/report.py``). Runs that have not finished are left out, so the figures
@@ -18,11 +20,8 @@ hold whatever seeds have finished.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import subprocess
 import sys
-import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -30,9 +29,11 @@ sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 from robustness import evaluate  # noqa: E402
 
-from bilevel_torchrl.checkpoint import list_checkpoints  # noqa: E402
 from bilevel_torchrl.experiments import robustness as rob  # noqa: E402
-from bilevel_torchrl.experiments.jobs import finished, launch, run_in_turn  # noqa: E402
+from bilevel_torchrl.experiments import runner  # noqa: E402
+from bilevel_torchrl.experiments.intervals import performance_profile  # noqa: E402
+from bilevel_torchrl.experiments.runner import Run  # noqa: E402
+from bilevel_torchrl.experiments.tasks import finished  # noqa: E402
 
 ENVS = {"reacher": "teachers", "hopper": "teachers_hopper"}
 #: Each method's overrides of the env's config (the same inner frames for all).
@@ -53,94 +54,94 @@ DEFAULT_METHODS = ["fixed", "domain_randomization", "plr", "robust_plr", "accel"
                    "ppo_adversarial"]
 
 
-def start(env: str, method: str, seed: int, runs: str) -> subprocess.Popen | None:
-    folder = os.path.join(runs, env, method, f"seed{seed}")
-    if finished(folder):
-        return None
-    args = [sys.executable, os.path.join(ROOT, "scripts", "train_bilevel.py"),
-            "--config-name", ENVS[env], f"run_dir={folder}", f"trainer.seed={seed}",
-            *METHODS[method]]
-    if list_checkpoints(folder):
-        args.append(f"resume={folder}")
-    return launch(args, folder, ROOT)
-
-
-def finish(p: subprocess.Popen) -> None:
-    rc = p.wait()
-    p.log.close()
-    if rc != 0:
-        raise SystemExit(f"teachers_compare.py: {p.folder} exited {rc} (see its stdout.log)")
-    with open(os.path.join(p.folder, "process_wall.json"), "w") as f:
-        json.dump({"process_wall_s": time.perf_counter() - p.t0}, f)
-    print(f"{p.folder}: done in {time.perf_counter() - p.t0:.0f} s", flush=True)
+def grid(env: str, methods, seeds, runs: str) -> list[Run]:
+    """The runs: every seed x method (seed-major: a stop leaves whole seeds), in
+    <runs>/<env>/<method>/seed<s>."""
+    return [Run(os.path.join(runs, env, m, f"seed{s}"), "bilevel",
+                {"config_name": ENVS[env], "overrides": [*METHODS[m], f"trainer.seed={s}"]},
+                {"env": env, "method": m, "seed": s})
+            for s in seeds for m in methods]
 
 
 def bars(summary: list[dict], path: str, title: str) -> None:
-    """Mean, CVaR 10% and worst J per method: medians over seeds, 25-75 percentiles."""
-    import matplotlib
+    """Mean, CVaR 10% and worst J per method: IQM over seeds, its 95% bootstrap CI."""
+    from bilevel_torchrl.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     keys = [("mean_J", "mean J"), ("cvar10_J", "CVaR 10%"), ("worst_J", "worst J")]
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
-    names = [rob.LABELS.get(m["method"], m["method"]) for m in summary]
+    num = lambda v: float("nan") if v in ("", None) else float(v)  # noqa: E731
     for ax, (k, label) in zip(axes, keys, strict=True):
-        med = [m[k] for m in summary]
-        err = [[m[k] - m[f"{k}_p25"] for m in summary], [m[f"{k}_p75"] - m[k] for m in summary]]
-        ax.bar(range(len(names)), med, yerr=err, capsize=3, color="tab:blue", alpha=0.8)
+        rows = [r for r in summary if r["metric"] == k]
+        names = [rob.LABELS.get(r["method"], r["method"]) for r in rows]
+        mid = [num(r["iqm"]) for r in rows]
+        err = [[m - num(r["iqm_low"]) for m, r in zip(mid, rows, strict=True)],
+               [num(r["iqm_high"]) - m for m, r in zip(mid, rows, strict=True)]]
+        ax.bar(range(len(names)), mid, yerr=err, capsize=3, color="tab:blue", alpha=0.8)
         ax.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=8)
         ax.set_title(label, fontsize=10)
-    axes[0].set_ylabel("J on the held-out grid")
+    axes[0].set_ylabel("J on the held-out grid (IQM, 95% CI)")
     fig.suptitle(title, fontsize=10, y=1.04)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    fig.savefig(path + ".tmp.png", dpi=110, bbox_inches="tight")
+    os.replace(path + ".tmp.png", path)
     plt.close(fig)
 
 
+def profile(per_run: list[dict], path: str, title: str) -> None:
+    """The performance profile of each method's mean J on the grid over its runs."""
+    scores: dict[str, list] = {}
+    for r in per_run:
+        scores.setdefault(rob.LABELS.get(r["method"], r["method"]), []).append(float(r["mean_J"]))
+    performance_profile(scores, path, "mean J on the held-out grid", title)
+
+
 def redraw(out: str, title: str) -> None:
-    """robustness.png and robustness_bars.png from the CSVs in ``out``."""
-    import csv
+    """robustness.png, robustness_bars.png and robustness_profile.png from the CSVs in
+    ``out``."""
+    from bilevel_torchrl.experiments.cells import read_csv
 
-    def read(name):
-        with open(os.path.join(out, name), newline="") as f:
-            return list(csv.DictReader(f))
-
-    summary = [{k: (v if k in ("method", "env", "seed_list") else float(v)) for k, v in r.items()
-                if v != ""} for r in read("robustness_summary.csv")]
-    rows = read("robustness.csv")
+    summary = read_csv(os.path.join(out, "robustness_summary.csv"))
+    rows = read_csv(os.path.join(out, "robustness.csv"))
     cols = list(rows[0])
     names = cols[cols.index("inner_frames") + 1:cols.index("J")]
     for r in rows:
         r.update({k: float(r[k]) for k in [*names, "J"]})
-    methods = [m["method"] for m in summary]
+    methods = list(dict.fromkeys(r["method"] for r in summary))
     if len(names) == 2:
         rob.heatmap(rows, names, os.path.join(out, "robustness.png"), methods, title)
     bars(summary, os.path.join(out, "robustness_bars.png"), title)
+    profile(read_csv(os.path.join(out, "robustness_runs.csv")),
+            os.path.join(out, "robustness_profile.png"), title)
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", choices=list(ENVS), default="reacher")
     p.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=list(METHODS))
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--seeds", nargs="+", type=int, default=list(range(10)))
     p.add_argument("--runs", default=os.path.join(ROOT, "runs", "teachers"))
     p.add_argument("--out", default=os.path.join(ROOT, "docs", "teachers"))
-    p.add_argument("--jobs", type=int, default=1, help="runs at a time")
     p.add_argument("--points", type=int, default=10, help="held-out grid points per dimension")
     p.add_argument("--episodes", type=int, default=10, help="episodes per grid point")
     p.add_argument("--collect-only", action="store_true")
     p.add_argument("--figures-only", action="store_true",
                    help="redraw the figures from <out>/<env>'s CSVs (no training, no evaluation)")
+    runner.add_arguments(p)
     a = p.parse_args(argv)
+    placement = runner.placement_from(a, p)
     out = os.path.join(a.out, a.env)
     title = f"{a.env}: J of each method's final learner on a held-out {a.points}-per-dimension grid"
     if a.figures_only:
         redraw(out, title)
         return 0
     if not a.collect_only:
-        # seed-major: every method's seed 0 first, so that a stop leaves whole seeds
-        run_in_turn([(a.env, m, s, a.runs) for s in a.seeds for m in a.methods], start, finish,
-                    a.jobs)
+        def done(run, rec):
+            print(f"{run.folder}: done ({rec['wall_s']:.0f} s)", flush=True)
+
+        try:
+            runner.run_grid(grid(a.env, a.methods, a.seeds, a.runs), placement, on_result=done)
+        except runner.GridError as err:  # the finished runs are still evaluated below
+            print(f"teachers_compare.py: {err}", file=sys.stderr)
     # every method that has finished runs, the ones run now or before
     shown = [m for m in METHODS if m in a.methods or any(
         finished(os.path.join(a.runs, a.env, m, f"seed{s}")) for s in a.seeds)]
@@ -151,10 +152,13 @@ def main(argv=None) -> int:
         return 1
     summary = evaluate(done, out, a.points, a.episodes, methods=shown, title=title,
                        labels=[os.path.relpath(d, a.runs) for d in done])
-    bars(summary, os.path.join(out, "robustness_bars.png"), title)
+    redraw(out, title)
+    from bilevel_torchrl.experiments.intervals import ci_text
+
     for m in summary:
-        print(f"{m['method']} ({m['seeds']} seeds): median mean J {m['mean_J']:.2f}, CVaR10 "
-              f"{m['cvar10_J']:.2f}, worst {m['worst_J']:.2f}")
+        if m["metric"] in ("mean_J", "cvar10_J", "worst_J"):
+            poi = "" if m["poi"] == "" else f", P(> DR) {ci_text(m, 2, 'poi')}"
+            print(f"{m['method']:>22} {m['metric']:>9}: IQM {ci_text(m, 2)} (n = {m['n']}){poi}")
     return 0
 
 

@@ -187,7 +187,7 @@ def test_sparse_experiment_script_runs_seeds_as_ray_tasks_and_writes_figure_and_
             str(tmp_path / "runs"), "--out", str(out), "--seeds", "1", "--iterations", "1",
             "--override", "sac.frames_per_batch=200", "sac.updates_per_batch=4",
             "sac.num_envs=4", "env.max_episode_steps=50", "sac.actor_hidden=[16]",
-            "sac.critic_hidden=[16]", "train.eval_episodes=2"]
+            "sac.critic_hidden=[16]", "train.eval_episodes=2", "--ray", "--jobs", "2"]
     proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "2 runs (2 methods x 1 seeds) of 1 iterations x 200 frames" in proc.stdout
@@ -206,7 +206,8 @@ def test_sparse_experiment_script_runs_seeds_as_ray_tasks_and_writes_figure_and_
         assert c["sac"]["hurl"]["enabled"] == (m == "hurl")
     # everything finished: no Ray is started, so the rerun can be a fork of this process
     proc = _script.run(args, cwd=ROOT, timeout=120)
-    assert proc.returncode == 0 and "2 finished, 0 to run" in proc.stdout, proc.stderr[-2000:]
+    assert proc.returncode == 0 and "2 runs: 2 done before, 0 to run" in proc.stdout, \
+        proc.stderr[-2000:]
 
 
 def test_dense_config_and_methods_follow_table_3_hopper():

@@ -18,7 +18,7 @@ def test_both_objectives_against_the_grid_search(tmp_path):
     # J = minus the distance to the box's center (in half-widths): the cooperative oracle
     # moves towards the center, the adversarial one towards a corner.
     out, runs = tmp_path / "out", tmp_path / "runs"
-    rc = physics.main(["--seeds", "0", "--executor", "serial", "--inner-init", "none",
+    rc = physics.main(["--seeds", "0", "--inner-init", "none",
                        "--runs", str(runs), "--out", str(out), "--", "inner.kind=analytic",
                        "trainer.outer_iterations=2", "trainer.oracle_every=1",
                        "upper.lambda_cost=0.1", "upper.phase_frames=0"])

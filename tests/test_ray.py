@@ -3,6 +3,7 @@ actors, a killed actor replaced with no lost counters and one that keeps dying s
 run, checkpoints that cross executors, the grid of compare.py as Ray tasks, and clear
 errors."""
 
+import json
 import os
 import signal
 import subprocess
@@ -222,18 +223,12 @@ def test_an_unreachable_ray_address_fails_before_any_work(tmp_path):
     assert not run_dir.exists() and time.time() - t0 < 60
 
 
-def test_compare_runs_its_grid_as_ray_tasks(tmp_path, local_ray):
-    out = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "compare.py"),
-                          "--config-name", "smoke", "--seeds", "0", "--methods", "fixed",
-                          "random", "--executor", "ray", "--ray-address", local_ray,
-                          "--out", str(tmp_path / "out"),
-                          "--runs", str(tmp_path / "runs"), "--", "inner=analytic"],
-                         capture_output=True, text=True, cwd=ROOT, timeout=300)
-    assert out.returncode == 0, out.stderr
-    assert "grid of 2 runs" in out.stdout and "(ray)" in out.stdout
-    import csv
+def test_the_runner_gives_the_same_csv_as_ray_tasks(tmp_path, local_ray):
+    # scripts/compare.py's grid, as runs in this process and as tasks of this module's Ray
+    from test_runner import grid_csv
 
-    rows = list(csv.DictReader(open(tmp_path / "out" / "comparison.csv")))
-    assert {(r["method"], r["seed"]) for r in rows} == {("fixed", "0"), ("random", "0")}
-    assert all((tmp_path / "runs" / f"{m}_seed0" / "history.json").exists()
-               for m in ("fixed", "random"))
+    serial, serial_scores, _ = grid_csv(tmp_path, "serial", [])
+    ray_csv, ray_scores, runs = grid_csv(tmp_path, "ray", ["--ray-address", local_ray])
+    assert ray_csv == serial and ray_scores == serial_scores
+    rec = json.loads((runs / "ppo_seed0" / "run_result.json").read_text())
+    assert rec["placement"] == "ray" and rec["labels"] == {"method": "ppo", "seed": 0}

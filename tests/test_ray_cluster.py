@@ -33,3 +33,18 @@ def test_groups_spread_over_the_nodes_of_a_cluster_and_match_serial(tmp_path):
     assert sorted(p["node"] for p in placement) == sorted(n.node_id for n in nodes)
     assert [h["episode_return"] for h in h_ray] == [h["episode_return"] for h in h_serial]
     assert [h["J_mean"] for h in h_ray] == [h["J_mean"] for h in h_serial]
+
+
+def test_a_grid_of_runs_on_the_cluster_gives_the_local_runners_csv(tmp_path):
+    from test_runner import grid_csv
+
+    local, local_scores, _ = grid_csv(tmp_path, "local", [])
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
+    nodes = [cluster.add_node(num_cpus=1, object_store_memory=200 * 2**20) for _ in range(2)]
+    try:
+        on, on_scores, runs = grid_csv(tmp_path, "cluster", ["--ray-address", cluster.address])
+    finally:
+        ray.shutdown()
+        cluster.shutdown()
+    assert on == local and on_scores == local_scores
+    assert len(nodes) == 2 and (runs / "ppo_seed1" / "run_result.json").exists()

@@ -49,28 +49,30 @@ def test_the_sweep_is_resumable_and_reports_whatever_finished(tmp_path, capsys):
             "--variants", "stationary", "--inner-init", "none", "--runs", str(runs),
             "--out", str(out), "--", *ANALYTIC, "trainer.outer_iterations=2", "trainer.lanes=2"]
     assert sweep.main(args) == 0
-    assert "4 runs, 0 done before, 4 to run" in capsys.readouterr().out
+    assert "4 runs: 0 done before, 4 to run" in capsys.readouterr().out
     with open(out / "sweep_cost.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 4 and {r["method"] for r in rows} == {"ppo", "grid_oracle"}
     with open(out / "sweep_cost_summary.csv") as f:
         summary = list(csv.DictReader(f))
-    assert len(summary) == 4 and "shift_distance_p50" in summary[0]
+    # per lambda_cost, metric and method: the interval columns
+    assert len(summary) == 2 * len(sweep.METRICS) * 2 and "iqm_low" in summary[0]
     assert os.path.getsize(out / "sweep_cost.png") > 0
     # the finished runs' checkpoints are gone, their results stay
     one = sweep.task_folder(str(runs), "stationary", 0.5, "ppo", 0)
-    assert os.path.exists(os.path.join(one, "result.json"))
+    assert os.path.exists(os.path.join(one, "run_result.json"))
     assert not os.path.exists(os.path.join(one, "checkpoints"))
     # a rerun runs nothing; a wider one runs only what is new, and reports all of it
-    mtime = os.path.getmtime(os.path.join(one, "result.json"))
+    mtime = os.path.getmtime(os.path.join(one, "run_result.json"))
     assert sweep.main(args) == 0
-    assert "4 runs, 4 done before, 0 to run" in capsys.readouterr().out
-    assert os.path.getmtime(os.path.join(one, "result.json")) == mtime
+    assert "4 runs: 4 done before, 0 to run" in capsys.readouterr().out
+    assert os.path.getmtime(os.path.join(one, "run_result.json")) == mtime
     wider = list(args)
     wider.insert(wider.index("--seeds") + 2, "1")  # seeds 0 1
-    wider[:0] = ["--jobs", "2"]  # the new runs as concurrent Ray tasks
+    wider[:0] = ["--ray", "--jobs", "2"]  # the new runs as concurrent Ray tasks
     assert sweep.main(wider) == 0
-    assert "8 runs, 4 done before, 4 to run (2 at once)" in capsys.readouterr().out
+    assert "8 runs: 4 done before, 4 to run (Ray tasks of 1 CPUs on a local Ray of 2 CPUs)" \
+        in capsys.readouterr().out
     with open(out / "sweep_cost.csv") as f:
         assert len(list(csv.DictReader(f))) == 8
     # --plot-only reads whatever finished
@@ -84,10 +86,11 @@ def test_a_run_cut_short_resumes_from_its_checkpoint(tmp_path):
     (s,) = specs(tmp_path, [0.5], ["ppo"], base + ["trainer.outer_iterations=2"])
     s["keep_checkpoints"] = True
     sweep.run_task(s)
-    path = os.path.join(s["folder"], "result.json")
-    os.remove(path)  # as if the run had died before its result
+    path = os.path.join(s["folder"], "run_result.json")
+    for name in ("run_result.json", "summary.json", "history.json"):  # as if the run had died
+        os.remove(os.path.join(s["folder"], name))                    # after its 2nd iteration
     s["overrides"] = base + ["trainer.outer_iterations=3"]
     r = sweep.run_task(s)
     assert r["outer_iterations"] == 3 and r["resumed_from"].endswith("ckpt_00000002.pt")
     with open(path) as f:
-        assert json.load(f)["outer_iterations"] == 3
+        assert json.load(f)["result"]["iterations"] == 3

@@ -7,7 +7,7 @@ and its updates), with the deterministic mean policy evaluated after every itera
 :func:`run_curve` writes the run's ``curve.json`` (atomically) after every iteration
 and a checkpoint (with the replay buffer) every ``checkpoint_every`` iterations and at
 the end, so a killed run resumes, a finished one is skipped, and a finished one can be
-extended to more iterations. :func:`~.inner_init.ray_map` runs many of them as Ray tasks;
+extended to more iterations. :mod:`.runner` runs many of them (task ``curve``);
 :func:`percentile_rows` and :func:`plot_percentiles` give the seed's figure form: the
 25th, 50th and 75th percentiles over seeds of each metric per iteration.
 """

@@ -5,27 +5,11 @@ data for HuRL's Monte-Carlo heuristic, and the pretrained inner SAC of a bi-leve
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 from ..checkpoint import load_data, save_data
 from ..envs import InnerEnvConfig, ReacherConfig, make_gym_env, make_reacher_env
 from ..inner.offline import collect
-from ..lower import RayConfig, run_tasks
-
-
-def ray_map(fn: Callable[..., Any], jobs: Sequence[dict], *, num_cpus: int = 2,
-            on_result: Callable[[dict, Any], None] | None = None) -> list[Any]:
-    """``fn(**job)`` for every job, as concurrent Ray tasks of one CPU each.
-
-    Starts a private local Ray with ``num_cpus`` CPUs (``address="local"``: never a
-    cluster that another process started on this machine), unless this process has one
-    already. Results come back in the order of ``jobs``; ``on_result(job, result)`` is
-    called as each finishes. A failed task raises after the others have finished,
-    naming the job.
-    """
-    return run_tasks(fn, jobs, RayConfig(num_cpus=num_cpus), on_result=on_result,
-                     describe=lambda job: {k: v for k, v in job.items() if k != "sac"})
 
 
 def make_offline_data(path: str, policies: Sequence[str], env: dict, *,

@@ -5,8 +5,9 @@ of a grid of ``n`` points per dimension placed at the centres of n equal cells o
 (:func:`heldout_grid`), checked disjoint from the run's training grid (the grid reference's,
 ``trainer.oracle_grid``), by ``scripts/robustness.py``. Per run: the mean J over the grid,
 the worst case, CVaR at 10% (the mean of the lowest 10% of the grid's J) and, where the
-lower level reports it, the success rate. Per method: the median and 25-75 percentiles of
-those over the seeds. The grid's points run on the run's executor
+lower level reports it, the success rate. Per method and metric: n, IQM, median and mean
+over the seeds with 95% bootstrap CIs, and the probability of improvement over domain
+randomization (:func:`~.intervals.summarize_rows`, rliable). The grid's points run on the run's executor
 (``executor.evaluate_at_scores``).
 """
 
@@ -87,16 +88,16 @@ def run_metrics(rows: list[dict]) -> dict:
     return out
 
 
-def quantiles(values: list[float]) -> tuple[float, float, float]:
-    """Median and the 25th and 75th percentiles (linear interpolation)."""
-    t = torch.tensor(values, dtype=torch.float64)
-    q = torch.quantile(t, torch.tensor([0.5, 0.25, 0.75], dtype=torch.float64))
-    return float(q[0]), float(q[1]), float(q[2])
+#: The method each other is compared with (probability of improvement), where it ran.
+BASELINE = "domain_randomization"
 
 
 def summarize(rows: list[dict], methods: list[str] | None = None) -> tuple[list[dict], list[dict]]:
-    """``(per run, per method)``: each run's metrics, and per method the median and 25-75
-    percentiles of each metric over its runs (seeds)."""
+    """``(per run, per method)``: each run's metrics, and per method and metric the
+    :func:`~.intervals.summarize_rows` row over its runs (seeds), methods in ``methods``'
+    order, with the method's env and its seeds."""
+    from .intervals import summarize_rows
+
     runs: dict[str, list[dict]] = {}
     for r in rows:
         runs.setdefault(r["run"], []).append(r)
@@ -106,18 +107,13 @@ def summarize(rows: list[dict], methods: list[str] | None = None) -> tuple[list[
         per_run.append({"run": name, "method": first["method"], "seed": first["seed"],
                         "env": first["env"], "points": len(rs), **run_metrics(rs)})
     order = methods or sorted({r["method"] for r in per_run})
+    ordered = [r for m in order for r in per_run if r["method"] == m]
+    metrics = [k for k in METRICS if all(k in r for r in per_run)]
     per_method = []
-    for m in order:
-        rs = [r for r in per_run if r["method"] == m]
-        if not rs:
-            continue
-        row = {"method": m, "env": rs[0]["env"], "seeds": len(rs),
-               "seed_list": " ".join(str(r["seed"]) for r in sorted(rs, key=lambda r: r["seed"]))}
-        for k in METRICS:
-            if all(k in r for r in rs):
-                med, lo, hi = quantiles([r[k] for r in rs])
-                row.update({k: med, f"{k}_p25": lo, f"{k}_p75": hi})
-        per_method.append(row)
+    for row in summarize_rows(ordered, metrics, baseline=BASELINE):
+        rs = [r for r in per_run if r["method"] == row["method"]]
+        per_method.append({"env": rs[0]["env"], **row, "seed_list": " ".join(
+            str(r["seed"]) for r in sorted(rs, key=lambda r: r["seed"]))})
     return per_run, per_method
 
 
@@ -168,20 +164,22 @@ LABELS = {"fixed": "fixed (the nominal configuration)", "domain_randomization": 
 
 
 def robustness_table(data) -> list[list[str]]:
-    """docs/teachers.md's table from a robustness_summary.csv: per method, the median over
-    its seeds [25th, 75th percentile] of each run's mean, CVaR 10% and worst J on the grid."""
+    """docs/teachers.md's table from a robustness_summary.csv: per method, n and the IQM over
+    its seeds [95% CI] of each run's mean, CVaR 10% and worst J on the grid, and the
+    probability that its mean J beats domain randomization's [95% CI]."""
+    from .intervals import ci_text
+
     (rows,) = data
-
-    def cell(r, k, spec=".2f"):
-        if r.get(k) in ("", None):
-            return "-"
-        return f"{float(r[k]):{spec}} [{float(r[k + '_p25']):{spec}}, {float(r[k + '_p75']):{spec}}]"
-
-    success = any(r.get("success_rate") not in ("", None) for r in rows)
-    out = [["method", "seeds", "mean J", "CVaR 10% of J", "worst J"]
-           + (["success rate"] if success else [])]
-    for r in rows:
-        out.append([LABELS.get(r["method"], r["method"]), r["seed_list"], cell(r, "mean_J"),
-                    cell(r, "cvar10_J"), cell(r, "worst_J")]
-                   + ([cell(r, "success_rate")] if success else []))
+    by = {(r["method"], r["metric"]): r for r in rows}
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    metrics = list(dict.fromkeys(r["metric"] for r in rows))
+    success = "success_rate" in metrics
+    out = [["method", "n", "mean J", "CVaR 10% of J", "worst J"]
+           + (["success rate"] if success else []) + ["P(mean J > DR's)"]]
+    for m in methods:
+        mean = by[(m, "mean_J")]
+        out.append([LABELS.get(m, m), str(mean["n"]), ci_text(mean, 2),
+                    ci_text(by[(m, "cvar10_J")], 2), ci_text(by[(m, "worst_J")], 2)]
+                   + ([ci_text(by[(m, "success_rate")], 2)] if success else [])
+                   + [ci_text(mean, 2, "poi")])
     return out

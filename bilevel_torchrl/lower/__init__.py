@@ -17,10 +17,10 @@ the factory: this package never reads the run's config.
 from .config import RayConfig
 from .group import GroupFailure, LaneGroup
 from .lanes import GroupLanes, PerLane
-from .ray import RayExecutor, connect_ray, run_tasks
+from .ray import RayExecutor, connect_ray
 from .sac_lanes import SACLanes
 from .serial import SerialExecutor, combine_stats, group_file, read_group_states
 
 __all__ = ["GroupFailure", "LaneGroup", "GroupLanes", "PerLane", "RayConfig", "RayExecutor",
            "SACLanes", "SerialExecutor", "combine_stats", "connect_ray", "group_file",
-           "read_group_states", "run_tasks"]
+           "read_group_states"]

@@ -264,35 +264,3 @@ class RayExecutor:
             with contextlib.suppress(Exception):
                 self.ray.kill(a)
         self.actors = []
-
-
-def run_tasks(fn, jobs: list[dict], ray_cfg, *, cpus_per_task: float = 1.0, on_result=None,
-              describe=None) -> list:
-    """``fn(**job)`` for every job as concurrent Ray tasks of ``cpus_per_task`` CPUs (the
-    seed grids of the experiment scripts, the runs of ``compare.py``), on the Ray of
-    ``ray_cfg`` (``connect_ray``). Results come back in the order of ``jobs``;
-    ``on_result(job, result)`` is called as each finishes. A failed task raises after the
-    others have finished, naming the job (``describe(job)``: what to show of it)."""
-    if not jobs:
-        return []
-    ray = connect_ray(ray_cfg)
-    task = ray.remote(num_cpus=cpus_per_task, max_retries=0)(fn)
-    refs = {task.remote(**job): i for i, job in enumerate(jobs)}
-    results: list = [None] * len(jobs)
-    errors = []
-    pending = list(refs)
-    while pending:
-        ready, pending = ray.wait(pending, num_returns=1)
-        i = refs[ready[0]]
-        try:
-            results[i] = ray.get(ready[0])
-        except Exception as err:  # noqa: BLE001 -- reported with its job below
-            errors.append((jobs[i], err))
-            continue
-        if on_result is not None:
-            on_result(jobs[i], results[i])
-    if errors:
-        job, err = errors[0]
-        shown = describe(job) if describe else job
-        raise RuntimeError(f"{len(errors)} of {len(jobs)} tasks failed; first: {shown}: {err}")
-    return results

@@ -1,0 +1,126 @@
+"""The Python entry of a run: :func:`train` does what ``scripts/train_bilevel.py`` does (the
+script is a thin shell over it), for the experiment runner and for users' own code."""
+
+from __future__ import annotations
+
+import errno
+import os
+from collections.abc import Mapping
+
+from .checkpoint import atomic_write_json, json_safe, list_checkpoints
+from .config import load_config
+from .console import quiet_libraries
+from .factory import make_trainer
+from .trainer import final_evaluation
+from .trainer.run_folder import RunFolderError, next_free
+
+HISTORY = "history.json"  # a finished run's per-iteration records, beside summary.json
+
+
+def run_folder(cfg, named: bool, job: tuple[int, str] | None = None) -> str:
+    """Where this run writes: the resumed run's own folder (a checkpoint file elsewhere starts
+    a new folder); a sweep job's
+    ``<run_dir>/<number>_<overrides>``; ``run_dir`` as named; or the first free folder of
+    the config's ``run_dir`` (``runs/bilevel``, ``runs/bilevel_1``, ...)."""
+    if cfg.resume:
+        r = os.path.abspath(cfg.resume)
+        if os.path.isdir(r):
+            return r
+        if os.path.basename(os.path.dirname(r)) == "checkpoints":  # a run's own checkpoint
+            found = list_checkpoints(os.path.dirname(os.path.dirname(r)))
+            if found and os.path.abspath(found[-1]) != r:  # going on from it would overwrite
+                raise RunFolderError(f"resume: {cfg.resume} is not the newest checkpoint of its "
+                                     f"run folder ({found[-1]}); resume the folder, or copy it "
+                                     f"and resume the copy from there")
+            return os.path.dirname(os.path.dirname(r))
+    if job is not None:
+        number, overrides = job
+        return os.path.join(cfg.run_dir, f"{number}_{overrides}" if overrides else str(number))
+    return cfg.run_dir if named else next_free(cfg.run_dir)
+
+
+#: The errors of a write that failed for want of room or rights (not of a missing file).
+WRITE_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)
+_RUN_DIR: list[str] = []  # the run folder in use, for the messages of main
+
+
+def last_checkpoint() -> str:
+    """The newest checkpoint of the run in progress (for the messages of a failed run)."""
+    found = list_checkpoints(_RUN_DIR[-1]) if _RUN_DIR else []
+    return found[-1] if found else "none (no iteration saved)"
+
+
+def train(raw: Mapping, named: bool = True, job: tuple[int, str] | None = None) -> dict:
+    """One bi-level run of the config ``raw`` (a plain mapping, as :func:`~.config.compose`
+    gives), as ``scripts/train_bilevel.py`` runs it: the run folder claimed (or resumed), the
+    outer iterations, the final evaluation, then ``summary.json`` and ``history.json`` written
+    atomically into the folder. Returns the summary. ``named``: ``run_dir`` was named by the
+    user (else the first free folder of it); ``job``: a Hydra sweep job's number and
+    overrides."""
+    quiet_libraries()
+    cfg = load_config(dict(raw))
+    cfg.run_dir = run_folder(cfg, named, job)
+    _RUN_DIR.append(cfg.run_dir)
+    print(f"run folder: {cfg.run_dir}")
+    # A resume is read and checked against cfg, and the folder claimed, before anything is
+    # built.
+    trainer = make_trainer(cfg, resume=cfg.resume or None)
+    try:
+        if trainer.resumed_from:
+            print(f"resumed from {trainer.resumed_from} at outer iteration {trainer.iteration}")
+        history = trainer.run()
+        last = history[-1] if history else {}
+        done = trainer.iteration >= cfg.trainer.outer_iterations and trainer.partial is None
+        summary = {
+            "run_dir": cfg.run_dir,
+            "iterations": trainer.iteration,
+            "outer_steps": trainer.outer_steps,
+            "inner_frames": trainer.inner_frames,
+            "stopped_early": trainer.iteration < cfg.trainer.outer_iterations,
+            "partial": None if trainer.partial is None else
+            {k: trainer.partial[k] for k in ("k", "frames_done")},
+            "checkpoint": getattr(trainer, "last_checkpoint", None),
+            "resumed_from": trainer.resumed_from,
+            "final": {k: val for k, val in last.items() if isinstance(val, int | float)},
+            "timings_s": dict(trainer.timings),
+        }
+        # after the run's own counters are read: the evaluation's inner phases are not the run's
+        final = final_evaluation(trainer) if done and cfg.trainer.final_evaluation else None
+        summary["final_evaluation"] = final
+        # atomically, while the run folder is still this run's
+        atomic_write_json(summary, os.path.join(cfg.run_dir, "summary.json"), indent=2)
+        if done:  # every iteration's record, for readers without TensorBoard
+            atomic_write_json(history, os.path.join(cfg.run_dir, HISTORY), indent=None)
+    finally:
+        trainer.close()
+    if trainer.partial is not None:
+        p = trainer.partial
+        print(f"stopped during outer iteration {trainer.iteration + 1}: outer step {p['k'] + 1} of "
+              f"{cfg.upper.horizon}, {p['frames_done']} of {cfg.upper.phase_frames} inner frames "
+              f"per lane done; continue with resume={cfg.run_dir}")
+    elif trainer.iteration < cfg.trainer.outer_iterations:  # stopped between iterations
+        print(f"stopped before outer iteration {trainer.iteration + 1}; continue with "
+              f"resume={cfg.run_dir}")
+    if history:
+        print(f"outer iterations: {trainer.iteration}, episode return "
+              f"{last['episode_return']:.4f}, J_final {last['J_final']:.4f}")
+        scored = [h for h in history if "normalized_score" in h]
+        if scored:
+            h = scored[-1]
+            print(f"normalized score S at the last reference (iteration {h['iteration']}, its "
+                  f"training episode): {h['normalized_score']:.3f} (against W*_fresh "
+                  f"{h.get('normalized_score_fresh', float('nan')):.3f}); wall time "
+                  f"{h.get('time/wall_s', float('nan')):.0f} s")
+        if "teacher/train_steps" in last:
+            t = {k.split("/", 1)[1]: val for k, val in last.items() if k.startswith("teacher/")}
+            buf = f", buffer {t['buffer_size']:.0f} of {cfg.teacher.capacity} (scores mean " \
+                  f"{t.get('score_mean', float('nan')):.4g})" if "buffer_size" in t else ""
+            print(f"teacher {cfg.trainer.configurator}: {t['train_steps']:.0f} training steps, "
+                  f"{t.get('eval_only_steps', 0):.0f} evaluation-only steps{buf}; judge it with "
+                  f"scripts/robustness.py {cfg.run_dir} --out DIR")
+    if final is not None:
+        print(f"final evaluation (the configurator's deterministic shifts on the final learner): "
+              f"S {final['normalized_score']:.3f} (against W*_fresh "
+              f"{final['normalized_score_fresh']:.3f}), upper return {final['upper_return']:.3f}")
+    print(f"checkpoint: {summary['checkpoint']}")
+    return json_safe(summary)

@@ -1,0 +1,324 @@
+"""The one experiment runner: a grid of runs, each in its own folder, resumable, placed as local
+processes or as Ray tasks.
+
+An experiment script declares its grid once, as a list of :class:`Run` (a task of
+:data:`TASKS` by name, its keyword arguments, its folder, its labels: setting, seed, ...), and
+hands it to :func:`run_grid` with a :class:`Placement`:
+
+- ``--jobs N``: N runs at a time, each a fresh Python process
+  (``python -m bilevel_torchrl.experiments.runner <folder>/run_spec.json``); ``--jobs 1``
+  (the default): one after another in this process;
+- ``--ray`` (a local Ray of ``--jobs`` CPUs) or ``--ray-address HOST:PORT`` (a cluster): each
+  run a Ray task of ``--cpus-per-run`` CPUs.
+
+Either way a run is :func:`execute` of the same spec: its task's result goes to
+``<folder>/run_result.json`` (atomic) when the task returns, and a run that has one is skipped
+by the next call (unless it is asked again with other arguments); a run cut before that is
+started again, and its task resumes it from its own checkpoints. Both placements give a run
+the same number of torch threads, so a grid gives the same numbers either way (the tests
+show it on a small grid). A failed run does not stop
+the others; :func:`run_grid` raises :class:`GridError` naming each failed folder and its log
+after the rest have finished.
+
+A spec names its task by name only: nothing in a spec file is imported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from ..checkpoint import atomic_write_json, json_safe
+
+SPEC = "run_spec.json"      # what the run is: written by the runner before it starts
+RESULT = "run_result.json"  # what it gave: written when its task returns
+LOG = "stdout.log"          # its output, appended to by every start
+
+
+def _tasks() -> dict[str, Callable]:
+    """The tasks a run may name, imported on first use (a worker imports only its own)."""
+    from . import tasks
+
+    return {"bilevel": tasks.bilevel, "curve": tasks.curve, "offline_data": tasks.offline_data}
+
+
+#: The task names a :class:`Run` may use.
+TASKS = ("bilevel", "curve", "offline_data")
+
+
+class GridError(RuntimeError):
+    """Some runs of a grid failed (the others finished); ``failed`` holds their folders."""
+
+    def __init__(self, failed: list[tuple[str, str]], total: int):
+        self.failed = failed
+        lines = "\n".join(f"  {folder}: {why}" for folder, why in failed)
+        super().__init__(f"{len(failed)} of {total} runs failed (rerun the same command to "
+                         f"retry them; the others are kept):\n{lines}")
+
+
+@dataclass
+class Run:
+    """One cell of a grid: ``task`` (a name of :data:`TASKS`) called with ``kwargs`` (plain
+    JSON data) in ``folder``; ``labels`` are its coordinates (setting, seed, ...), kept in its
+    result; ``threads`` its torch threads wherever it runs."""
+
+    folder: str
+    task: str
+    kwargs: dict = field(default_factory=dict)
+    labels: dict = field(default_factory=dict)
+    threads: int = 1
+
+    def __post_init__(self):
+        if self.task not in TASKS:
+            raise ValueError(f"task: must be one of {list(TASKS)}, got {self.task!r}")
+        self.folder = os.path.abspath(self.folder)
+
+    def spec(self, placement: str) -> dict:
+        return {"folder": self.folder, "task": self.task, "kwargs": self.kwargs,
+                "labels": self.labels, "threads": self.threads, "placement": placement}
+
+
+@dataclass
+class Placement:
+    """Where the runs go: ``jobs`` local processes at a time, or (``ray``) Ray tasks of
+    ``cpus_per_run`` CPUs on a local Ray of ``jobs`` CPUs or the cluster at ``ray_address``."""
+
+    jobs: int = 1
+    ray: bool = False
+    ray_address: str | None = None
+    cpus_per_run: float = 1.0
+
+    def __post_init__(self):
+        if not isinstance(self.jobs, int) or self.jobs < 1:
+            raise ValueError(f"--jobs: must be an integer >= 1, got {self.jobs!r}")
+        if not self.cpus_per_run > 0:
+            raise ValueError(f"--cpus-per-run: must be > 0, got {self.cpus_per_run!r}")
+        if self.ray_address is not None:
+            self.ray = True
+
+    @property
+    def kind(self) -> str:
+        return "ray" if self.ray else "local"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The placement options every experiment script takes."""
+    g = parser.add_argument_group("placement (bilevel_torchrl.experiments.runner)")
+    g.add_argument("--jobs", type=int, default=1,
+                   help="runs at a time as local processes (with --ray: the local Ray's CPUs)")
+    g.add_argument("--ray", action="store_true", help="the runs as tasks of a local Ray")
+    g.add_argument("--ray-address", default=None,
+                   help="HOST:PORT or auto: the runs as tasks of that Ray cluster")
+    g.add_argument("--cpus-per-run", type=float, default=1.0, help="CPUs of each Ray task")
+
+
+def placement_from(args: argparse.Namespace, parser: argparse.ArgumentParser | None = None
+                   ) -> Placement:
+    """The :class:`Placement` of parsed :func:`add_arguments` options (a bad value: the
+    parser's error, exit 2)."""
+    try:
+        return Placement(jobs=args.jobs, ray=args.ray, ray_address=args.ray_address,
+                         cpus_per_run=args.cpus_per_run)
+    except ValueError as err:
+        if parser is None:
+            raise
+        parser.error(str(err))
+
+
+def arguments_of(args: argparse.Namespace) -> list[str]:
+    """The :func:`add_arguments` options of ``args`` as a command line (for a script that
+    hands its grid's placement on to another)."""
+    out = ["--jobs", str(args.jobs), "--cpus-per-run", f"{args.cpus_per_run:g}"]
+    if args.ray:
+        out.append("--ray")
+    if args.ray_address:
+        out += ["--ray-address", args.ray_address]
+    return out
+
+
+# ------------------------------------------------------------------------------ results
+def read_result(folder: str) -> dict | None:
+    """A run folder's ``run_result.json`` (``{"result", "labels", "wall_s", ...}``), or None."""
+    path = os.path.join(folder, RESULT)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def _current(rec: dict | None, kwargs: dict) -> dict | None:
+    """``rec`` when it is the result of a run of ``kwargs`` (a run asked again with other
+    arguments, more iterations say, is not done: its task goes on from its folder)."""
+    return rec if rec is not None and rec.get("kwargs") == json_safe(kwargs) else None
+
+
+# ---------------------------------------------------------------------------- one run
+def execute(spec: dict) -> dict:
+    """Run one spec where this process is (a child process or a Ray worker): its task with
+    its kwargs, output appended to ``<folder>/stdout.log``, then ``run_result.json``."""
+    import torch
+
+    folder = spec["folder"]
+    found = _current(read_result(folder), spec["kwargs"])
+    if found is not None:
+        return found
+    os.makedirs(folder, exist_ok=True)
+    torch.set_num_threads(int(spec["threads"]))
+    fn = _tasks()[spec["task"]]
+    t0 = time.perf_counter()
+    # a bi-level run is told its folder and where it runs; the other tasks name their folder
+    extra = {"folder": folder, "placement": spec["placement"]} if spec["task"] == "bilevel" else {}
+    with open(os.path.join(folder, LOG), "a", buffering=1) as log, \
+            contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        try:
+            result = fn(**spec["kwargs"], **extra)
+        except BaseException:
+            import traceback
+
+            traceback.print_exc()
+            raise
+    out = {"result": result, "labels": spec["labels"], "task": spec["task"],
+           "kwargs": spec["kwargs"],
+           "wall_s": time.perf_counter() - t0, "placement": spec["placement"]}
+    atomic_write_json(out, os.path.join(folder, RESULT))
+    return out
+
+
+# --------------------------------------------------------------------------- the grid
+def run_grid(runs: Sequence[Run], placement: Placement, *,
+             on_result: Callable[[Run, dict], None] | None = None) -> dict[str, dict]:
+    """Every run of ``runs`` not done before, placed as ``placement`` says; returns each
+    run's result record by folder (the ones done before included). ``on_result(run, record)``
+    is called as each run finishes (and for the ones done before)."""
+    folders = [r.folder for r in runs]
+    if len(set(folders)) != len(folders):
+        dup = sorted({f for f in folders if folders.count(f) > 1})
+        raise ValueError(f"runs: two runs share a folder: {dup[0]}")
+    records: dict[str, dict] = {}
+    todo = []
+    for r in runs:
+        rec = _current(read_result(r.folder), r.kwargs)
+        if rec is None:
+            todo.append(r)
+        else:
+            records[r.folder] = rec
+            if on_result:
+                on_result(r, rec)
+    print(f"{len(runs)} runs: {len(runs) - len(todo)} done before, {len(todo)} to run "
+          f"({_describe(placement)})", flush=True)
+    failed = (_run_ray if placement.ray else _run_local)(todo, placement, records, on_result)
+    if failed:
+        raise GridError(failed, len(runs))
+    return records
+
+
+def _describe(p: Placement) -> str:
+    if not p.ray:
+        return "one at a time in this process" if p.jobs == 1 else \
+            f"{p.jobs} local processes at a time"
+    where = p.ray_address or f"a local Ray of {p.jobs} CPUs"
+    return f"Ray tasks of {p.cpus_per_run:g} CPUs on {where}"
+
+
+def _finish(run: Run, records: dict, on_result) -> None:
+    rec = read_result(run.folder)
+    records[run.folder] = rec
+    if on_result:
+        on_result(run, rec)
+
+
+def _run_local(todo: list[Run], p: Placement, records: dict, on_result) -> list:
+    if p.jobs == 1:  # one after another, here: no interpreter to start per run
+        failed = []
+        for run in todo:
+            os.makedirs(run.folder, exist_ok=True)
+            spec = run.spec("local")
+            atomic_write_json(spec, os.path.join(run.folder, SPEC))
+            try:
+                execute(spec)
+            except Exception as err:  # noqa: BLE001 -- one run's failure ends no other
+                failed.append((run.folder, f"{type(err).__name__}: {err}; see "
+                                           f"{os.path.join(run.folder, LOG)}"))
+                continue
+            _finish(run, records, on_result)
+        return failed
+    failed, running, queue = [], [], list(todo)
+    while queue or running:
+        while queue and len(running) < p.jobs:
+            run = queue.pop(0)
+            os.makedirs(run.folder, exist_ok=True)
+            spec_path = os.path.join(run.folder, SPEC)
+            atomic_write_json(run.spec("local"), spec_path)
+            cmd = [sys.executable, "-m", "bilevel_torchrl.experiments.runner", spec_path]
+            running.append((run, subprocess.Popen(cmd)))
+        for i, (run, proc) in enumerate(running):
+            if proc.poll() is not None:
+                running.pop(i)
+                if proc.returncode == 0 and _current(read_result(run.folder), run.kwargs):
+                    _finish(run, records, on_result)
+                else:
+                    failed.append((run.folder, f"exit status {proc.returncode}; see "
+                                               f"{os.path.join(run.folder, LOG)}"))
+                break
+        else:
+            time.sleep(0.2)
+    return failed
+
+
+def _run_ray(todo: list[Run], p: Placement, records: dict, on_result) -> list:
+    if not todo:
+        return []
+    from ..lower import RayConfig, connect_ray
+
+    ray = connect_ray(RayConfig(address=p.ray_address, num_cpus=p.jobs))
+    task = ray.remote(num_cpus=p.cpus_per_run, max_retries=0)(execute)
+    refs = {}
+    for run in todo:
+        os.makedirs(run.folder, exist_ok=True)
+        spec = run.spec("ray")
+        atomic_write_json(spec, os.path.join(run.folder, SPEC))
+        refs[task.remote(spec)] = run
+    failed, pending = [], list(refs)
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1)
+        run = refs[ready[0]]
+        try:
+            ray.get(ready[0])
+        except Exception as err:  # noqa: BLE001 -- reported with its folder
+            first = str(err).strip().splitlines()[-1] if str(err).strip() else type(err).__name__
+            failed.append((run.folder, f"{first}; see {os.path.join(run.folder, LOG)}"))
+            continue
+        _finish(run, records, on_result)
+    return failed
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """A local process's run: ``python -m bilevel_torchrl.experiments.runner SPEC``."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if len(argv) != 1:
+        print("usage: python -m bilevel_torchrl.experiments.runner <folder>/run_spec.json",
+              file=sys.stderr)
+        return 2
+    with open(argv[0]) as f:
+        spec = json.load(f)
+    if spec.get("task") not in TASKS:
+        print(f"runner: task: must be one of {list(TASKS)}, got {spec.get('task')!r}",
+              file=sys.stderr)
+        return 2
+    try:
+        execute(spec)
+    except Exception as err:  # noqa: BLE001 -- the traceback is in the run's log
+        print(f"{spec['folder']}: failed: {type(err).__name__}: {err}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

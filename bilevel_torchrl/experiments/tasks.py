@@ -1,0 +1,83 @@
+"""The tasks a run of the experiment runner (:mod:`.runner`) may name, each a plain function of
+JSON data that resumes from its own folder.
+
+- :func:`bilevel`: one bi-level run (:func:`bilevel_torchrl.api.train`, what
+  ``scripts/train_bilevel.py`` runs) of a config name and overrides, in its folder;
+- :func:`curve`: one inner-learner curve (:func:`.curves.run_curve`, the HuRL experiments);
+- :func:`offline_data`: offline data of a set of policies (:func:`.inner_init.make_offline_data`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+from ..api import HISTORY, train
+from ..checkpoint import list_checkpoints
+from ..config import CONFIG_DIR, compose, load_config
+from .curves import run_curve
+from .inner_init import make_offline_data
+
+SUMMARY = "summary.json"
+
+
+def read_summary(folder: str) -> dict | None:
+    """The ``summary.json`` of a run folder, or None."""
+    path = os.path.join(folder, SUMMARY)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def finished(folder: str) -> bool:
+    """Whether the run in ``folder`` ran all its iterations (a stopped run writes its summary
+    too, with ``stopped_early``)."""
+    s = read_summary(folder)
+    return s is not None and not s.get("stopped_early") and s.get("partial") is None
+
+
+def read_history(folder: str) -> list[dict]:
+    """A finished run's per-iteration records: its ``history.json``, else (a run from before
+    that file) the history in its newest checkpoint."""
+    path = os.path.join(folder, HISTORY)
+    if os.path.exists(path):
+        with open(path) as f:
+            return json.load(f)
+    from ..checkpoint import load_checkpoint
+
+    found = list_checkpoints(folder)
+    return load_checkpoint(found[-1])["history"] if found else []
+
+
+def bilevel(folder: str, config_name: str, overrides: list[str], config_dir: str | None = None,
+            placement: str = "local") -> dict:
+    """One bi-level run of ``configs/<config_name>.yaml`` (or ``config_dir``'s) with
+    ``overrides``, in ``folder``: resumed when the folder has checkpoints, skipped when it has
+    finished (its summary is returned). Inside a Ray task (``placement="ray"``) the run's lane
+    groups run in the task's process (``executor=serial``, the same numbers): the grid's
+    tasks are what fill the CPUs. Returns the run's summary."""
+    extra = [f"run_dir={folder}", "trainer.progress=false"]
+    if placement == "ray":
+        extra.append("executor=serial")
+    raw = compose(config_name, [*overrides, *extra], config_dir or CONFIG_DIR)
+    have = read_summary(folder)
+    if finished(folder) and have["iterations"] >= load_config(raw).trainer.outer_iterations:
+        return have
+    if list_checkpoints(folder):  # a cut run, or a finished one given more iterations
+        raw["resume"] = folder
+    summary = train(raw)
+    if summary["stopped_early"] or summary["partial"] is not None:
+        raise RuntimeError(f"{folder}: stopped at outer iteration {summary['iterations']}; "
+                           f"rerun to resume it")
+    return summary
+
+
+def curve(**kwargs) -> dict:
+    """:func:`.curves.run_curve` of ``kwargs``."""
+    return run_curve(**kwargs)
+
+
+def offline_data(**kwargs) -> dict:
+    """:func:`.inner_init.make_offline_data` of ``kwargs``."""
+    return make_offline_data(**kwargs)

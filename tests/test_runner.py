@@ -1,0 +1,97 @@
+"""The experiment runner (bilevel_torchrl.experiments.runner): one grid, the same CSV whether its
+runs are local processes or Ray tasks; finished runs skipped, changed ones run again, a failed
+one reported by folder while the others finish."""
+
+import csv
+import io
+import json
+import math
+import os
+import sys
+
+import pytest
+
+from bilevel_torchrl.experiments import runner
+from bilevel_torchrl.experiments.runner import GridError, Placement, Run, run_grid
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
+import compare  # noqa: E402  scripts/compare.py
+
+#: A grid of seconds: the closed-form oracle, no SAC.
+FAST = ["inner=analytic", "upper.phase_frames=0", "trainer.tensorboard=false",
+        "upper.lambda_cost=0.5", "upper.start_config=[-0.2,0.0]",
+        "trainer.outer_iterations=2", "trainer.oracle_every=1", "trainer.final_evaluation=true"]
+
+
+def grid_csv(tmp_path, name, placement_args):
+    out, runs = tmp_path / name, tmp_path / f"{name}_runs"
+    rc = compare.main(["--config-name", "default", "--seeds", "0", "1", "--methods", "ppo",
+                       "--out", str(out), "--runs", str(runs), *placement_args,
+                       "--", *FAST, "trainer.lanes=2"])
+    assert rc == 0
+    return (out / "comparison.csv").read_text(), (out / "comparison_scores.csv").read_text(), runs
+
+
+def bilevel_run(folder, seed, **extra):
+    return Run(str(folder), "bilevel", {"config_name": "smoke", "overrides": [
+        *FAST, f"trainer.seed={seed}", *extra.get("more", [])]}, {"seed": seed})
+
+
+def test_local_processes_and_in_process_runs_give_the_same_csv(tmp_path):
+    serial, serial_scores, _ = grid_csv(tmp_path, "serial", [])
+    procs, procs_scores, runs = grid_csv(tmp_path, "procs", ["--jobs", "2"])
+    assert procs == serial and procs_scores == serial_scores
+    assert len(serial.splitlines()) == 1 + 2 * 2  # seeds x iterations
+    scores = list(csv.DictReader(io.StringIO(serial_scores)))
+    assert [r["seed"] for r in scores] == ["0", "1"] and all(
+        math.isfinite(float(r["ppo_final_S"])) for r in scores)  # an S to compare
+    rec = json.loads((runs / "ppo_seed1" / "run_result.json").read_text())
+    assert rec["labels"] == {"method": "ppo", "seed": 1} and rec["placement"] == "local"
+    assert rec["result"]["iterations"] == 2
+    # every finished run is read back, none run again
+    mtimes = {p: os.path.getmtime(runs / p / "run_result.json") for p in os.listdir(runs)}
+    again, _, _ = grid_csv(tmp_path, "procs", ["--jobs", "2"])
+    assert again == procs
+    assert {p: os.path.getmtime(runs / p / "run_result.json") for p in mtimes} == mtimes
+
+
+def test_a_run_asked_for_more_iterations_goes_on_from_its_checkpoint(tmp_path, capsys):
+    r2 = bilevel_run(tmp_path / "a", 0)
+    (rec,) = run_grid([r2], Placement()).values()
+    assert rec["result"]["iterations"] == 2
+    r3 = bilevel_run(tmp_path / "a", 0, more=["trainer.outer_iterations=3"])
+    (rec,) = run_grid([r3], Placement()).values()
+    assert rec["result"]["iterations"] == 3
+    assert rec["result"]["resumed_from"].endswith("ckpt_00000002.pt")
+    assert "1 runs: 0 done before, 1 to run" in capsys.readouterr().out
+
+
+def test_a_failed_run_is_named_and_the_others_finish(tmp_path):
+    good = bilevel_run(tmp_path / "good", 0)
+    bad = Run(str(tmp_path / "bad"), "bilevel", {"config_name": "smoke", "overrides": [
+        *FAST, "trainer.lanes=0"]}, {"seed": 0})
+    for placement in (Placement(), Placement(jobs=2)):
+        with pytest.raises(GridError) as e:
+            run_grid([bad, good], placement)
+        assert e.value.failed[0][0] == bad.folder and "stdout.log" in str(e.value)
+        assert "trainer.lanes" in (tmp_path / "bad" / "stdout.log").read_text()
+        assert runner.read_result(good.folder)["result"]["iterations"] == 2
+        assert runner.read_result(bad.folder) is None
+
+
+def test_bad_grids_and_placements_are_refused_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match="task: must be one of"):
+        Run(str(tmp_path / "x"), "os.system")
+    with pytest.raises(ValueError, match="two runs share a folder"):
+        run_grid([bilevel_run(tmp_path / "x", 0), bilevel_run(tmp_path / "x", 1)], Placement())
+    assert not (tmp_path / "x").exists()
+    with pytest.raises(ValueError, match=r"--jobs: must be an integer >= 1, got 0"):
+        Placement(jobs=0)
+    with pytest.raises(ValueError, match=r"--cpus-per-run: must be > 0, got -1"):
+        Placement(cpus_per_run=-1)
+    assert Placement(ray_address="127.0.0.1:6379").ray
+    # a spec names its task by name: another name is refused, nothing imported
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps({"task": "os:system", "folder": str(tmp_path / "y")}))
+    assert runner.main([str(spec)]) == 2 and not (tmp_path / "y").exists()
