@@ -159,6 +159,24 @@ def summary_rows(scores: list[dict], baseline: str = "fixed") -> list[dict]:
 SCORES = ("final_S", "final_S_fresh", "S", "S_fresh")  # the columns of comparison_scores.csv
 
 
+def write_summary(scores: list[dict], out: str, baseline: str, methods) -> None:
+    """comparison_summary.csv (a summary of the scores: no environment of its own), printed,
+    and the performance profile of the final evaluation's S (else the last reference's)."""
+    summary = summary_rows(scores, baseline)
+    atomic_write_csv(summary, os.path.join(out, "comparison_summary.csv"),
+                     record_environment=False)
+    for r in summary:
+        poi = "" if r["poi"] == "" else f", P(> {baseline}) {ci_text(r, 2, 'poi')}"
+        print(f"{r['metric']:>14} {r['method']:>12}: IQM {ci_text(r)} (n = {r['n']}){poi}")
+    for key, what in (("final_S", "S of the final evaluation"), ("S", "S at the last reference")):
+        per = {m: [r[f"{m}_{key}"] for r in scores if r.get(f"{m}_{key}") is not None]
+               for m in methods}
+        if sum(len(v) >= 2 for v in per.values()):
+            performance_profile(per, os.path.join(out, "comparison_profile.png"), what,
+                                "Configurators over seeds")
+            return
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     argv, overrides = split_overrides(argv)
@@ -171,9 +189,20 @@ def main(argv=None) -> int:
                     help="the method each other is compared with (probability of improvement)")
     ap.add_argument("--out", default="docs", help="folder of comparison.csv and comparison.png")
     ap.add_argument("--runs", default="runs/compare", help="folder of the runs' events/checkpoints")
+    ap.add_argument("--from-csv", action="store_true",
+                    help="comparison_summary.csv and the profile from <out>/comparison_scores.csv "
+                         "(no runs)")
     runner.add_arguments(ap)
     a = ap.parse_args(argv)
     placement = runner.placement_from(a, ap)
+    if a.from_csv:
+        from bilevel_torchrl.experiments.cells import read_csv
+
+        scores = [{k: None if v == "" else float(v) if k != "measured_on" else v
+                   for k, v in r.items()} for r in read_csv(os.path.join(a.out, "comparison_scores.csv"))]
+        write_summary(scores, a.out, a.baseline, [m for m in METHODS if f"{m}_S" in scores[0]
+                                                  or f"{m}_final_S" in scores[0]])
+        return 0
     from bilevel_torchrl.config import ConfigError, load_config
 
     try:  # every bad field, before any run starts
@@ -207,17 +236,8 @@ def main(argv=None) -> int:
     scores = paired_scores(hists, finals)
     if scores:
         atomic_write_csv(scores, os.path.join(a.out, "comparison_scores.csv"))
-        summary = summary_rows(scores, a.baseline)
-        atomic_write_csv(summary, os.path.join(a.out, "comparison_summary.csv"))
         print_scores(scores)
-        for r in summary:
-            poi = "" if r["poi"] == "" else f", P(> {a.baseline}) {ci_text(r, 2, 'poi')}"
-            print(f"{r['metric']:>14} {r['method']:>12}: IQM {ci_text(r)} (n = {r['n']}){poi}")
-        final = {m: [r[f"{m}_final_S"] for r in scores if r.get(f"{m}_final_S") is not None]
-                 for m in a.methods}
-        if sum(len(v) >= 2 for v in final.values()):
-            performance_profile(final, os.path.join(a.out, "comparison_profile.png"),
-                                "S of the final evaluation", "Configurators over seeds")
+        write_summary(scores, a.out, a.baseline, a.methods)
     png = os.path.join(a.out, "comparison.png")
     env_id = (raw.get("env") or {}).get("id") or "Reacher"
     plot(rows, png, f"Performance comparison of configurable {env_id}")

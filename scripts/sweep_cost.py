@@ -26,6 +26,7 @@ checkpoint); the figure and the CSVs are drawn from whatever results exist.
 
     python scripts/sweep_cost.py --jobs 2                       # configs/sweep.yaml
     python scripts/sweep_cost.py --plot-only                    # figure and CSVs only
+    python scripts/sweep_cost.py --from-csv --out docs          # from docs/sweep_cost.csv
     python scripts/sweep_cost.py --lambdas 0 1.45 2.3 --methods ppo grid_oracle \\
         --inner-init none --runs /tmp/sw --out /tmp/sw -- inner=analytic upper.phase_frames=0
 
@@ -141,8 +142,26 @@ def summarize(rows: list[dict]) -> list[dict]:
     return summarize_rows(keyed, METRICS, by=("variant", "lambda_cost"), baseline=BASELINE)
 
 
-def write_csv(rows: list[dict], path: str) -> None:
-    atomic_write_csv(rows, path)
+def write_csv(rows: list[dict], path: str, record_environment: bool = True) -> None:
+    atomic_write_csv(rows, path, record_environment=record_environment)
+
+
+def read_rows(path: str) -> list[dict]:
+    """sweep_cost.csv's rows as :func:`result_of` gives them: numbers as floats (empty fields
+    None), the labels as the grid has them."""
+    from bilevel_torchrl.experiments.cells import read_csv
+
+    out = []
+    for r in read_csv(path):
+        row = {}
+        for k, v in r.items():
+            try:
+                row[k] = None if v == "" else float(v)
+            except ValueError:
+                row[k] = v
+        row.update({"variant": r["variant"], "method": r["method"], "seed": int(r["seed"])})
+        out.append(row)
+    return out
 
 
 def plot(summary: list[dict], path: str, title: str) -> None:
@@ -175,12 +194,15 @@ def plot(summary: list[dict], path: str, title: str) -> None:
     save_figure(fig, path)
 
 
-def report(rows: list[dict], out: str) -> None:
+def report(rows: list[dict], out: str, rows_csv: bool = True) -> None:
+    """sweep_cost.csv (unless ``rows_csv`` is false: the rows came from it), the summary (a
+    summary of rows: no environment of its own) and the figures."""
     os.makedirs(out, exist_ok=True)
     rows = sorted(rows, key=lambda r: (r["variant"], r["method"], r["lambda_cost"], r["seed"]))
     summary = summarize(rows)
-    write_csv(rows, os.path.join(out, "sweep_cost.csv"))
-    write_csv(summary, os.path.join(out, "sweep_cost_summary.csv"))
+    if rows_csv:
+        write_csv(rows, os.path.join(out, "sweep_cost.csv"))
+    write_csv(summary, os.path.join(out, "sweep_cost_summary.csv"), record_environment=False)
     plot(summary, os.path.join(out, "sweep_cost.png"),
          "Cost sweep: IQM and its 95% bootstrap CI over seeds")
     for r in summary:
@@ -219,9 +241,14 @@ def main(argv=None) -> int:
     ap.add_argument("--keep-checkpoints", action="store_true",
                     help="keep each finished run's checkpoints (tens of MB per run)")
     ap.add_argument("--plot-only", action="store_true", help="only the figure and the CSVs")
+    ap.add_argument("--from-csv", action="store_true",
+                    help="the summary and the figures from <out>/sweep_cost.csv (no runs)")
     runner.add_arguments(ap)
     a = ap.parse_args(argv)
     placement = runner.placement_from(a, ap)
+    if a.from_csv:
+        report(read_rows(os.path.join(a.out, "sweep_cost.csv")), a.out, rows_csv=False)
+        return 0
     if not a.plot_only:
         from bilevel_torchrl.config import ConfigError, load_config
 

@@ -95,6 +95,33 @@ def profile(per_run: list[dict], path: str, title: str) -> None:
     performance_profile(scores, path, "mean J on the held-out grid", title)
 
 
+def resummarize(out: str) -> None:
+    """robustness_runs.csv and robustness_summary.csv again from robustness.csv (no
+    evaluation; summaries of its rows, with no environment of their own), methods in
+    :data:`METHODS` order."""
+    from bilevel_torchrl.checkpoint import atomic_write_csv
+    from bilevel_torchrl.experiments.cells import read_csv
+
+    rows = []
+    for r in read_csv(os.path.join(out, "robustness.csv")):
+        row = {}
+        for k, v in r.items():
+            if v == "":
+                continue
+            try:
+                row[k] = float(v)
+            except ValueError:
+                row[k] = v
+        row.update({k: r[k] for k in ("run", "method", "env") if k in r})
+        row["seed"] = int(r["seed"])
+        rows.append(row)
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    per_run, per_method = rob.summarize(rows, methods)
+    atomic_write_csv(per_run, os.path.join(out, "robustness_runs.csv"), record_environment=False)
+    atomic_write_csv(per_method, os.path.join(out, "robustness_summary.csv"),
+                     record_environment=False)
+
+
 def redraw(out: str, title: str) -> None:
     """robustness.png, robustness_bars.png and robustness_profile.png from the CSVs in
     ``out``."""
@@ -125,13 +152,15 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=10, help="episodes per grid point")
     p.add_argument("--collect-only", action="store_true")
     p.add_argument("--figures-only", action="store_true",
-                   help="redraw the figures from <out>/<env>'s CSVs (no training, no evaluation)")
+                   help="the summaries and the figures again from <out>/<env>/robustness.csv "
+                        "(no training, no evaluation)")
     runner.add_arguments(p)
     a = p.parse_args(argv)
     placement = runner.placement_from(a, p)
     out = os.path.join(a.out, a.env)
     title = f"{a.env}: J of each method's final learner on a held-out {a.points}-per-dimension grid"
     if a.figures_only:
+        resummarize(out)
         redraw(out, title)
         return 0
     if not a.collect_only:

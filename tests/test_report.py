@@ -13,12 +13,13 @@ from bilevel_torchrl.experiments.report import doc_files, table_names, update_do
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def test_every_marked_table_re_renders_identically():
-    out = update_docs(ROOT, check=True)
+def test_every_marked_table_and_inline_value_re_renders_identically():
+    out = update_docs(ROOT, check=True)  # the docs' every bootstrap: one test renders them
     assert out["unknown"] == []
     assert out["changed"] == [], "run `python scripts/report.py`: " + ", ".join(out["changed"])
-    # every table the report knows sits in the docs exactly once
+    # every table the report knows sits in the docs exactly once, every value at least once
     assert sorted(out["found"]) == table_names()
+    assert sorted(set(out["values"])) == sorted(VALUES)
 
 
 def test_a_changed_cell_or_csv_is_caught(tmp_path):
@@ -28,8 +29,8 @@ def test_a_changed_cell_or_csv_is_caught(tmp_path):
     md = tmp_path / "docs" / "bilevel.md"
     text = md.read_text()
     # a hand edit of one number in a rendered table
-    assert "| 25 | 0.94 [" in text
-    md.write_text(text.replace("| 25 | 0.94 [", "| 25 | 0.95 [", 1))
+    assert "| 25 | 0.93 [" in text
+    md.write_text(text.replace("| 25 | 0.93 [", "| 25 | 0.95 [", 1))
     assert update_docs(str(tmp_path), check=True)["changed"] == ["docs/bilevel.md: sweep_continual"]
     # writing re-renders it, after which nothing differs
     update_docs(str(tmp_path))
@@ -66,12 +67,12 @@ def test_a_hand_written_measurement_is_caught():
     assert measurements(text) == [(1, "174s"), (1, "0.913"), (1, "1.4x"), (1, "12%"), (9, "8.26")]
 
 
-def test_every_inline_value_is_in_the_docs_and_renders_from_its_csv(tmp_path):
-    out = update_docs(ROOT, check=True)
-    assert sorted(set(out["values"])) == sorted(VALUES)
-    # a CSV that changes under an inline value is caught
-    shutil.copytree(os.path.join(ROOT, "docs"), tmp_path / "docs")
+def test_a_csv_that_changes_under_an_inline_value_is_caught(tmp_path):
+    # the README and the CSV of its values: nothing else to render
+    src = os.path.dirname(VALUES["main_job.wall"].csv)
+    shutil.copytree(os.path.join(ROOT, src), tmp_path / src)
     shutil.copy(os.path.join(ROOT, "README.md"), tmp_path / "README.md")
+    assert update_docs(str(tmp_path), check=True)["changed"] == []
     path = tmp_path / VALUES["main_job.wall"].csv
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
@@ -108,7 +109,7 @@ def test_the_iqm_interval_is_rliables_and_reproducible():
     assert m == pytest.approx(sum(middle) / 6, rel=1e-12) and lo < m < hi
     assert np.random.get_state()[1].tolist() == state[1].tolist()  # the caller's RNG untouched
     from bilevel_torchrl.experiments import intervals
-    intervals._iqm_ci.cache_clear()
+    intervals._aggregate_cis.cache_clear()
     assert iqm_ci(xs, reps=200) == (m, lo, hi)  # the same draws every time
     # every bootstrap IQM lies between the extremes of the middle halves a resample can have
     assert min(xs) <= lo and hi <= max(xs)

@@ -6,6 +6,10 @@ scripts use (``checkpoint.atomic_write_csv``) and compared with the committed fi
                                                     in teachers_compare.py's method order)
     sweep_cost_summary.csv                        <- sweep_cost.csv   (scripts/sweep_cost.py: summarize)
     comparison_scores.csv                         <- comparison.csv   (scripts/compare.py: paired_scores)
+    comparison_summary.csv                        <- comparison_scores.csv (scripts/compare.py:
+                                                    summary_rows)
+    main_job_summary.csv                          <- main_job.csv     (scripts/main_job_seeds.py:
+                                                    summary_rows)
     hopper_physics*/summary.csv                   <- */comparison.csv (scripts/physics_experiment.py:
                                                     summarize)
 
@@ -190,7 +194,7 @@ def check_sweep(folder: str, tmp_path) -> None:
 
 
 @pytest.mark.parametrize("folder", SWEEPS, ids=ids(SWEEPS))
-def test_sweep_summary_is_the_sweep_runs_percentiles(folder, tmp_path):
+def test_sweep_summary_is_the_sweep_runs_intervals(folder, tmp_path):
     check_sweep(folder, tmp_path)
 
 
@@ -199,7 +203,8 @@ def test_a_changed_sweep_run_is_caught(tmp_path):
         shutil.copy(os.path.join(DOCS, "sweep_levers", name), tmp_path / name)
     check_sweep(str(tmp_path), tmp_path)
     assert_caught(tmp_path / "sweep_cost.csv", lambda rows: 0, "J_final", 0.01,
-                  lambda: check_sweep(str(tmp_path), tmp_path), r"row 2, J_final_p")
+                  lambda: check_sweep(str(tmp_path), tmp_path),
+                  r"sweep_cost_summary.csv: \d+ cell\(s\) differ:\nrow \d+, (iqm|median|mean)")
 
 
 # ----------------------------------------------------------------------- comparison scores
@@ -249,6 +254,55 @@ def test_a_changed_reference_is_caught(tmp_path):
     assert_caught(tmp_path / "comparison.csv", last_reference, "normalized_score_fresh", 1e-9,
                   lambda: check_scores(str(tmp_path), tmp_path),
                   r"1 cell\(s\) differ:\nrow 3, random_S_fresh")
+
+
+def typed(path: str) -> list[dict]:
+    """A per-run CSV's rows with numbers as floats, empty fields as None."""
+    return [{k: value(v) for k, v in r.items()} for r in read(path)]
+
+
+SCORED = folders_with("comparison_summary.csv")
+
+
+def check_comparison_summary(folder: str, tmp_path) -> None:
+    scores = typed(os.path.join(folder, "comparison_scores.csv"))
+    assert_same_csv(compare.summary_rows(scores), os.path.join(folder, "comparison_summary.csv"),
+                    tmp_path)
+
+
+@pytest.mark.parametrize("folder", SCORED, ids=ids(SCORED))
+def test_comparison_summary_is_the_scores_intervals(folder, tmp_path):
+    check_comparison_summary(folder, tmp_path)
+
+
+MAIN_JOB = folders_with("main_job_summary.csv")
+main_job = _script("main_job_seeds")
+
+
+def check_main_job(folder: str, tmp_path) -> None:
+    rows = typed(os.path.join(folder, "main_job.csv"))
+    assert_same_csv(main_job.summary_rows(rows), os.path.join(folder, "main_job_summary.csv"),
+                    tmp_path)
+
+
+@pytest.mark.parametrize("folder", MAIN_JOB, ids=ids(MAIN_JOB))
+def test_main_job_summary_is_the_seeds_intervals(folder, tmp_path):
+    check_main_job(folder, tmp_path)
+
+
+def test_a_changed_main_job_seed_is_caught(tmp_path):
+    (folder,) = [f for f in MAIN_JOB if f.endswith("main_job_seeds")]
+    for name in ("main_job.csv", "main_job_summary.csv"):
+        shutil.copy(os.path.join(folder, name), tmp_path / name)
+    check_main_job(str(tmp_path), tmp_path)
+
+    def a_final(rows):
+        return next(i for i, r in enumerate(rows) if r["kind"] == "final"
+                    and r["setting"] == "default" and r["seed"] == "3")
+
+    assert_caught(tmp_path / "main_job.csv", a_final, "final_S", 0.05,
+                  lambda: check_main_job(str(tmp_path), tmp_path),
+                  r"main_job_summary.csv: \d+ cell\(s\) differ:\nrow 2, (iqm|median|mean)")
 
 
 # ------------------------------------------------------------------------- physics summary

@@ -39,3 +39,21 @@ def where(rows: list[dict], **eq) -> list[dict]:
 def by_seed(rows: list[dict]) -> list[dict]:
     """The rows in seed order."""
     return sorted(rows, key=lambda r: int(r["seed"]))
+
+
+def iqm_cell(xs, digits: int = 2) -> str:
+    """The IQM of the numbers among ``xs`` with its 95% bootstrap CI and their count,
+    ``IQM [low, high] (n)`` (:func:`.intervals.summarize`); one number alone, "-" for none."""
+    from .intervals import ci_text, summarize
+
+    (row,) = summarize({"x": list(xs)})
+    return "-" if row["n"] == 0 else f"{ci_text(row, digits)} ({row['n']})"
+
+
+def poi_cell(xs, ys, digits: int = 2) -> str:
+    """P(X > Y) of the runs ``xs`` over the runs ``ys`` with its 95% CI
+    (:func:`.intervals.summarize`), "-" where either side has fewer than two runs."""
+    from .intervals import ci_text, summarize
+
+    row = summarize({"x": list(xs), "y": list(ys)}, baseline="y")[0]
+    return ci_text(row, digits, "poi")

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from ..provenance import COLUMN, PACKAGES, read_environments
-from .cells import fmt, median_of, num, read_csv, where
+from .cells import iqm_cell, num, poi_cell, read_csv, where
 from .intervals import iqm_text
 
 
@@ -64,29 +64,32 @@ def _select(rows: list[dict], spec: str) -> list[dict]:
     return [r for r in rows if all(r.get(k) == v for k, v in eq.items())]
 
 
-def lever_effect(root: str, lever: dict) -> tuple[str, str]:
-    """The lever's metric as ``median [n]``, and its baseline's (``-`` when none)."""
-    def cell(path, spec):
+def lever_effect(root: str, lever: dict) -> tuple[str, str, str]:
+    """The lever's metric as ``IQM [95% CI] (n)``, its baseline's (``-`` when none), and the
+    probability that the lever's runs beat the baseline's."""
+    def values(path, spec):
         rs = _select(read_csv(os.path.join(root, path)), spec)
         if not rs:
             raise ValueError(f"levers: {lever['setting']!r}: no row of {path} matches {spec!r}")
-        return f"{fmt(median_of(r.get(lever['metric']) for r in rs), '.2f')} [n={len(rs)}]"
+        return [r.get(lever["metric"]) for r in rs]
 
+    mine = values(lever["source"], lever["where"])
     base = lever.get("baseline") or ""
     if not base:
-        return cell(lever["source"], lever["where"]), "-"
+        return iqm_cell(mine), "-", "-"
     path, spec = base.split("|", 1) if "|" in base else (lever["source"], base)
-    return cell(lever["source"], lever["where"]), cell(path, spec)
+    theirs = values(path, spec)
+    return iqm_cell(mine), iqm_cell(theirs), poi_cell(mine, theirs)
 
 
 def levers_table(root: str) -> list[list[str]]:
-    out = [["setting", "what it changed", "metric", "median [n]", "baseline median [n]",
-            "data"]]
+    out = [["setting", "what it changed", "metric", "IQM [95% CI] (n)",
+            "baseline IQM [95% CI] (n)", "P(> baseline)", "data"]]
     for path in sorted(glob.glob(os.path.join(root, "docs", "levers_*.csv"))):
         for lever in read_csv(path):
-            mine, base = lever_effect(root, lever)
+            mine, base, poi = lever_effect(root, lever)
             out.append([lever["setting"], lever["change"], f"`{lever['metric']}`", mine, base,
-                        lever["source"].removeprefix("docs/")])
+                        poi, lever["source"].removeprefix("docs/")])
     return out
 
 

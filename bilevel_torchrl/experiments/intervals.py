@@ -61,9 +61,14 @@ def improvement(x: np.ndarray, y: np.ndarray) -> float:
 
 
 def _aggregates(s: np.ndarray) -> np.ndarray:
-    # the median over runs: rliable's aggregate_median is the median over tasks of each task's
-    # mean, which with one task is the mean
-    return np.array([iqm(s), float(np.median(s)), float(np.mean(s))])
+    """IQM (as :func:`iqm`), median and mean of one resample, from one sort. The median is
+    over runs: rliable's aggregate_median is the median over tasks of each task's mean,
+    which with one task is the mean."""
+    x = np.sort(s.ravel())
+    n = len(x)
+    cut = int(0.25 * n)
+    med = x[n // 2] if n % 2 else 0.5 * (x[n // 2 - 1] + x[n // 2])
+    return np.array([x[cut:n - cut].mean(), med, x.mean()])
 
 
 @functools.lru_cache(maxsize=512)

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from .bench_tables import BENCH
-from .cells import by_seed, fmt, median_of, read_csv, where
+from .cells import by_seed, fmt, iqm_cell, poi_cell, read_csv, where
 from .doc_tables import ROOT_TABLES, VALUES, render_value
 from .intervals import iqm_text
 from .robustness import robustness_table
@@ -54,48 +54,65 @@ def cost_bands_table(data):
     return out
 
 
+CONFIGURATORS = {"grid_oracle": "grid oracle (bi-level VI on the inner learner's J)",
+                 "ppo": "PPO", "fixed": "fixed configuration", "random": "random shifts"}
+
+
 def configurators_table(data):
+    """The upper return of each configurator's last iteration over seeds: IQM [95% CI] (n),
+    and the probability that it beats the fixed configuration's."""
     (rows,) = data
-    names = {"grid_oracle": "grid oracle (bi-level VI on the inner learner's J)", "ppo": "PPO",
-             "fixed": "fixed configuration", "random": "random shifts"}
     last = max(int(r["iteration"]) for r in rows)
-    out = [["configurator", f"upper return, iteration {last} (seeds 0, 1, 2)", "median"]]
-    for m, label in names.items():
-        rs = by_seed(where(rows, method=m, iteration=last))
-        vals = [float(r["episode_return"]) for r in rs]
-        out.append([label, ", ".join(fmt(v, ".2f") for v in vals), fmt(median_of(vals), ".2f")])
+
+    def returns(m):
+        return [r["episode_return"] for r in by_seed(where(rows, method=m, iteration=last))]
+
+    out = [["configurator", f"upper return, iteration {last}: IQM [95% CI] (n)",
+            "P(> fixed configuration's)"]]
+    for m, label in CONFIGURATORS.items():
+        out.append([label, iqm_cell(returns(m)),
+                    "-" if m == "fixed" else poi_cell(returns(m), returns("fixed"))])
+    return out
+
+
+def scores_table(data, baseline: str = "fixed"):
+    """compare.py's comparison_scores.csv per method: S and S_fresh on the last reference and,
+    where the runs had one, of the final evaluation, each IQM [95% CI] (n), and the
+    probability that the method's S beats ``baseline``'s."""
+    (rows,) = data
+    methods = [m for m in CONFIGURATORS if f"{m}_S" in rows[0] or f"{m}_final_S" in rows[0]]
+    final = any(r.get(f"{m}_final_S") not in ("", None) for r in rows for m in methods)
+    key = "final_S" if final else "S"
+    out = [["method", "S, last reference", "S_fresh, last reference"]
+           + (["S, final evaluation", "S_fresh, final evaluation"] if final else [])
+           + [f"P(S{', final evaluation' if final else ''} > {baseline})"]]
+    col = lambda m, c: [r.get(f"{m}_{c}") for r in rows]  # noqa: E731
+    for m in methods:
+        cells = [iqm_cell(col(m, "S")), iqm_cell(col(m, "S_fresh"))]
+        if final:
+            cells += [iqm_cell(col(m, "final_S")), iqm_cell(col(m, "final_S_fresh"))]
+        cells.append("-" if m == baseline else poi_cell(col(m, key), col(baseline, key)))
+        out.append([CONFIGURATORS[m].split(" (")[0], *cells])
     return out
 
 
 def paper_scores_table(data):
-    (rows,) = data
-    methods = ("ppo", "fixed", "random", "grid_oracle")
-    out = [["seed", "PPO", "fixed", "random", "grid oracle"]]
-    for r in by_seed(rows):
-        out.append([r["seed"]] + [f"{fmt(r[f'{m}_S'], '.2f')} / {fmt(r[f'{m}_S_fresh'], '.2f')}"
-                                  for m in methods])
-    out.append(["median"] + [f"{fmt(median_of(r[f'{m}_S'] for r in rows), '.2f')} / "
-                             f"{fmt(median_of(r[f'{m}_S_fresh'] for r in rows), '.2f')}"
-                             for m in methods])
-    return out
+    return scores_table(data)
 
 
 def _physics_rows(rows):
-    out = [["objective", "method", "iteration", "final J per seed", "final physics (median)",
-            "S median [per seed]", "S_fresh median (seeds where defined)"]]
+    out = [["objective", "method", "iteration", "final J", "final torso mass (kg)",
+            "final friction", "S", "S_fresh (seeds where defined)"]]
     for obj in ("cooperative", "adversarial"):
         for m, label in (("grid_oracle", "grid oracle"), ("ppo", "PPO")):
             rs = by_seed(where(rows, objective=obj, method=m))
             if not rs:
                 continue
-            S = [float(r["normalized_score"]) for r in rs]
-            out.append([
-                obj, label, ", ".join(sorted({r["iteration"] for r in rs})),
-                ", ".join(fmt(r["J_final"], ".1f") for r in rs),
-                f"{fmt(median_of(r['config_final/torso_mass'] for r in rs), '.1f')} kg, "
-                f"{fmt(median_of(r['config_final/friction'] for r in rs), '.2f')}",
-                f"{fmt(median_of(S), '.2f')} [{', '.join(fmt(s, '.2f') for s in S)}]",
-                fmt(median_of(r["normalized_score_fresh"] for r in rs), ".2f")])
+            col = lambda c, rs=rs: [r[c] for r in rs]  # noqa: E731
+            out.append([obj, label, ", ".join(sorted({r["iteration"] for r in rs})),
+                        iqm_cell(col("J_final"), 1), iqm_cell(col("config_final/torso_mass"), 1),
+                        iqm_cell(col("config_final/friction")), iqm_cell(col("normalized_score")),
+                        iqm_cell(col("normalized_score_fresh"))])
     return out
 
 
@@ -162,24 +179,18 @@ def main_job_seeds_table(data):
 
 
 def paper_levers_table(data):
-    """PPO at the longer horizon with the main job's levers, per seed: S at the last reference
-    and in the final evaluation, beside the former setting's PPO (docs/paper)."""
+    """PPO at the longer horizon with the main job's levers beside the former setting's PPO
+    (docs/paper): S and S_fresh at the last reference, the final evaluation's S, each IQM
+    [95% CI] (n), and the probability that the levers' S beats the former's."""
     new, old = data
-    out = [["seed", "PPO, levers: S / S_fresh at the last reference (iteration)",
-            "final evaluation S / S_fresh", "PPO, former setting: S / S_fresh (iteration)"]]
-    olds = {r["seed"]: r for r in old}
-    rows = by_seed(new)
-    for r in rows:
-        o = olds.get(r["seed"], {})
-        out.append([r["seed"],
-                    f"{fmt(r['ppo_S'], '.2f')} / {fmt(r['ppo_S_fresh'], '.2f')} ({r['ppo_iteration']})",
-                    f"{fmt(r.get('ppo_final_S'), '.2f')} / {fmt(r.get('ppo_final_S_fresh'), '.2f')}",
-                    f"{fmt(o.get('ppo_S'), '.2f')} / {fmt(o.get('ppo_S_fresh'), '.2f')} "
-                    f"({o.get('ppo_iteration', '-')})"])
-    med = lambda c, rs: fmt(median_of(r.get(c) for r in rs), ".2f")  # noqa: E731
-    out.append(["median", f"{med('ppo_S', rows)} / {med('ppo_S_fresh', rows)}",
-                f"{med('ppo_final_S', rows)} / {med('ppo_final_S_fresh', rows)}",
-                f"{med('ppo_S', old)} / {med('ppo_S_fresh', old)}"])
+    col = lambda rows, c: [r.get(c) for r in rows]  # noqa: E731
+    out = [["PPO", "S, last reference", "S_fresh, last reference", "S, final evaluation",
+            "P(S > the former setting's)"]]
+    out.append(["the main job's levers", iqm_cell(col(new, "ppo_S")),
+                iqm_cell(col(new, "ppo_S_fresh")), iqm_cell(col(new, "ppo_final_S")),
+                poi_cell(col(new, "ppo_S"), col(old, "ppo_S"))])
+    out.append(["the former setting", iqm_cell(col(old, "ppo_S")),
+                iqm_cell(col(old, "ppo_S_fresh")), "-", "-"])
     return out
 
 

@@ -3,7 +3,7 @@ the CSVs the sweep writes. :mod:`.report` lists them in its ``TABLES``."""
 
 from __future__ import annotations
 
-from .cells import by_seed, fmt, median_of
+from .cells import by_seed, fmt, iqm_cell, poi_cell
 
 
 def _runs(rows: list[dict], variant: str, method: str, lam: float) -> list[dict]:
@@ -12,50 +12,44 @@ def _runs(rows: list[dict], variant: str, method: str, lam: float) -> list[dict]
                     and float(r["lambda_cost"]) == lam])
 
 
-def _S_cell(rs: list[dict]) -> str:
-    """S (final evaluation, against W*_fresh) as "median [per seed]"."""
-    S = [r["normalized_score_fresh"] for r in rs]
-    return f"{fmt(median_of(S), '.2f')} [{', '.join(fmt(x, '.2f') for x in S)}]"
+def _S(rs: list[dict]) -> list:
+    return [r["normalized_score_fresh"] for r in rs]
+
+
+def _gap(rs: list[dict]) -> list[float]:
+    return [float(r["oracle_W_star_fresh"]) - float(r["oracle_W_fixed"]) for r in rs]
 
 
 def sweep_table(variant: str):
-    """One variant of the sweep: PPO's S per lambda_cost (median and seeds) beside the grid
-    oracle's, both paths' shift, the oracle's gap W*_fresh - W_fixed and its W* bias."""
+    """One variant of the sweep per lambda_cost, over seeds: PPO's S (final evaluation,
+    against W*_fresh) beside the grid oracle's, P(PPO's S > the oracle's), both paths' shift,
+    the oracle's gap W*_fresh - W_fixed and its W* bias, each IQM [95% CI] (n)."""
     def render(data):
-        summary, runs = data
-        out = [["lambda_cost", "PPO S median [seeds 0, 1, 2]", "oracle S", "PPO shift (m)",
-                "oracle shift (m)", "W*_fresh - W_fixed (oracle runs, median)",
-                "W* bias (oracle runs)"]]
-        lams = sorted({float(r["lambda_cost"]) for r in summary if r["variant"] == variant})
+        (runs,) = data
+        out = [["lambda_cost", "PPO S", "oracle S", "P(PPO S > oracle S)", "PPO shift (m)",
+                "oracle shift (m)", "W*_fresh - W_fixed (oracle runs)", "W* bias (oracle runs)"]]
+        lams = sorted({float(r["lambda_cost"]) for r in runs if r["variant"] == variant})
         for lam in lams:
-            def s(method, col, lam=lam):
-                (r,) = [r for r in summary if r["variant"] == variant and r["method"] == method
-                        and float(r["lambda_cost"]) == lam]
-                return r[col]
             ppo = _runs(runs, variant, "ppo", lam)
             orc = _runs(runs, variant, "grid_oracle", lam)
-            gap = median_of(float(r["oracle_W_star_fresh"]) - float(r["oracle_W_fixed"]) for r in orc)
-            out.append([
-                fmt(lam, "g"),
-                f"{fmt(s('ppo', 'normalized_score_fresh_p50'), '.2f')} "
-                f"[{', '.join(fmt(r['normalized_score_fresh'], '.2f') for r in ppo)}]",
-                fmt(s("grid_oracle", "normalized_score_fresh_p50"), ".2f"),
-                fmt(s("ppo", "shift_distance_p50"), ".3f"),
-                fmt(s("grid_oracle", "shift_distance_p50"), ".3f"),
-                fmt(gap, ".1f"), fmt(s("grid_oracle", "W_star_bias_p50"), ".2f")])
+            out.append([fmt(lam, "g"), iqm_cell(_S(ppo)), iqm_cell(_S(orc)),
+                        poi_cell(_S(ppo), _S(orc)),
+                        iqm_cell([r["shift_distance"] for r in ppo], 3),
+                        iqm_cell([r["shift_distance"] for r in orc], 3),
+                        iqm_cell(_gap(orc), 1), iqm_cell([r["W_star_bias"] for r in orc])])
         return out
     return render
 
 
 def sweep_columns(*headers: str):
     """The continual sweep's PPO per lambda_cost, one column per CSV (``headers``): S (final
-    evaluation, against W*_fresh) median [per seed]; the rows are the first CSV's lambdas."""
+    evaluation, against W*_fresh) IQM [95% CI] (n); the rows are the first CSV's lambdas."""
     def render(data):
-        out = [["lambda_cost"] + [f"{h}: S median [seeds]" for h in headers]]
+        out = [["lambda_cost"] + [f"{h}: S" for h in headers]]
 
         def cell(rows, lam):
             rs = _runs(rows, "continual", "ppo", lam)
-            return _S_cell(rs) if rs else "-"
+            return iqm_cell(_S(rs)) if rs else "-"
 
         for lam in sorted({float(r["lambda_cost"]) for r in data[0]}):
             out.append([fmt(lam, "g")] + [cell(rows, lam) for rows in data])
@@ -70,17 +64,17 @@ sweep_long_table = sweep_columns("PPO, levers, 80 iterations", "PPO, levers, 40 
 
 def settings_at(lam: float, *labels: str):
     """PPO's continual runs at one lambda_cost, one row per CSV (setting ``labels``): S
-    (final evaluation, against W*_fresh) median [per seed], the shift of each seed's path
-    (0: it stayed put) and each seed's gap W*_fresh - W_fixed."""
+    (final evaluation, against W*_fresh), the shift of the path (0: it stayed put) and the
+    gap W*_fresh - W_fixed, each IQM [95% CI] (n), and P(S > the last setting's)."""
     def render(data):
-        out = [["setting", "S median [seeds 0, 1, 2]", "shift (m) per seed",
-                "W*_fresh - W_fixed per seed"]]
-        for label, rows in zip(labels, data, strict=True):
+        out = [["setting", "S", "shift (m)", "W*_fresh - W_fixed",
+                f"P(S > {labels[-1].split(' (')[0]})"]]
+        last = _S(_runs(data[-1], "continual", "ppo", lam))
+        for i, (label, rows) in enumerate(zip(labels, data, strict=True)):
             rs = _runs(rows, "continual", "ppo", lam)
-            gaps = [float(r["oracle_W_star_fresh"]) - float(r["oracle_W_fixed"]) for r in rs]
-            out.append([label, _S_cell(rs),
-                        ", ".join(fmt(r["shift_distance"], ".3f") for r in rs),
-                        ", ".join(fmt(g, ".1f") for g in gaps)])
+            out.append([label, iqm_cell(_S(rs)), iqm_cell([r["shift_distance"] for r in rs], 3),
+                        iqm_cell(_gap(rs), 1),
+                        "-" if i == len(labels) - 1 else poi_cell(_S(rs), last)])
         return out
     return render
 
@@ -96,10 +90,8 @@ GRID = ("python scripts/sweep_cost.py --jobs 2 --lambdas 100 --methods ppo --var
         "docs/sweep_grid/lr1e-3)")
 # name: (the CSVs, the command that writes them, the renderer)
 SWEEPS = {
-    "sweep_continual": (("docs/sweep_cost_summary.csv", "docs/sweep_cost.csv"), SWEEP,
-                             sweep_table("continual")),
-    "sweep_stationary": (("docs/sweep_cost_summary.csv", "docs/sweep_cost.csv"), SWEEP,
-                              sweep_table("stationary")),
+    "sweep_continual": (("docs/sweep_cost.csv",), SWEEP, sweep_table("continual")),
+    "sweep_stationary": (("docs/sweep_cost.csv",), SWEEP, sweep_table("stationary")),
     "sweep_levers": (
         ("docs/sweep_levers/sweep_cost.csv", "docs/sweep_cost.csv"),
         "python scripts/sweep_cost.py --jobs 2 --lambdas 50 100 --methods ppo --variants "
