@@ -37,6 +37,8 @@ def environments_table(root: str) -> list[list[str]]:
     for path in _csvs(root):
         if path.startswith(os.path.join(root, "docs", "levers_")):
             continue  # the levers' list, not a measurement
+        if path.endswith("_summary.csv"):
+            continue  # a summary of the per-run CSV beside it, whose environment it has
         rel = os.path.relpath(path, os.path.join(root, "docs"))
         rows = read_csv(path)
         ids = sorted({r.get(COLUMN) or "" for r in rows})
