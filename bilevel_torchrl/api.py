@@ -7,10 +7,11 @@ import errno
 import os
 from collections.abc import Mapping
 
-from .checkpoint import atomic_write_json, json_safe, list_checkpoints
+from .checkpoint import list_checkpoints
 from .config import load_config
 from .console import quiet_libraries
 from .factory import make_trainer
+from .records import atomic_write_json, json_safe
 from .trainer import final_evaluation
 from .trainer.run_folder import RunFolderError, next_free
 

@@ -1,6 +1,6 @@
 """Where a figure came from: the software and the CPU behind a measurement, and the lock.
 
-Every CSV the project writes goes through :func:`bilevel_torchrl.checkpoint.atomic_write_csv`,
+Every CSV the project writes goes through :func:`bilevel_torchrl.records.atomic_write_csv`,
 which gives each row a ``measured_on`` column (the id of the environment that measured it; a row
 that already names one keeps it) and records each id in ``environments.json`` beside the
 CSV. The same numbers come out of one seed only on one such environment: MKL and torch pick

@@ -32,8 +32,8 @@ import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from bilevel_torchrl.checkpoint import atomic_write_csv
 from bilevel_torchrl.envs import DENSE_ID, make_reacher_env
+from bilevel_torchrl.records import atomic_write_csv
 
 TARGET = (0.1, 0.1)
 

@@ -354,7 +354,7 @@ def csv_rows(res: dict, **settings) -> list[dict]:
 
 def write_csv(res: dict, path: str, **settings) -> None:
     """The rows of this run, beside an existing file's rows of the sections not run."""
-    from bilevel_torchrl.checkpoint import atomic_update_csv
+    from bilevel_torchrl.records import atomic_update_csv
 
     new = csv_rows(res, **settings)
     ran = {r["section"] for r in new}

@@ -246,7 +246,7 @@ def main(argv=None) -> int:
 
 def write_csv(rows: list[dict], path: str, label: str, config: str) -> None:
     """``rows`` under ``label`` in the CSV at ``path``, its rows of other labels kept."""
-    from bilevel_torchrl.checkpoint import atomic_update_csv
+    from bilevel_torchrl.records import atomic_update_csv
 
     atomic_update_csv([dict(label=label, config=config, **r) for r in rows], path,
                       lambda r: r["label"] == label)

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import torch
 
-from bilevel_torchrl.checkpoint import atomic_write_csv
+from bilevel_torchrl.records import atomic_write_csv
 from bilevel_torchrl.tabular import lower_level_vi, upper_level_vi
 
 

@@ -35,12 +35,12 @@ import time
 
 import numpy as np
 
-from bilevel_torchrl.checkpoint import atomic_write_csv
 from bilevel_torchrl.config import compose, split_overrides
 from bilevel_torchrl.experiments import runner
 from bilevel_torchrl.experiments.intervals import ci_text, performance_profile, summarize
 from bilevel_torchrl.experiments.runner import Run
 from bilevel_torchrl.experiments.tasks import read_history, read_summary
+from bilevel_torchrl.records import atomic_write_csv
 from bilevel_torchrl.trainer import CONFIGURATORS
 
 METHODS = CONFIGURATORS  # the trainer's configurators, in their order

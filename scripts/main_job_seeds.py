@@ -28,11 +28,11 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from bilevel_torchrl.checkpoint import atomic_write_csv  # noqa: E402
 from bilevel_torchrl.experiments import runner  # noqa: E402
 from bilevel_torchrl.experiments.intervals import ci_text, performance_profile, summarize  # noqa: E402
 from bilevel_torchrl.experiments.runner import Run, read_result  # noqa: E402
 from bilevel_torchrl.experiments.tasks import finished, read_history, read_summary  # noqa: E402
+from bilevel_torchrl.records import atomic_write_csv  # noqa: E402
 
 #: The settings: "default" is configs/default.yaml as it is, "former" the default before it;
 #: the others are the levers measured on the way (docs/benchmarks.md), each as overrides of
@@ -97,9 +97,9 @@ def evaluate_finished(folder: str) -> dict:
     """The final evaluation of a finished run whose summary has none (a run of a version
     without it): resumed from its last checkpoint, writing nothing into the run; kept in
     <folder>/final_evaluation.json."""
-    from bilevel_torchrl.checkpoint import atomic_write_json
     from bilevel_torchrl.config import load_config
     from bilevel_torchrl.factory import make_trainer
+    from bilevel_torchrl.records import atomic_write_json
     from bilevel_torchrl.trainer import final_evaluation, read_checkpoint
 
     path = os.path.join(folder, "final_evaluation.json")

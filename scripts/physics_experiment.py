@@ -33,10 +33,10 @@ ROOT = os.path.dirname(SCRIPTS)
 if ROOT not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, ROOT)
 
-from bilevel_torchrl.checkpoint import atomic_write_csv  # noqa: E402
 from bilevel_torchrl.config import compose, load_config, split_overrides  # noqa: E402
 from bilevel_torchrl.experiments import runner  # noqa: E402
 from bilevel_torchrl.experiments.inner_init import resolve_inner_init  # noqa: E402
+from bilevel_torchrl.records import atomic_write_csv  # noqa: E402
 from bilevel_torchrl.trainer import CONFIGURATORS  # noqa: E402
 
 OBJECTIVES = ("cooperative", "adversarial")

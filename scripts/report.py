@@ -25,7 +25,6 @@ from bilevel_torchrl.experiments.report import update_docs  # noqa: E402
 
 def write_bands(root: str) -> str:
     """docs/cost_bands.csv: the grid oracle's bands of lambda_cost on configs/default.yaml."""
-    from bilevel_torchrl.checkpoint import atomic_write_csv
     from bilevel_torchrl.config import compose, load_config
     from bilevel_torchrl.experiments.cost_bands import (
         BAND_COLUMNS,
@@ -33,6 +32,7 @@ def write_bands(root: str) -> str:
         cost_bands,
         exact_landscape,
     )
+    from bilevel_torchrl.records import atomic_write_csv
 
     cfg = load_config(compose("default", [], os.path.join(root, "configs")))
     points, J = exact_landscape(cfg)

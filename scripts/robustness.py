@@ -23,10 +23,11 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from bilevel_torchrl.checkpoint import CheckpointError, atomic_write_csv  # noqa: E402
+from bilevel_torchrl.checkpoint import CheckpointError  # noqa: E402
 from bilevel_torchrl.config import load_config  # noqa: E402
 from bilevel_torchrl.experiments import robustness as rob  # noqa: E402
 from bilevel_torchrl.factory import make_box, make_trainer  # noqa: E402
+from bilevel_torchrl.records import atomic_write_csv  # noqa: E402
 from bilevel_torchrl.trainer import read_checkpoint  # noqa: E402
 
 

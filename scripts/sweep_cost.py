@@ -49,7 +49,6 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, ROOT)
 
-from bilevel_torchrl.checkpoint import atomic_write_csv  # noqa: E402
 from bilevel_torchrl.config import compose, split_overrides  # noqa: E402
 from bilevel_torchrl.experiments import runner  # noqa: E402
 from bilevel_torchrl.experiments.inner_init import resolve_inner_init  # noqa: E402
@@ -59,6 +58,7 @@ from bilevel_torchrl.experiments.intervals import (  # noqa: E402
     summarize_rows,
 )
 from bilevel_torchrl.experiments.runner import RESULT, Run, execute, read_result  # noqa: E402
+from bilevel_torchrl.records import atomic_write_csv  # noqa: E402
 
 METHODS = ("ppo", "grid_oracle")
 LABELS = {"ppo": "PPO configurator", "grid_oracle": "grid oracle (bi-level VI)"}

@@ -99,8 +99,8 @@ def resummarize(out: str) -> None:
     """robustness_runs.csv and robustness_summary.csv again from robustness.csv (no
     evaluation; summaries of its rows, with no environment of their own), methods in
     :data:`METHODS` order."""
-    from bilevel_torchrl.checkpoint import atomic_write_csv
     from bilevel_torchrl.experiments.cells import read_csv
+    from bilevel_torchrl.records import atomic_write_csv
 
     rows = []
     for r in read_csv(os.path.join(out, "robustness.csv")):

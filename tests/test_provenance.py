@@ -1,6 +1,6 @@
 """Every figure names its environment, and the installed environment is the locked one.
 
-Each CSV row written by ``checkpoint.atomic_write_csv`` carries the id of the environment
+Each CSV row written by ``records.atomic_write_csv`` carries the id of the environment
 that measured it, described in ``environments.json`` beside the CSV; ``make`` installs the
 exact versions of ``requirements.lock`` and ``requirements-torch.lock``, which
 ``provenance.lock_mismatches`` compares with what is installed (``pip freeze``)."""
@@ -15,7 +15,7 @@ import tomllib
 import torch
 
 from bilevel_torchrl import provenance
-from bilevel_torchrl.checkpoint import atomic_update_csv, atomic_write_csv
+from bilevel_torchrl.records import atomic_update_csv, atomic_write_csv
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -1,6 +1,6 @@
 """Every summary CSV under docs/ is what the project's own summarizing code makes of the per-run
 CSV beside it: recomputed here from the committed per-run CSV, written with the writer the
-scripts use (``checkpoint.atomic_write_csv``) and compared with the committed file cell by cell.
+scripts use (``records.atomic_write_csv``) and compared with the committed file cell by cell.
 
     robustness_runs.csv, robustness_summary.csv  <- robustness.csv   (experiments.robustness.summarize,
                                                     in teachers_compare.py's method order)
@@ -33,10 +33,10 @@ import sys
 
 import pytest
 
-from bilevel_torchrl.checkpoint import atomic_write_csv
 from bilevel_torchrl.experiments import robustness as rob
 from bilevel_torchrl.experiments.cells import read_csv as read
 from bilevel_torchrl.provenance import COLUMN
+from bilevel_torchrl.records import atomic_write_csv
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOCS = os.path.join(ROOT, "docs")

@@ -23,10 +23,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..checkpoint import atomic_write_csv, atomic_write_json, save_data
+from ..checkpoint import save_data
 from ..envs import InnerEnvConfig
 from ..inner import SACConfig, behavior_clone, load_offline, sac_from_env_config
 from ..plotting import pyplot, save_figure
+from ..records import atomic_write_csv, atomic_write_json
 
 CURVE = "curve.json"
 METRICS = ("return", "success_rate")

@@ -35,7 +35,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from ..checkpoint import atomic_write_json, json_safe
+from ..records import atomic_write_json, json_safe
 
 SPEC = "run_spec.json"      # what the run is: written by the runner before it starts
 RESULT = "run_result.json"  # what it gave: written when its task returns
