@@ -19,10 +19,12 @@
    minibatch 128, 30 epochs; Table 3's lam0 0.95, alpha 1e5), both with the tanh lam
    schedule. BC: l2 on the mean action, 30 epochs (``train.bc_epochs``), minibatch 128.
 
-Every step is a Ray task of one CPU (``--num-cpus`` at once) that writes its result
-under ``--run-dir`` as it finishes; a rerun skips what is done and resumes the rest.
+Every step is a run of the experiment runner (``--jobs N`` local processes, ``--ray`` /
+``--ray-address`` Ray tasks) that writes its result under ``--run-dir`` as it finishes; a
+rerun skips what is done and resumes the rest.
 Then the 25/50/75th percentiles over seeds of the evaluation return per iteration go to
-``OUT.csv`` and ``OUT.png`` (``--out``, default ``docs/hurl_dense_hopper``).
+``OUT.csv`` and ``OUT.png`` (``--out``, default ``docs/hurl_dense_hopper``), each run's last
+iteration to ``OUT_runs.csv`` and their IQM [95% CI] and P(> SAC w/ BC) to ``OUT_summary.csv``.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from bilevel_torchrl.experiments.curves import (
     percentile_rows,
     plot_percentiles,
     read_curve,
+    write_final_intervals,
     write_rows_csv,
     write_summary,
 )
@@ -90,6 +93,7 @@ def report(run_dir: str, out: str, budget: dict, elapsed: float | None) -> dict:
     plot_percentiles(rows, out + ".png", metrics=("return",), labels=LABELS, title=(
         f"{budget.get('env_id')}: seed 001's dense pipeline, reduced budget "
         f"({budget.get('behavior_policies')} behaviour policies); 25/50/75th percentiles"))
+    write_final_intervals(curves, out, baseline="sac_bc", metrics=("return",))
     final = final_summary(rows, metrics=("return",))
     behavior = read_curve(os.path.join(run_dir, "behavior")) or {}
     return write_summary(run_dir, out, curves, final, elapsed, budget=budget,

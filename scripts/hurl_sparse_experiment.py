@@ -10,8 +10,10 @@ Ray tasks of one CPU each. Each writes ``RUN_DIR/<method>/seed<k>/curve.json`` a
 iteration and a checkpoint every few, so a rerun skips finished runs, resumes killed
 ones, and extends finished ones when ``--iterations`` grows. Then the 25th/50th/75th
 percentiles over seeds of the evaluation return and success rate per iteration go to
-``OUT.csv`` and ``OUT.png`` (``--out``, default ``docs/hurl_sparse``), and a summary of
-the last iteration to ``RUN_DIR/summary.json`` and stdout.
+``OUT.csv`` and ``OUT.png`` (``--out``, default ``docs/hurl_sparse``), each run's last
+iteration to ``OUT_runs.csv`` with their IQM, median and mean [95% CI] and P(HuRL > SAC)
+(rliable) in ``OUT_summary.csv``, and a summary of the last iteration to
+``RUN_DIR/summary.json`` and stdout.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from bilevel_torchrl.experiments.curves import (
     gather_curves,
     percentile_rows,
     plot_percentiles,
+    write_final_intervals,
     write_rows_csv,
     write_summary,
 )
@@ -69,6 +72,7 @@ def report(run_dir: str, out: str, iterations: int | None, elapsed: float | None
     plot_percentiles(rows, out + ".png", labels=LABELS, title=(
         f"Sparse Reacher (seed 001, Table 2): 25/50/75th percentiles over seeds "
         f"({frames} frames at the last iteration)"))
+    write_final_intervals(curves, out, baseline="sac")
     final = final_summary(rows)
     return write_summary(run_dir, out, curves, final, elapsed, iterations=iterations,
                          seeds=seeds)

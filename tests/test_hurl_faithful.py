@@ -1,6 +1,7 @@
 """Seed 001's Table 2 config, the iteration form (updates per batch, lam per iteration),
 and the experiment helpers (resumable runs, percentiles)."""
 
+import csv
 import json
 import subprocess
 import sys
@@ -196,6 +197,15 @@ def test_sparse_experiment_script_runs_seeds_as_ray_tasks_and_writes_figure_and_
     assert {r.split(",")[0] for r in rows[1:]} == {"sac", "hurl"}
     assert all(r.split(",")[3] == "1" for r in rows[1:])
     assert (tmp_path / "fig.png").stat().st_size > 1000
+    # each run's last iteration, and their summary against SAC
+    runs = list(csv.DictReader((tmp_path / "fig_runs.csv").open()))
+    assert {(r["method"], r["seed"]) for r in runs} == {("sac", "0"), ("hurl", "0")}
+    summary = list(csv.DictReader((tmp_path / "fig_summary.csv").open()))
+    assert {(r["metric"], r["method"], r["n"]) for r in summary} == {
+        (m, k, "1") for m in ("return", "success_rate") for k in ("sac", "hurl")}
+    (ret,) = [r for r in runs if r["method"] == "hurl"]
+    assert float(next(r["iqm"] for r in summary if r["metric"] == "return"
+                      and r["method"] == "hurl")) == pytest.approx(float(ret["return"]))
     summary = json.loads((tmp_path / "runs" / "summary.json").read_text())
     assert summary["iterations"] == 1 and set(summary["final"]) == {"sac", "hurl"}
     walls = {m: read_curve(str(tmp_path / "runs" / m / "seed0"))["wall_s"] for m in ("sac", "hurl")}

@@ -200,6 +200,39 @@ def percentile_rows(curves: dict[str, list[dict]], metrics: Sequence[str] = METR
     return rows
 
 
+def final_runs(curves: dict[str, list[dict]], metrics: Sequence[str] = METRICS) -> list[dict]:
+    """One row per run: its method, seed and ``metrics`` at the last iteration that every run
+    of its method reached (a method of one evaluation, BC, at that one)."""
+    rows = []
+    for method, cs in curves.items():
+        cs = [c for c in cs if c["records"]]
+        if not cs:
+            continue
+        last = min(max(r["iteration"] for r in c["records"]) for c in cs)
+        for c in cs:
+            by = {r["iteration"]: r for r in c["records"]}
+            rec = by.get(last, c["records"][-1])
+            rows.append({"method": method, "seed": (c.get("meta") or {}).get("seed"),
+                         "iteration": rec["iteration"], "frames": rec.get("frames"),
+                         **{m: rec[m] for m in metrics if m in rec}})
+    return rows
+
+
+def write_final_intervals(curves: dict[str, list[dict]], out: str, baseline: str,
+                          metrics: Sequence[str] = METRICS) -> list[dict]:
+    """``<out>_runs.csv`` (:func:`final_runs`) and ``<out>_summary.csv``: per metric and
+    method, n, IQM, median and mean [95% CI] over the runs and P(> ``baseline``) [95% CI]
+    (:func:`.intervals.summarize_rows`); returns the summary."""
+    from .intervals import summarize_rows
+
+    runs = final_runs(curves, metrics)
+    shown = [m for m in metrics if any(m in r for r in runs)]
+    summary = summarize_rows(runs, shown, baseline=baseline)
+    atomic_write_csv(runs, out + "_runs.csv")
+    atomic_write_csv(summary, out + "_summary.csv", record_environment=False)
+    return summary
+
+
 def write_rows_csv(rows: list[dict], path: str) -> str:
     """The percentile rows as CSV (atomic), columns in first-seen order."""
     return atomic_write_csv(rows, path, fmt=lambda v: f"{v:.6g}" if isinstance(v, float) else v)
