@@ -68,6 +68,10 @@ SETTINGS = {
     "ray2_ref6": ("ray2 with 6 episodes behind each grid point's J, references at iterations 1 "
                   "and 31 only", [*RAY2, "trainer.oracle_every=30", "trainer.reference_episodes=6"]),
     "ray2_it46": ("ray2 with 46 outer iterations", [*RAY2, "trainer.outer_iterations=46"]),
+    "ray2_it46_ref6": ("ray2 with 46 outer iterations and 6 episodes behind each grid point's "
+                       "J, references at iterations 1 and 46 only",
+                       [*RAY2, "trainer.outer_iterations=46", "trainer.oracle_every=45",
+                        "trainer.reference_episodes=6"]),
 }
 TIMES = "process_wall.json"  # the wall time of a run started by this script before the runner
 
