@@ -72,11 +72,14 @@ def test_robustness_on_two_runs_writes_the_grid_and_the_summary(tmp_path):
         assert float(run["worst_J"]) == pytest.approx(J[0])
         assert float(run["cvar10_J"]) == pytest.approx(sum(J[:math.ceil(1.6)]) / 2)
     summary = rows(out / "robustness_summary.csv")
-    assert [s["method"] for s in summary] == ["domain_randomization", "plr"]
-    assert all(float(s["mean_J"]) == pytest.approx(float(per_run[s["method"]]["mean_J"]))
-               for s in summary)
+    # per metric, each method: one run each, so its IQM is the run's value, with no interval
+    assert [(s["metric"], s["method"]) for s in summary] == [
+        (k, m) for k in ("mean_J", "worst_J", "cvar10_J", "success_rate")
+        for m in ("domain_randomization", "plr")]
+    assert all(float(s["iqm"]) == pytest.approx(float(per_run[s["method"]][s["metric"]]))
+               and s["n"] == "1" and s["iqm_low"] == "" for s in summary)
     assert (out / "robustness.png").exists()
-    assert "median mean J" in r.stdout
+    assert "mean_J IQM" in r.stdout
     bad = script("robustness.py", runs[0], "--out", str(out), "--points", "5")
     assert bad.returncode == 2 and "training grid" in bad.stderr
     missing = script("robustness.py", str(tmp_path / "none"), "--out", str(out))

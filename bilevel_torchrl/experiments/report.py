@@ -206,7 +206,7 @@ TABLES: dict[str, Table] = {
         "upper.lambda_cost=0.5 trainer.outer_iterations=10", configurators_table),
     "paper_scores": Table(
         ("docs/paper/comparison_scores.csv",), "python scripts/compare.py --config-name paper "
-        "--seeds 0 1 2 --out docs/paper --runs runs/paper --executor ray", paper_scores_table),
+        "--seeds 0 1 2 --out docs/paper --runs runs/paper --jobs 2", paper_scores_table),
     "hopper_physics": Table(("docs/hopper_physics/summary.csv",),
                             "python scripts/physics_experiment.py", hopper_physics_table),
     "hopper_physics_adapt": Table(
@@ -218,7 +218,7 @@ TABLES: dict[str, Table] = {
     "paper_levers": Table(
         ("docs/paper_levers/comparison_scores.csv", "docs/paper/comparison_scores.csv"),
         "python scripts/compare.py --config-name paper --methods ppo --seeds 0 1 2 --out "
-        "docs/paper_levers --runs runs/paper_levers --executor ray -- trainer.lanes=8 "
+        "docs/paper_levers --runs runs/paper_levers --jobs 2 -- trainer.lanes=8 "
         "trainer.warmup_frames=1250 sac.utd_ratio=0.25 ppo.init_log_std=-1.0 "
         "trainer.outer_iterations=46 trainer.final_evaluation=true", paper_levers_table),
     "hurl_sparse": Table(("docs/hurl_sparse.csv",), "python scripts/hurl_sparse_experiment.py "
