@@ -1,5 +1,6 @@
 """Suite-wide settings."""
 
+import pytest
 import torch
 
 # The tests run many tiny tensor ops; on a 2-core machine a second intra-op thread
@@ -32,3 +33,12 @@ RAY_IN_PROCESS = ("test_ray.py", "test_ray_cluster.py", "under_the_ray_executor"
 
 def pytest_collection_modifyitems(items):
     items.sort(key=lambda it: any(k in it.nodeid for k in RAY_IN_PROCESS))
+
+
+@pytest.fixture(scope="session")
+def serial_grid(tmp_path_factory):
+    """tests/test_runner.py's grid run one after another in this process: the CSVs every
+    placement of the experiment runner must give."""
+    from test_runner import grid_csv
+
+    return grid_csv(tmp_path_factory.mktemp("grid"), "serial", [])[:2]

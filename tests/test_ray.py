@@ -29,7 +29,8 @@ QUIET = ["trainer.progress=false", "trainer.figure_every=0"]
 def local_ray():
     """This module's Ray; the scripts the tests start join it (``ray.address``) rather than
     start one of their own, as a script on a cluster would."""
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
+             configure_logging=False)  # "local": never a cluster another process started
     yield ray.get_runtime_context().gcs_address
     ray.shutdown()
 
@@ -223,11 +224,11 @@ def test_an_unreachable_ray_address_fails_before_any_work(tmp_path):
     assert not run_dir.exists() and time.time() - t0 < 60
 
 
-def test_the_runner_gives_the_same_csv_as_ray_tasks(tmp_path, local_ray):
+def test_the_runner_gives_the_same_csv_as_ray_tasks(tmp_path, local_ray, serial_grid):
     # scripts/compare.py's grid, as runs in this process and as tasks of this module's Ray
     from test_runner import grid_csv
 
-    serial, serial_scores, _ = grid_csv(tmp_path, "serial", [])
+    serial, serial_scores = serial_grid
     ray_csv, ray_scores, runs = grid_csv(tmp_path, "ray", ["--ray-address", local_ray])
     assert ray_csv == serial and ray_scores == serial_scores
     rec = json.loads((runs / "ppo_seed0" / "run_result.json").read_text())

@@ -1,6 +1,7 @@
 """A multi-node run on Ray's simulated cluster (``ray.cluster_utils.Cluster``): a head with no
 CPUs and two one-CPU nodes, joined through ``ray.address``. Each lane group's actor lands on
-its own node, and the run gives the serial executor's numbers."""
+its own node, and the run gives the serial executor's numbers; a grid of runs placed on it by
+the experiment runner gives the CSVs of the same grid run in one process."""
 
 import ray
 from ray.cluster_utils import Cluster
@@ -20,31 +21,23 @@ def run(over):
         tr.close()
 
 
-def test_groups_spread_over_the_nodes_of_a_cluster_and_match_serial(tmp_path):
+def test_groups_and_grids_spread_over_the_nodes_of_a_cluster_and_match_serial(tmp_path,
+                                                                              serial_grid):
+    # one cluster for both: a run's lane groups, then a grid of runs (the experiment runner)
+    from test_runner import grid_csv
+
     _, h_serial, _ = run([f"run_dir={tmp_path / 'serial'}"])
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
     nodes = [cluster.add_node(num_cpus=1, object_store_memory=200 * 2**20) for _ in range(2)]
     try:
         tr, h_ray, placement = run([f"run_dir={tmp_path / 'ray'}", "executor=ray",
                                     f"ray.address={cluster.address}"])
+        on, on_scores, runs = grid_csv(tmp_path, "cluster", ["--ray-address", cluster.address])
     finally:
         ray.shutdown()
         cluster.shutdown()
     assert sorted(p["node"] for p in placement) == sorted(n.node_id for n in nodes)
     assert [h["episode_return"] for h in h_ray] == [h["episode_return"] for h in h_serial]
     assert [h["J_mean"] for h in h_ray] == [h["J_mean"] for h in h_serial]
-
-
-def test_a_grid_of_runs_on_the_cluster_gives_the_local_runners_csv(tmp_path):
-    from test_runner import grid_csv
-
-    local, local_scores, _ = grid_csv(tmp_path, "local", [])
-    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
-    nodes = [cluster.add_node(num_cpus=1, object_store_memory=200 * 2**20) for _ in range(2)]
-    try:
-        on, on_scores, runs = grid_csv(tmp_path, "cluster", ["--ray-address", cluster.address])
-    finally:
-        ray.shutdown()
-        cluster.shutdown()
-    assert on == local and on_scores == local_scores
-    assert len(nodes) == 2 and (runs / "ppo_seed1" / "run_result.json").exists()
+    assert (on, on_scores) == serial_grid  # the grid's CSVs as the runs in one process gave
+    assert (runs / "ppo_seed1" / "run_result.json").exists()

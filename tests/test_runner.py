@@ -38,8 +38,8 @@ def bilevel_run(folder, seed, **extra):
         *FAST, f"trainer.seed={seed}", *extra.get("more", [])]}, {"seed": seed})
 
 
-def test_local_processes_and_in_process_runs_give_the_same_csv(tmp_path):
-    serial, serial_scores, _ = grid_csv(tmp_path, "serial", [])
+def test_local_processes_and_in_process_runs_give_the_same_csv(tmp_path, serial_grid):
+    serial, serial_scores = serial_grid
     procs, procs_scores, runs = grid_csv(tmp_path, "procs", ["--jobs", "2"])
     assert procs == serial and procs_scores == serial_scores
     assert len(serial.splitlines()) == 1 + 2 * 2  # seeds x iterations
