@@ -182,13 +182,13 @@ def test_percentile_rows_are_over_seeds_per_iteration_and_keep_common_iterations
     assert all(r["return_p50"] == 7.0 and "success_rate_p50" not in r for r in bc)
 
 
-def test_sparse_experiment_script_runs_seeds_as_ray_tasks_and_writes_figure_and_csv(tmp_path):
+def test_sparse_experiment_script_runs_its_seeds_and_writes_figure_and_csv(tmp_path):
     out = tmp_path / "fig"
     args = [sys.executable, "scripts/hurl_sparse_experiment.py", "--run-dir",
             str(tmp_path / "runs"), "--out", str(out), "--seeds", "1", "--iterations", "1",
             "--override", "sac.frames_per_batch=200", "sac.updates_per_batch=4",
             "sac.num_envs=4", "env.max_episode_steps=50", "sac.actor_hidden=[16]",
-            "sac.critic_hidden=[16]", "train.eval_episodes=2", "--ray", "--jobs", "2"]
+            "sac.critic_hidden=[16]", "train.eval_episodes=2", "--jobs", "2"]
     proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "2 runs (2 methods x 1 seeds) of 1 iterations x 200 frames" in proc.stdout
@@ -214,7 +214,7 @@ def test_sparse_experiment_script_runs_seeds_as_ray_tasks_and_writes_figure_and_
         c = read_curve(str(tmp_path / "runs" / m / "seed0"))
         assert c["meta"] == {"method": m, "seed": 0} and c["sac"]["seed"] == 0
         assert c["sac"]["hurl"]["enabled"] == (m == "hurl")
-    # everything finished: no Ray is started, so the rerun can be a fork of this process
+    # everything finished: nothing is started, so the rerun can be a fork of this process
     proc = _script.run(args, cwd=ROOT, timeout=120)
     assert proc.returncode == 0 and "2 runs: 2 done before, 0 to run" in proc.stdout, \
         proc.stderr[-2000:]

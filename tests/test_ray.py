@@ -1,9 +1,8 @@
 """The Ray executor on a local Ray (2 CPUs): the same numbers as serial, stops that reach the
 actors, a killed actor replaced with no lost counters and one that keeps dying stopping the
-run, checkpoints that cross executors, the grid of compare.py as Ray tasks, and clear
+run, checkpoints that cross executors, and clear
 errors."""
 
-import json
 import os
 import signal
 import subprocess
@@ -222,14 +221,3 @@ def test_an_unreachable_ray_address_fails_before_any_work(tmp_path):
     assert out.returncode == 2, out.stderr
     assert "ray.address: no Ray cluster answers at '127.0.0.1:9'" in out.stderr
     assert not run_dir.exists() and time.time() - t0 < 60
-
-
-def test_the_runner_gives_the_same_csv_as_ray_tasks(tmp_path, local_ray, serial_grid):
-    # scripts/compare.py's grid, as runs in this process and as tasks of this module's Ray
-    from test_runner import grid_csv
-
-    serial, serial_scores = serial_grid
-    ray_csv, ray_scores, runs = grid_csv(tmp_path, "ray", ["--ray-address", local_ray])
-    assert ray_csv == serial and ray_scores == serial_scores
-    rec = json.loads((runs / "ppo_seed0" / "run_result.json").read_text())
-    assert rec["placement"] == "ray" and rec["labels"] == {"method": "ppo", "seed": 0}

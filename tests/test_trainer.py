@@ -287,6 +287,7 @@ def test_a_stop_request_inside_an_inner_phase_checkpoints_and_resume_finishes_it
 def test_the_log_std_schedule_caps_the_exploration_noise_and_resumes():
     """ppo.final_log_std: the cap moves linearly from init_log_std to final_log_std over
     anneal_updates, the sampled shifts' spread follows it, and a checkpoint keeps it."""
+    torch.manual_seed(0)  # the test's own draws, whatever ran before it in this process
     L = 8
     up = upper(max_shift=0.05, horizon=2, lambda_cost=0.1, start_config=(-0.2, 0.0), phase_frames=0)
     cfg = PPOConfig(epochs=1, minibatch_size=16, init_log_std=-1.0, final_log_std=-3.0,
@@ -310,7 +311,8 @@ def test_the_log_std_schedule_caps_the_exploration_noise_and_resumes():
     again = PPOConfigurator(3, 0.05, cfg)
     again.load_state_dict(ppo.state_dict())
     assert float(again._loc_scale.log_std_cap) == -3.0
-    assert td["action"].std() < 0.05 * 0.1  # tanh-squashed: about max_shift * exp(-3)
+    # per dimension (the two means differ): tanh-squashed, about max_shift * exp(-3)
+    assert float(td["action"].std(0).max()) < 0.05 * 0.1
     with pytest.raises(ValueError, match="ppo.anneal_updates"):
         PPOConfig(final_log_std=-2.0)
     with pytest.raises(ValueError, match="ppo.final_log_std"):
