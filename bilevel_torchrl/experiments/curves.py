@@ -220,9 +220,11 @@ def final_runs(curves: dict[str, list[dict]], metrics: Sequence[str] = METRICS) 
 
 def write_final_intervals(curves: dict[str, list[dict]], out: str, baseline: str,
                           metrics: Sequence[str] = METRICS) -> list[dict]:
-    """``<out>_runs.csv`` (:func:`final_runs`) and ``<out>_summary.csv``: per metric and
-    method, n, IQM, median and mean [95% CI] over the runs and P(> ``baseline``) [95% CI]
-    (:func:`.intervals.summarize_rows`); returns the summary."""
+    """``<out>_runs.csv`` (:func:`final_runs`), ``<out>_summary.csv`` (per metric and
+    method, n, IQM, median and mean [95% CI] over the runs and P(> ``baseline``) [95% CI],
+    :func:`.intervals.summarize_rows`) and, with two or more runs of a method,
+    ``<out>_profile.png`` (the performance profile of the first metric); returns the
+    summary."""
     from .intervals import summarize_rows
 
     runs = final_runs(curves, metrics)
@@ -230,6 +232,14 @@ def write_final_intervals(curves: dict[str, list[dict]], out: str, baseline: str
     summary = summarize_rows(runs, shown, baseline=baseline)
     atomic_write_csv(runs, out + "_runs.csv")
     atomic_write_csv(summary, out + "_summary.csv", record_environment=False)
+    scores: dict[str, list] = {}
+    for r in runs:
+        scores.setdefault(r["method"], []).append(r.get(shown[0]))
+    if any(len(v) >= 2 for v in scores.values()):  # rliable's profile of the first metric
+        from .intervals import performance_profile
+
+        performance_profile(scores, out + "_profile.png", LABELS.get(shown[0], shown[0]),
+                            "each run's last iteration")
     return summary
 
 
