@@ -72,6 +72,12 @@ SETTINGS = {
                        "J, references at iterations 1 and 46 only",
                        [*RAY2, "trainer.outer_iterations=46", "trainer.oracle_every=45",
                         "trainer.reference_episodes=6"]),
+    "ray2_ref6_warm5000": ("ray2_ref6 with a warm-up of 5000 frames per lane",
+                           [*RAY2, "trainer.oracle_every=30", "trainer.reference_episodes=6",
+                            "trainer.warmup_frames=5000"]),
+    "ray2_ref6_eval4": ("ray2_ref6 with 4 episodes behind each lane's J (the outer reward)",
+                        [*RAY2, "trainer.oracle_every=30", "trainer.reference_episodes=6",
+                         "trainer.eval_episodes=4"]),
 }
 TIMES = "process_wall.json"  # the wall time of a run started by this script before the runner
 
