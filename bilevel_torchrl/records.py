@@ -10,6 +10,16 @@ from . import provenance
 from .checkpoint import atomic_write
 
 
+def read_json(path: str):
+    """The JSON at ``path``, or None when there is no such file."""
+    import json
+
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
 def json_safe(x):
     """``x`` with every NaN and infinity as None: the project's JSON is strict."""
     import math

@@ -196,10 +196,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     placement = runner.placement_from(a, ap)
     if a.from_csv:
-        from bilevel_torchrl.experiments.cells import read_csv
+        from bilevel_torchrl.experiments.cells import read_typed
 
-        scores = [{k: None if v == "" else float(v) if k != "measured_on" else v
-                   for k, v in r.items()} for r in read_csv(os.path.join(a.out, "comparison_scores.csv"))]
+        scores = read_typed(os.path.join(a.out, "comparison_scores.csv"), ints=("seed",))
         write_summary(scores, a.out, a.baseline, [m for m in METHODS if f"{m}_S" in scores[0]
                                                   or f"{m}_final_S" in scores[0]])
         return 0

@@ -147,21 +147,10 @@ def write_csv(rows: list[dict], path: str, record_environment: bool = True) -> N
 
 
 def read_rows(path: str) -> list[dict]:
-    """sweep_cost.csv's rows as :func:`result_of` gives them: numbers as floats (empty fields
-    None), the labels as the grid has them."""
-    from bilevel_torchrl.experiments.cells import read_csv
+    """sweep_cost.csv's rows as :func:`result_of` gives them."""
+    from bilevel_torchrl.experiments.cells import read_typed
 
-    out = []
-    for r in read_csv(path):
-        row = {}
-        for k, v in r.items():
-            try:
-                row[k] = None if v == "" else float(v)
-            except ValueError:
-                row[k] = v
-        row.update({"variant": r["variant"], "method": r["method"], "seed": int(r["seed"])})
-        out.append(row)
-    return out
+    return read_typed(path, text=("variant", "method", "measured_on"), ints=("seed",))
 
 
 def plot(summary: list[dict], path: str, title: str) -> None:

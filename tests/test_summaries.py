@@ -35,6 +35,7 @@ import pytest
 
 from bilevel_torchrl.experiments import robustness as rob
 from bilevel_torchrl.experiments.cells import read_csv as read
+from bilevel_torchrl.experiments.cells import read_typed
 from bilevel_torchrl.provenance import COLUMN
 from bilevel_torchrl.records import atomic_write_csv
 
@@ -141,13 +142,7 @@ def robustness_rows(path: str) -> list[dict]:
     """robustness.csv's rows as ``scripts/robustness.py`` had them before writing it: J, its
     standard error, the coordinates and the success rate as floats, the seed an int, empty
     fields absent."""
-    rows = []
-    for r in read(path):
-        row = {k: value(v) for k, v in r.items() if v != ""}
-        row.update({k: r[k] for k in ("run", "method", "env") if k in r})
-        row["seed"] = int(r["seed"])
-        rows.append(row)
-    return rows
+    return read_typed(path, text=("run", "method", "env"), ints=("seed",), drop_empty=True)
 
 
 def check_robustness(folder: str, tmp_path) -> None:
@@ -184,10 +179,7 @@ SWEEPS = folders_with("sweep_cost_summary.csv")
 def check_sweep(folder: str, tmp_path) -> None:
     # result.json's fields as read back from sweep_cost.csv; report() sorts them before
     # summarize (which sorts its keys again)
-    rows = [{k: value(v) for k, v in r.items()} for r in read(os.path.join(folder,
-                                                                           "sweep_cost.csv"))]
-    for r in rows:
-        r["variant"], r["method"], r["seed"] = str(r["variant"]), str(r["method"]), int(r["seed"])
+    rows = sweep_cost.read_rows(os.path.join(folder, "sweep_cost.csv"))
     rows.sort(key=lambda r: (r["variant"], r["method"], r["lambda_cost"], r["seed"]))
     assert_same_csv(sweep_cost.summarize(rows), os.path.join(folder, "sweep_cost_summary.csv"),
                     tmp_path)
@@ -258,7 +250,7 @@ def test_a_changed_reference_is_caught(tmp_path):
 
 def typed(path: str) -> list[dict]:
     """A per-run CSV's rows with numbers as floats, empty fields as None."""
-    return [{k: value(v) for k, v in r.items()} for r in read(path)]
+    return read_typed(path)
 
 
 SCORED = folders_with("comparison_summary.csv")

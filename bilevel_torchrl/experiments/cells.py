@@ -14,6 +14,30 @@ def read_csv(path: str) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def read_typed(path: str, text=(), ints=(), drop_empty: bool = False) -> list[dict]:
+    """A per-run CSV's rows as the scripts had them before writing it: numbers as floats, the
+    columns ``text`` as text and ``ints`` as ints, other text as text, an empty field None
+    (left out with ``drop_empty``)."""
+    out = []
+    for r in read_csv(path):
+        row = {}
+        for k, v in r.items():
+            if v == "":
+                if not drop_empty:
+                    row[k] = None
+            elif k in text:
+                row[k] = v
+            elif k in ints:
+                row[k] = int(v)
+            else:
+                try:
+                    row[k] = float(v)
+                except ValueError:
+                    row[k] = v
+        out.append(row)
+    return out
+
+
 def num(x) -> float:
     """A CSV field as a float; an empty field as NaN."""
     return math.nan if x in ("", None) else float(x)

@@ -14,7 +14,6 @@ extended to more iterations. :mod:`.runner` runs many of them (task ``curve``);
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Sequence
@@ -27,7 +26,7 @@ from ..checkpoint import save_data
 from ..envs import InnerEnvConfig
 from ..inner import SACConfig, behavior_clone, load_offline, sac_from_env_config
 from ..plotting import pyplot, save_figure
-from ..records import atomic_write_csv, atomic_write_json
+from ..records import atomic_write_csv, atomic_write_json, read_json
 
 CURVE = "curve.json"
 METRICS = ("return", "success_rate")
@@ -39,11 +38,7 @@ def _write_json(obj: Any, path: str) -> None:
 
 def read_curve(run_dir: str) -> dict | None:
     """The ``curve.json`` of a run folder, or None when there is none yet."""
-    path = os.path.join(run_dir, CURVE)
-    if not os.path.exists(path):
-        return None
-    with open(path) as f:
-        return json.load(f)
+    return read_json(os.path.join(run_dir, CURVE))
 
 
 def is_done(run_dir: str, iterations: int) -> bool:

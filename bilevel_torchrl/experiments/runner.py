@@ -35,7 +35,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from ..records import atomic_write_json, json_safe
+from ..records import atomic_write_json, json_safe, read_json
 
 SPEC = "run_spec.json"      # what the run is: written by the runner before it starts
 RESULT = "run_result.json"  # what it gave: written when its task returns
@@ -146,11 +146,7 @@ def arguments_of(args: argparse.Namespace) -> list[str]:
 # ------------------------------------------------------------------------------ results
 def read_result(folder: str) -> dict | None:
     """A run folder's ``run_result.json`` (``{"result", "labels", "wall_s", ...}``), or None."""
-    path = os.path.join(folder, RESULT)
-    if not os.path.exists(path):
-        return None
-    with open(path) as f:
-        return json.load(f)
+    return read_json(os.path.join(folder, RESULT))
 
 
 def _current(rec: dict | None, kwargs: dict) -> dict | None:

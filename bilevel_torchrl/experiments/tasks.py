@@ -15,6 +15,7 @@ import os
 from ..api import HISTORY, train
 from ..checkpoint import list_checkpoints
 from ..config import CONFIG_DIR, compose, load_config
+from ..records import read_json
 from .curves import run_curve
 from .inner_init import make_offline_data
 
@@ -23,11 +24,7 @@ SUMMARY = "summary.json"
 
 def read_summary(folder: str) -> dict | None:
     """The ``summary.json`` of a run folder, or None."""
-    path = os.path.join(folder, SUMMARY)
-    if not os.path.exists(path):
-        return None
-    with open(path) as f:
-        return json.load(f)
+    return read_json(os.path.join(folder, SUMMARY))
 
 
 def finished(folder: str) -> bool:
