@@ -99,22 +99,11 @@ def resummarize(out: str) -> None:
     """robustness_runs.csv and robustness_summary.csv again from robustness.csv (no
     evaluation; summaries of its rows, with no environment of their own), methods in
     :data:`METHODS` order."""
-    from bilevel_torchrl.experiments.cells import read_csv
+    from bilevel_torchrl.experiments.cells import read_typed
     from bilevel_torchrl.records import atomic_write_csv
 
-    rows = []
-    for r in read_csv(os.path.join(out, "robustness.csv")):
-        row = {}
-        for k, v in r.items():
-            if v == "":
-                continue
-            try:
-                row[k] = float(v)
-            except ValueError:
-                row[k] = v
-        row.update({k: r[k] for k in ("run", "method", "env") if k in r})
-        row["seed"] = int(r["seed"])
-        rows.append(row)
+    rows = read_typed(os.path.join(out, "robustness.csv"), text=("run", "method", "env"),
+                      ints=("seed",), drop_empty=True)
     methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
     per_run, per_method = rob.summarize(rows, methods)
     atomic_write_csv(per_run, os.path.join(out, "robustness_runs.csv"), record_environment=False)
