@@ -350,3 +350,11 @@ def test_every_summary_csv_under_docs_is_checked():
     assert found <= checked, sorted(os.path.relpath(p, DOCS) for p in found - checked)
     # every robustness summary has its per-run CSV beside it
     assert {f for f in folders_with("robustness_runs.csv")} == set(ROBUSTNESS)
+
+
+def test_the_standin_summary_is_its_seeds_intervals(tmp_path):
+    from bilevel_torchrl.experiments.intervals import summarize_rows
+
+    rows = typed(os.path.join(DOCS, "main_job_standin.csv"))
+    assert_same_csv(summarize_rows(rows, ["final_S"], method="sigma"),
+                    os.path.join(DOCS, "main_job_standin_summary.csv"), tmp_path)

@@ -178,6 +178,21 @@ def main_job_seeds_table(data):
     return out
 
 
+def standin_table(data):
+    """The main job's PPO on the exact stand-in, per noise level: the final evaluation's S,
+    IQM [95% CI] (n), its worst seed, and the seeds whose path is as long as the oracle's."""
+    (rows,) = data
+    out = [["noise sigma on J", "final evaluation S", "worst seed",
+            "seeds with the oracle's shift distance"]]
+    for sigma in sorted({r["sigma"] for r in rows}, key=float):
+        rs = where(rows, sigma=sigma)
+        same = sum(abs(float(r["shift_distance"]) - float(r["oracle_plan_shift_distance"]))
+                   < 1e-6 for r in rs)
+        out.append([fmt(sigma, "g"), iqm_cell(r["final_S"] for r in rs),
+                    fmt(min(float(r["final_S"]) for r in rs), ".3f"), f"{same} of {len(rs)}"])
+    return out
+
+
 def paper_levers_table(data):
     """PPO at the longer horizon with the main job's levers beside the former setting's PPO
     (docs/paper): S and S_fresh at the last reference, the final evaluation's S, each IQM
@@ -201,6 +216,8 @@ TABLES: dict[str, Table] = {
                             "python scripts/main_job_seeds.py --settings default --seeds 0 1 2 3 4 "
                             "5 6 7 8 9 --jobs 2 --runs runs/main_job_seeds --out docs/main_job_seeds",
                             main_job_seeds_table),
+    "main_job_standin": Table(("docs/main_job_standin.csv",),
+                              "python scripts/main_job_standin.py", standin_table),
     "configurators_lambda05": Table(
         ("docs/comparison.csv",), "python scripts/compare.py --seeds 0 1 2 -- "
         "upper.lambda_cost=0.5 trainer.outer_iterations=10", configurators_table),
