@@ -76,7 +76,7 @@ def test_a_csv_that_changes_under_an_inline_value_is_caught(tmp_path):
     path = tmp_path / VALUES["main_job.wall"].csv
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
-    finals = [r for r in rows if r["kind"] == "final"]
+    finals = [r for r in rows if r["kind"] == "final" and r["setting"] == "default"]
     max(finals, key=lambda r: float(r["process_wall_s"]))["process_wall_s"] = "999.0"
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
