@@ -75,6 +75,9 @@ SETTINGS = {
     "ray2_ref6_warm5000": ("ray2_ref6 with a warm-up of 5000 frames per lane",
                            [*RAY2, "trainer.oracle_every=30", "trainer.reference_episodes=6",
                             "trainer.warmup_frames=5000"]),
+    "ray2_stationary": ("ray2 with every outer episode starting from the warmed-up learner "
+                        "(upper.inner_reset=per_episode: J depends on the configurations "
+                        "only, as in seed 000)", [*RAY2, "upper.inner_reset=per_episode"]),
     "ray2_ref6_eval4": ("ray2_ref6 with 4 episodes behind each lane's J (the outer reward)",
                         [*RAY2, "trainer.oracle_every=30", "trainer.reference_episodes=6",
                          "trainer.eval_episodes=4"]),
