@@ -171,9 +171,8 @@ def write_summary(scores: list[dict], out: str, baseline: str, methods) -> None:
     for key, what in (("final_S", "S of the final evaluation"), ("S", "S at the last reference")):
         per = {m: [r[f"{m}_{key}"] for r in scores if r.get(f"{m}_{key}") is not None]
                for m in methods}
-        if sum(len(v) >= 2 for v in per.values()):
-            performance_profile(per, os.path.join(out, "comparison_profile.png"), what,
-                                "Configurators over seeds")
+        if performance_profile(per, os.path.join(out, "comparison_profile.png"), what,
+                               "Configurators over seeds"):
             return
 
 

@@ -205,10 +205,8 @@ def report(rows: list[dict], out: str, rows_csv: bool = True) -> None:
             scores = {f"lambda_cost {lam:g}": [r["normalized_score_fresh"] for r in mine
                                                 if r["method"] == m and r["lambda_cost"] == lam]
                       for lam in sorted({r["lambda_cost"] for r in mine})}
-            if any(len(v) >= 2 for v in scores.values()):
-                performance_profile(scores, os.path.join(out, f"sweep_cost_profile_{variant}_"
-                                                              f"{m}.png"),
-                                    "normalized score S (fresh W*)", f"{LABELS[m]}, {variant}")
+            performance_profile(scores, os.path.join(out, f"sweep_cost_profile_{variant}_{m}.png"),
+                                "normalized score S (fresh W*)", f"{LABELS[m]}, {variant}")
     print(f"wrote {out}/sweep_cost.csv, sweep_cost_summary.csv and sweep_cost.png")
 
 

@@ -27,8 +27,7 @@ def _flag_ray() -> None:
 
 
 _flag_ray()
-RAY_IN_PROCESS = ("test_ray.py", "test_ray_cluster.py", "under_the_ray_executor",
-                  "test_the_sweep_is_resumable")
+RAY_IN_PROCESS = ("test_ray.py", "test_ray_cluster.py", "under_the_ray_executor")
 
 
 def pytest_collection_modifyitems(items):

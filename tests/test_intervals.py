@@ -70,5 +70,5 @@ def test_too_few_or_bad_scores_are_named():
         I.iqm_ci([1.0])
     with pytest.raises(ValueError, match="improvement_ci: needs two or more finite scores"):
         I.improvement_ci([1.0, float("nan")], [1.0, 2.0])
-    with pytest.raises(ValueError, match="no method has two or more runs"):
-        I.performance_profile({"a": [1.0]}, "/nonexistent/x.png", "S", "t")
+    # a profile of fewer than three runs a method is not drawn
+    assert I.performance_profile({"a": [1.0, 2.0]}, "/nonexistent/x.png", "S", "t") is None

@@ -69,9 +69,9 @@ def test_the_sweep_is_resumable_and_reports_whatever_finished(tmp_path, capsys):
     assert os.path.getmtime(os.path.join(one, "run_result.json")) == mtime
     wider = list(args)
     wider.insert(wider.index("--seeds") + 2, "1")  # seeds 0 1
-    wider[:0] = ["--ray", "--jobs", "2"]  # the new runs as concurrent Ray tasks
+    wider[:0] = ["--jobs", "2"]  # the new runs as two local processes at a time
     assert sweep.main(wider) == 0
-    assert "8 runs: 4 done before, 4 to run (Ray tasks of 1 CPUs on a local Ray of 2 CPUs)" \
+    assert "8 runs: 4 done before, 4 to run (2 local processes at a time)" \
         in capsys.readouterr().out
     with open(out / "sweep_cost.csv") as f:
         assert len(list(csv.DictReader(f))) == 8

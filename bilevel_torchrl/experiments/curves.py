@@ -217,7 +217,7 @@ def write_final_intervals(curves: dict[str, list[dict]], out: str, baseline: str
                           metrics: Sequence[str] = METRICS) -> list[dict]:
     """``<out>_runs.csv`` (:func:`final_runs`), ``<out>_summary.csv`` (per metric and
     method, n, IQM, median and mean [95% CI] over the runs and P(> ``baseline``) [95% CI],
-    :func:`.intervals.summarize_rows`) and, with two or more runs of a method,
+    :func:`.intervals.summarize_rows`) and, with three or more runs of a method,
     ``<out>_profile.png`` (the performance profile of the first metric); returns the
     summary."""
     from .intervals import summarize_rows
@@ -230,11 +230,10 @@ def write_final_intervals(curves: dict[str, list[dict]], out: str, baseline: str
     scores: dict[str, list] = {}
     for r in runs:
         scores.setdefault(r["method"], []).append(r.get(shown[0]))
-    if any(len(v) >= 2 for v in scores.values()):  # rliable's profile of the first metric
-        from .intervals import performance_profile
+    from .intervals import performance_profile
 
-        performance_profile(scores, out + "_profile.png", LABELS.get(shown[0], shown[0]),
-                            "each run's last iteration")
+    performance_profile(scores, out + "_profile.png", LABELS.get(shown[0], shown[0]),
+                        "each run's last iteration")
     return summary
 
 

@@ -178,19 +178,23 @@ def _finite(xs) -> tuple[float, ...]:
     return tuple(x[np.isfinite(x)].tolist())
 
 
+PROFILE_RUNS = 3  # runs a method needs to be drawn in a performance profile
+
+
 def performance_profile(scores: dict, path: str, xlabel: str, title: str,
-                        reps: int = REPS, seed: int = SEED) -> str:
+                        reps: int = REPS, seed: int = SEED) -> str | None:
     """rliable's performance profile of ``scores`` (method -> one score per run): the share of
-    runs above each threshold tau, with its 95% bootstrap band, written to ``path``."""
+    runs above each threshold tau, with its 95% bootstrap band, written to ``path``; the
+    methods with :data:`PROFILE_RUNS` runs or more (none: nothing written, None returned)."""
     from rliable import library as rly
     from rliable import plot_utils
 
     from ..plotting import pyplot, save_figure
 
     data = {m: np.asarray(x).reshape(-1, 1) for m, x in
-            ((m, _finite(xs)) for m, xs in scores.items()) if len(x) >= 2}
+            ((m, _finite(xs)) for m, xs in scores.items()) if len(x) >= PROFILE_RUNS}
     if not data:
-        raise ValueError(f"performance_profile: no method has two or more runs ({path})")
+        return None
     lo = min(float(v.min()) for v in data.values())
     hi = max(float(v.max()) for v in data.values())
     pad = 0.05 * (hi - lo or 1.0)
