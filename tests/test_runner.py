@@ -95,3 +95,25 @@ def test_bad_grids_and_placements_are_refused_before_any_work(tmp_path):
     spec = tmp_path / "spec.json"
     spec.write_text(json.dumps({"task": "os:system", "folder": str(tmp_path / "y")}))
     assert runner.main([str(spec)]) == 2 and not (tmp_path / "y").exists()
+
+
+def test_a_run_stopped_by_a_signal_stops_the_grid(tmp_path, monkeypatch):
+    # the first run stops early (as a SIGTERM makes it); the second never starts
+    from bilevel_torchrl.experiments import tasks
+
+    calls = []
+
+    def stopped(**kw):
+        calls.append(kw["folder"])
+        raise tasks.RunStopped(f"{kw['folder']}: stopped at outer iteration 1")
+
+    monkeypatch.setattr(tasks, "bilevel", stopped)
+    first, second = bilevel_run(tmp_path / "a", 0), bilevel_run(tmp_path / "b", 1)
+    with pytest.raises(GridError) as e:
+        run_grid([first, second], Placement())
+    assert calls == [first.folder] and "stopped at outer iteration 1" in str(e.value)
+    assert runner.read_result(first.folder) is None and not os.path.exists(second.folder)
+    # a local process's run says so by its exit status, and its runner starts no other
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps(first.spec("local")))
+    assert runner.main([str(spec)]) == runner.STOPPED

@@ -18,7 +18,8 @@ started again, and its task resumes it from its own checkpoints. Both placements
 the same number of torch threads, so a grid gives the same numbers either way (the tests
 show it on a small grid). A failed run does not stop
 the others; :func:`run_grid` raises :class:`GridError` naming each failed folder and its log
-after the rest have finished.
+after the rest have finished. A run stopped by a signal (its checkpoint kept) stops the grid:
+no run starts after it, and the ones running end theirs.
 
 A spec names its task by name only: nothing in a spec file is imported.
 """
@@ -51,6 +52,7 @@ def _tasks() -> dict[str, Callable]:
 
 #: The task names a :class:`Run` may use.
 TASKS = ("bilevel", "curve", "offline_data")
+STOPPED = 3  # a local run's exit status when a stop signal ended it before its end
 
 
 class GridError(RuntimeError):
@@ -231,6 +233,8 @@ def _finish(run: Run, records: dict, on_result) -> None:
 
 
 def _run_local(todo: list[Run], p: Placement, records: dict, on_result) -> list:
+    from .tasks import RunStopped
+
     if p.jobs == 1:  # one after another, here: no interpreter to start per run
         failed = []
         for run in todo:
@@ -239,6 +243,9 @@ def _run_local(todo: list[Run], p: Placement, records: dict, on_result) -> list:
             atomic_write_json(spec, os.path.join(run.folder, SPEC))
             try:
                 execute(spec)
+            except RunStopped as err:  # a stop signal: the grid stops with it
+                failed.append((run.folder, f"{err}"))
+                break
             except Exception as err:  # noqa: BLE001 -- one run's failure ends no other
                 failed.append((run.folder, f"{type(err).__name__}: {err}; see "
                                            f"{os.path.join(run.folder, LOG)}"))
@@ -259,6 +266,9 @@ def _run_local(todo: list[Run], p: Placement, records: dict, on_result) -> list:
                 running.pop(i)
                 if proc.returncode == 0 and _current(read_result(run.folder), run.kwargs):
                     _finish(run, records, on_result)
+                elif proc.returncode == STOPPED:  # no new run starts; the others end theirs
+                    failed.append((run.folder, "stopped by a signal; rerun to resume it"))
+                    queue.clear()
                 else:
                     failed.append((run.folder, f"exit status {proc.returncode}; see "
                                                f"{os.path.join(run.folder, LOG)}"))
@@ -308,8 +318,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"runner: task: must be one of {list(TASKS)}, got {spec.get('task')!r}",
               file=sys.stderr)
         return 2
+    from .tasks import RunStopped
+
     try:
         execute(spec)
+    except RunStopped as err:
+        print(str(err), file=sys.stderr)
+        return STOPPED
     except Exception as err:  # noqa: BLE001 -- the traceback is in the run's log
         print(f"{spec['folder']}: failed: {type(err).__name__}: {err}", file=sys.stderr)
         return 1

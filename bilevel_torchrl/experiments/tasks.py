@@ -22,6 +22,11 @@ from .inner_init import make_offline_data
 SUMMARY = "summary.json"
 
 
+class RunStopped(RuntimeError):
+    """A run that stopped before its last iteration (a stop signal): its checkpoint is kept,
+    and the grid it belongs to stops too."""
+
+
 def read_summary(folder: str) -> dict | None:
     """The ``summary.json`` of a run folder, or None."""
     return read_json(os.path.join(folder, SUMMARY))
@@ -65,8 +70,8 @@ def bilevel(folder: str, config_name: str, overrides: list[str], config_dir: str
         raw["resume"] = folder
     summary = train(raw)
     if summary["stopped_early"] or summary["partial"] is not None:
-        raise RuntimeError(f"{folder}: stopped at outer iteration {summary['iterations']}; "
-                           f"rerun to resume it")
+        raise RunStopped(f"{folder}: stopped at outer iteration {summary['iterations']}; "
+                         f"rerun to resume it")
     return summary
 
 
