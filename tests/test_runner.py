@@ -117,3 +117,13 @@ def test_a_run_stopped_by_a_signal_stops_the_grid(tmp_path, monkeypatch):
     spec = tmp_path / "spec.json"
     spec.write_text(json.dumps(first.spec("local")))
     assert runner.main([str(spec)]) == runner.STOPPED
+
+
+def test_a_run_stopped_before_its_first_checkpoint_starts_again(tmp_path):
+    # what a stop during the warm-up leaves: a summary of no iteration, no checkpoint
+    run = bilevel_run(tmp_path / "a", 0)
+    os.makedirs(os.path.join(run.folder, "tb"))
+    with open(os.path.join(run.folder, "summary.json"), "w") as f:
+        json.dump({"iterations": 0, "stopped_early": True, "partial": None}, f)
+    (rec,) = run_grid([run], Placement()).values()
+    assert rec["result"]["iterations"] == 2 and rec["result"]["resumed_from"] is None

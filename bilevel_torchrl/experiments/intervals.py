@@ -215,7 +215,7 @@ def performance_profile(scores: dict, path: str, xlabel: str, title: str,
                                          xlabel=xlabel, ylabel="fraction of runs with score > tau")
     ax.set_title(f"{title} (n = {', '.join(f'{m} {len(v)}' for m, v in data.items())})",
                  fontsize=9)
-    ax.legend([*data], fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="lower left")  # the lines carry their method's name
     fig.tight_layout()
     return save_figure(fig, path)
 

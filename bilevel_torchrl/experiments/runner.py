@@ -253,6 +253,16 @@ def _run_local(todo: list[Run], p: Placement, records: dict, on_result) -> list:
             _finish(run, records, on_result)
         return failed
     failed, running, queue = [], [], list(todo)
+    try:
+        _poll(queue, running, failed, p, records, on_result)
+    except KeyboardInterrupt:  # the children have the signal too: let them save and end
+        for _, proc in running:
+            proc.wait()
+        raise
+    return failed
+
+
+def _poll(queue, running, failed, p: Placement, records: dict, on_result) -> None:
     while queue or running:
         while queue and len(running) < p.jobs:
             run = queue.pop(0)
@@ -275,7 +285,6 @@ def _run_local(todo: list[Run], p: Placement, records: dict, on_result) -> list:
                 break
         else:
             time.sleep(0.2)
-    return failed
 
 
 def _run_ray(todo: list[Run], p: Placement, records: dict, on_result) -> list:
@@ -291,17 +300,25 @@ def _run_ray(todo: list[Run], p: Placement, records: dict, on_result) -> list:
         spec = run.spec("ray")
         atomic_write_json(spec, os.path.join(run.folder, SPEC))
         refs[task.remote(spec)] = run
+    from .tasks import RunStopped
+
     failed, pending = [], list(refs)
     while pending:
         ready, pending = ray.wait(pending, num_returns=1)
         run = refs[ready[0]]
         try:
-            ray.get(ready[0])
+            rec = ray.get(ready[0])  # the record itself: the folder may be on another node
         except Exception as err:  # noqa: BLE001 -- reported with its folder
             first = str(err).strip().splitlines()[-1] if str(err).strip() else type(err).__name__
             failed.append((run.folder, f"{first}; see {os.path.join(run.folder, LOG)}"))
+            if isinstance(err, RunStopped):  # Ray's task error subclasses the task's own
+                for ref in pending:  # the queued ones never start; the running ones stop
+                    ray.cancel(ref)
+                pending = []
             continue
-        _finish(run, records, on_result)
+        records[run.folder] = rec
+        if on_result:
+            on_result(run, rec)
     return failed
 
 

@@ -64,10 +64,18 @@ def bilevel(folder: str, config_name: str, overrides: list[str], config_dir: str
         extra.append("executor=serial")
     raw = compose(config_name, [*overrides, *extra], config_dir or CONFIG_DIR)
     have = read_summary(folder)
-    if finished(folder) and have["iterations"] >= load_config(raw).trainer.outer_iterations:
-        return have
-    if list_checkpoints(folder):  # a cut run, or a finished one given more iterations
+    saved = list_checkpoints(folder)
+    asked_again = os.path.exists(os.path.join(folder, "run_result.json"))  # with other kwargs
+    if finished(folder) and not asked_again and \
+            have["iterations"] >= load_config(raw).trainer.outer_iterations:
+        return have  # finished before the runner recorded it
+    if saved:  # a cut run, or one asked again: the resume checks what may change
         raw["resume"] = folder
+    elif asked_again:
+        raise RuntimeError(f"{folder}: finished with other arguments and its checkpoints are "
+                           f"gone; run the new ones in another folder")
+    elif have is not None:  # stopped before its first checkpoint: nothing of it to go on from
+        raw["overwrite"] = True
     summary = train(raw)
     if summary["stopped_early"] or summary["partial"] is not None:
         raise RunStopped(f"{folder}: stopped at outer iteration {summary['iterations']}; "
