@@ -32,7 +32,7 @@ from bilevel_torchrl.experiments import runner  # noqa: E402
 from bilevel_torchrl.experiments.intervals import ci_text, performance_profile, summarize  # noqa: E402
 from bilevel_torchrl.experiments.runner import Run, read_result  # noqa: E402
 from bilevel_torchrl.experiments.tasks import finished, read_history, read_summary  # noqa: E402
-from bilevel_torchrl.records import atomic_write_csv  # noqa: E402
+from bilevel_torchrl.records import atomic_write_csv, read_json  # noqa: E402
 
 #: The settings: "default" is configs/default.yaml as it is, "former" the default before it;
 #: the others are the levers measured on the way (docs/benchmarks.md), each as overrides of
@@ -96,9 +96,8 @@ def grid(settings, seeds, runs: str) -> list[Run]:
 
 def process_wall(folder: str) -> tuple[float | None, str]:
     """The run's wall time and how it ran (alone, or beside others)."""
-    if os.path.exists(os.path.join(folder, TIMES)):
-        with open(os.path.join(folder, TIMES)) as f:
-            t = json.load(f)
+    t = read_json(os.path.join(folder, TIMES))
+    if t is not None:
         return t["process_wall_s"], t.get("note", "alone")
     rec = read_result(folder)
     if rec is None or rec["wall_s"] < 1.0:  # done before the runner saw it: no wall of its own

@@ -10,6 +10,7 @@ experiment script and of ``scripts/report.py``.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 
 import numpy as np
@@ -21,24 +22,31 @@ REPS = 2000      # bootstrap replications: rliable's default of 50 000 takes abo
 SEED = 0
 
 
-def _estimates(data: dict, func, reps: int, seed: int) -> tuple[dict, dict]:
-    """rliable's ``get_interval_estimates`` of ``func`` over ``data``, its draws seeded."""
+@contextlib.contextmanager
+def _seeded(seed: int):
+    """rliable 1.2's bootstraps draw their resamples from NumPy's global generator
+    (update_indices calls np.random.choice), whatever random_state says: seed that one, and
+    give the caller's state back; arch's FutureWarning (RandomState will give way to
+    Generator) kept out."""
     import warnings
 
-    from rliable import library as rly
-
-    # rliable 1.2's StratifiedBootstrap draws its resamples from NumPy's global generator
-    # (update_indices calls np.random.choice), whatever random_state says: seed that one, and
-    # give the caller's state back.
     state = np.random.get_state()
     np.random.seed(seed)
     try:
-        with warnings.catch_warnings():  # arch: RandomState will give way to Generator
+        with warnings.catch_warnings():
             warnings.simplefilter("ignore", FutureWarning)
-            return rly.get_interval_estimates(data, func, reps=reps,
-                                              random_state=np.random.RandomState(seed))
+            yield
     finally:
         np.random.set_state(state)
+
+
+def _estimates(data: dict, func, reps: int, seed: int) -> tuple[dict, dict]:
+    """rliable's ``get_interval_estimates`` of ``func`` over ``data``, its draws seeded."""
+    from rliable import library as rly
+
+    with _seeded(seed):
+        return rly.get_interval_estimates(data, func, reps=reps,
+                                          random_state=np.random.RandomState(seed))
 
 
 def iqm(s: np.ndarray) -> float:
@@ -199,16 +207,8 @@ def performance_profile(scores: dict, path: str, xlabel: str, title: str,
     hi = max(float(v.max()) for v in data.values())
     pad = 0.05 * (hi - lo or 1.0)
     taus = np.linspace(lo - pad, hi + pad, 101)
-    state = np.random.get_state()
-    np.random.seed(seed)
-    try:
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FutureWarning)
-            profiles, cis = rly.create_performance_profile(data, taus, reps=reps)
-    finally:
-        np.random.set_state(state)
+    with _seeded(seed):
+        profiles, cis = rly.create_performance_profile(data, taus, reps=reps)
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4))
     plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=cis, ax=ax,
