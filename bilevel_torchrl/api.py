@@ -3,16 +3,20 @@ script is a thin shell over it), for the experiment runner and for users' own co
 
 from __future__ import annotations
 
+import copy
 import errno
+import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
+from . import plugins
 from .checkpoint import list_checkpoints
-from .config import load_config
+from .config import ConfigError, compose, load_config
 from .console import quiet_libraries
 from .factory import make_trainer
+from .outer import undefined_score_reason
 from .records import atomic_write_json, json_safe
-from .trainer import final_evaluation
+from .trainer import final_evaluation, read_checkpoint
 from .trainer.run_folder import RunFolderError, next_free
 
 HISTORY = "history.json"  # a finished run's per-iteration records, beside summary.json
@@ -51,21 +55,42 @@ def last_checkpoint() -> str:
     return found[-1] if found else "none (no iteration saved)"
 
 
-def train(raw: Mapping, named: bool = True, job: tuple[int, str] | None = None) -> dict:
-    """One bi-level run of the config ``raw`` (a plain mapping, as :func:`~.config.compose`
-    gives), as ``scripts/train_bilevel.py`` runs it: the run folder claimed (or resumed), the
-    outer iterations, the final evaluation, then ``summary.json`` and ``history.json`` written
-    atomically into the folder. Returns the summary. ``named``: ``run_dir`` was named by the
-    user (else the first free folder of it); ``job``: a Hydra sweep job's number and
-    overrides."""
+def train(config: Mapping | Sequence[str] | None = None, configurator=None, callbacks=(),
+          named: bool = True, job: tuple[int, str] | None = None, config_name: str = "default",
+          config_dirs: Sequence[str] = ()) -> dict:
+    """One bi-level run, as ``scripts/train_bilevel.py`` runs it: the run folder claimed (or
+    resumed), the outer iterations, the final evaluation, then ``summary.json`` and
+    ``history.json`` written atomically into the folder. Returns the summary.
+
+    ``config``: a plain mapping (as :func:`~.config.compose` gives), or a list of Hydra
+    overrides of ``config_name`` (``configs/`` and ``config_dirs``), or None (the defaults).
+    The config's ``plugins`` are imported first (docs/extending.md). ``configurator``: an
+    object of the configurator protocol to use; the run records it as
+    ``"<module>:<class name>"`` (``trainer.configurator``). ``callbacks``: extra
+    :class:`~.trainer.Callback` objects. ``named``: ``run_dir`` was named by the user (else
+    the first free folder of it); ``job``: a Hydra sweep job's number and overrides."""
+    if config is None or (isinstance(config, Sequence) and not isinstance(config, str | bytes)):
+        raw = compose(config_name, list(config or []), extra_dirs=config_dirs)
+    elif isinstance(config, Mapping):
+        raw = dict(config)
+    else:
+        raise TypeError(f"config: a mapping or a list of overrides, got {type(config).__name__}")
+    if configurator is not None:
+        cls = type(configurator)
+        raw["trainer"] = {**(raw.get("trainer") or {}),
+                          "configurator": f"{cls.__module__}:{cls.__qualname__}"}
+        plugins.load(plugins.check_names(raw.get("plugins")))
+    else:
+        plugins.load(plugins.requested(raw))
     quiet_libraries()
-    cfg = load_config(dict(raw))
+    cfg = load_config(raw)
     cfg.run_dir = run_folder(cfg, named, job)
     _RUN_DIR.append(cfg.run_dir)
     print(f"run folder: {cfg.run_dir}")
     # A resume is read and checked against cfg, and the folder claimed, before anything is
     # built.
-    trainer = make_trainer(cfg, resume=cfg.resume or None)
+    trainer = make_trainer(cfg, resume=cfg.resume or None, configurator=configurator)
+    trainer.callbacks.extend(callbacks)
     try:
         if trainer.resumed_from:
             print(f"resumed from {trainer.resumed_from} at outer iteration {trainer.iteration}")
@@ -109,8 +134,7 @@ def train(raw: Mapping, named: bool = True, job: tuple[int, str] | None = None) 
         if scored:
             h = scored[-1]
             print(f"normalized score S at the last reference (iteration {h['iteration']}, its "
-                  f"training episode): {h['normalized_score']:.3f} (against W*_fresh "
-                  f"{h.get('normalized_score_fresh', float('nan')):.3f}); wall time "
+                  f"training episode): {_score_text(h)}; wall time "
                   f"{h.get('time/wall_s', float('nan')):.0f} s")
         if "teacher/train_steps" in last:
             t = {k.split("/", 1)[1]: val for k, val in last.items() if k.startswith("teacher/")}
@@ -121,7 +145,46 @@ def train(raw: Mapping, named: bool = True, job: tuple[int, str] | None = None) 
                   f"scripts/robustness.py {cfg.run_dir} --out DIR")
     if final is not None:
         print(f"final evaluation (the configurator's deterministic shifts on the final learner): "
-              f"S {final['normalized_score']:.3f} (against W*_fresh "
-              f"{final['normalized_score_fresh']:.3f}), upper return {final['upper_return']:.3f}")
+              f"S {_score_text(final)}, upper return {final['upper_return']:.3f}")
     print(f"checkpoint: {summary['checkpoint']}")
     return json_safe(summary)
+
+
+def _score_text(rec: dict) -> str:
+    """S of a record (a reference's or the final evaluation's), or why it is undefined."""
+    why = undefined_score_reason(rec.get("oracle_W_fixed", math.nan),
+                                 rec.get("oracle_W_star", math.nan))
+    if why or not math.isfinite(rec.get("normalized_score", math.nan)):
+        return why or "undefined (no grid reference)"
+    fresh = rec.get("normalized_score_fresh", math.nan)
+    return (f"{rec['normalized_score']:.3f} (against W*_fresh " +
+            (f"{fresh:.3f})" if math.isfinite(fresh) else
+             "undefined: on fresh episodes the oracle's path is no better than staying put)"))
+
+
+def read_run(path: str, plugin_modules: Sequence[str] = (), executor: str = "serial",
+             ray_address: str | None = None, device: str = "auto", edit=None):
+    """``(point, cfg)`` of a finished (or cut) run, for judging it: its newest good checkpoint
+    (or the file ``path``) and the config to rebuild it with. The experiment (env, space,
+    learners, upper MDP) is the checkpoint's; where and how it runs (``executor``,
+    ``ray_address``, ``device``) and every path (``inner_init``, ``sac.hurl.mc_path``,
+    ``resume``) are these arguments' or none, never the file's, and nothing named in the file
+    is imported: the modules it names must be in ``plugin_modules`` (this process's command
+    line), which are imported here, else :class:`~.config.ConfigError` names them.
+    ``edit(raw)``: a script's own changes to the plain config before it is checked."""
+    point = read_checkpoint(path)
+    raw = copy.deepcopy(dict(point.state.get("config") or {}))
+    given = plugins.check_names(list(plugin_modules), "--plugin")
+    need = plugins.missing(raw, given)
+    if need:
+        raise ConfigError([plugins.missing_message(point.path, need, "--plugin ")])
+    plugins.load(given, where="--plugin")
+    raw.update(plugins=list(given), executor=executor, ray={"address": ray_address},
+               device=device, inner_init=None, resume=None, overwrite=False,
+               run_dir=point.run_dir)
+    sac = dict(raw.get("sac") or {})
+    raw["sac"] = {**sac, "hurl": {**(sac.get("hurl") or {}), "mc_path": None}}
+    raw["trainer"] = {**(raw.get("trainer") or {}), "progress": False, "tensorboard": False}
+    if edit is not None:
+        edit(raw)
+    return point, load_config(raw, warn_renamed=False)

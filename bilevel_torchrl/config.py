@@ -25,14 +25,24 @@ same way, before a resume builds anything.
 from __future__ import annotations
 
 import os
-import warnings
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
 
 from . import _validate as v
+from . import plugins
 from ._structured import ConfigError, build_sections
-from .envs import SPACES, ReacherConfig
+from .compat import (  # noqa: F401 (re-exported: the config's API)
+    RENAMED_FEATURES,
+    RENAMED_UPPER,
+    RESUME_ALLOWED,
+    RESUME_FIXED,
+    check_resume,
+    migrate,
+    resume_rule,
+)
+from .envs import ReacherConfig
 from .envs.env_config import InnerEnvConfig
+from .envs.spaces import build_space, space_label
 from .inner import SACConfig
 from .lower import RayConfig
 from .outer import PPOConfig, TeacherConfig
@@ -41,7 +51,6 @@ from .trainer.config import teacher_errors
 from .upper import UpperConfig
 
 INNER_KINDS = ("sac", "analytic", "tabular")
-SHARING = ("shared", "per_lane")  # the former ``inner_sharing`` key, mapped to lane groups
 EXECUTORS = ("serial", "ray")
 
 
@@ -51,7 +60,8 @@ class InnerConfig:
 
     kind: str = "sac"
     """"sac" (deep RL on Reacher), or an oracle with no learning: "analytic" (J = -distance
-    from the fingertip's start) or "tabular" (exact VI on a grid)."""
+    from the fingertip's start) or "tabular" (exact VI on a grid); or a lower level a plugin
+    registered (``plugins.register_lower_level``, docs/extending.md)."""
 
     lane_groups: int = 1
     """G: inner learners, each serving ``trainer.lanes / G`` lanes (goal-conditioned within its
@@ -63,7 +73,8 @@ class InnerConfig:
     """Reacher sub-envs per lane in its group's training env."""
 
     def __post_init__(self):
-        self.kind = v.choice("inner.kind", self.kind, INNER_KINDS)
+        if self.kind not in plugins.LOWER_LEVELS:
+            self.kind = v.choice("inner.kind", self.kind, INNER_KINDS)
         self.lane_groups = v.integer("inner.lane_groups", self.lane_groups, 1)
         self.envs_per_lane = v.integer("inner.envs_per_lane", self.envs_per_lane, 1)
 
@@ -97,6 +108,12 @@ class BilevelConfig:
     device: str = "auto"
     """Device of both learners: "auto" (CUDA when present), "cpu", "cuda", "cuda:N"."""
 
+    plugins: tuple[str, ...] = ()
+    """Modules of the user's own code (docs/extending.md), imported before the config is
+    checked, in this process and in every Ray actor: they may register gymnasium envs,
+    configurators, teachers and lower levels. Never imported from a checkpoint: a resumed run
+    whose checkpoint names plugins is given them again (or stops, naming them)."""
+
     inner: InnerConfig = field(default_factory=InnerConfig)
     env: InnerEnvConfig = field(default_factory=InnerEnvConfig)
 
@@ -121,7 +138,7 @@ def load_config(d: Mapping | None = None, warn_renamed: bool = True) -> BilevelC
     """A validated :class:`BilevelConfig` from a mapping; raises :class:`ConfigError`
     listing every bad or unknown field. A renamed key (:data:`RENAMED_UPPER`) is read with a
     deprecation message (``warn_renamed``: off for a checkpoint's own config)."""
-    d = _fill_box(_migrate(dict(d or {}), warn=warn_renamed))
+    d = _fill_box(migrate(dict(d or {}), warn=warn_renamed))
     errors: list[str] = []
     top_fields = {f.name for f in fields(BilevelConfig)} - set(SECTIONS)
     parts = build_sections(d, SECTIONS, errors, top=tuple(top_fields))
@@ -133,6 +150,7 @@ def load_config(d: Mapping | None = None, warn_renamed: bool = True) -> BilevelC
         "overwrite": lambda x: v.boolean("overwrite", x),
         "resume": lambda x: v.path("resume", x),
         "inner_init": lambda x: v.path("inner_init", x),
+        "plugins": plugins.check_names,
     }
     for k, check in checks.items():
         if k in d:
@@ -176,82 +194,32 @@ def split_overrides(argv: list[str]) -> tuple[list[str], list[str]]:
 
 
 def compose(config_name: str, overrides: list[str] | None = None,
-            config_dir: str = CONFIG_DIR) -> dict:
+            config_dir: str = CONFIG_DIR, extra_dirs: list[str] | tuple[str, ...] = ()) -> dict:
     """A Hydra config of ``configs/`` with command-line ``overrides``, as a plain dict (what
-    the scripts pass to :func:`load_config`), for runs started from Python."""
+    the scripts pass to :func:`load_config`), for runs started from Python. ``extra_dirs``:
+    the user's config folders, searched before ``config_dir`` (as a script's
+    ``--config-dir``): a config or an env group file there is found by name."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from omegaconf import OmegaConf
 
-    with initialize_config_dir(config_dir=os.path.abspath(config_dir), version_base=None):
-        cfg = hydra_compose(config_name=config_name, overrides=list(overrides or []))
+    overrides = list(overrides or [])
+    dirs = [os.path.abspath(d) for d in (*extra_dirs, config_dir)]
+    for d in dirs[:-1]:
+        if not os.path.isdir(d):
+            raise ConfigError([f"config_dirs: no such folder {d!r}"])
+    # Hydra finds the primary config in the folder it starts from, the rest (the defaults'
+    # configs, the env group's files) also on its search path
+    primary = next((d for d in dirs if os.path.exists(os.path.join(d, f"{config_name}.yaml"))),
+                   dirs[-1])
+    others = [d for d in dirs if d != primary]
+    if extra_dirs:
+        overrides.append("hydra.searchpath=[" + ",".join(f"file://{d}" for d in others) + "]")
+    with initialize_config_dir(config_dir=primary, version_base=None):
+        cfg = hydra_compose(config_name=config_name, overrides=overrides)
     raw = OmegaConf.to_container(cfg, resolve=True)
     raw.pop("hydra", None)
     return raw
-
-
-#: Keys of the ``upper`` section renamed to one word per idea (docs/glossary.md): the old
-#: key is still read, with a deprecation message; given (not null), it wins over the new
-#: key's value (which is then the YAML default).
-RENAMED_UPPER = {"start_target": "start_config", "inner_frames": "phase_frames"}
-#: ``upper.features`` names renamed the same way.
-RENAMED_FEATURES = {"inner_frames": "frames_trained"}
-
-
-def _rename(d: dict, warn: bool) -> None:
-    """Today's names for the renamed keys of ``d["upper"]`` (in place)."""
-    up = d.get("upper")
-    if not isinstance(up, Mapping):
-        return
-    up, notes = dict(up), []
-    for old, new in RENAMED_UPPER.items():
-        if old in up:
-            value = up.pop(old)
-            if value is not None:
-                up[new] = value
-                notes.append(f"upper.{old} is now upper.{new}")
-    feats = up.get("features")
-    if isinstance(feats, list | tuple) and any(f in RENAMED_FEATURES for f in feats):
-        up["features"] = [RENAMED_FEATURES.get(f, f) for f in feats]
-        notes += [f"upper.features: {f!r} is now {RENAMED_FEATURES[f]!r}" for f in feats
-                  if f in RENAMED_FEATURES]
-    d["upper"] = up
-    if warn:
-        for n in notes:
-            warnings.warn(f"{n} (the old name still works; use the new one)", FutureWarning,
-                          stacklevel=4)
-
-
-def _migrate(d: dict, warn: bool = False) -> dict:
-    """Older keys in today's layout: ``inner: KIND`` is ``inner.kind``; the top-level
-    ``inner_sharing`` (shared | per_lane) is ``inner.lane_groups`` (1 | trainer.lanes) and
-    ``envs_per_lane`` is ``inner.envs_per_lane``; the renamed keys of :data:`RENAMED_UPPER`
-    (a deprecation message with ``warn``). A bad old value is reported as itself."""
-    _rename(d, warn)
-    inner = d.get("inner")
-    if isinstance(inner, str):
-        inner = {"kind": inner}
-    elif inner is None:
-        inner = {}
-    elif not isinstance(inner, Mapping):
-        return d  # reported by _build
-    inner = dict(inner)
-    for old in ("envs_per_lane", "inner_sharing"):  # null: not given (configs/default.yaml)
-        if old in d and d[old] is None:
-            del d[old]
-    if "envs_per_lane" in d:
-        inner["envs_per_lane"] = d.pop("envs_per_lane")
-    if "inner_sharing" in d:
-        sharing = d.pop("inner_sharing")
-        lanes = (d.get("trainer") or {}).get("lanes", TrainerConfig.lanes) \
-            if isinstance(d.get("trainer") or {}, Mapping) else TrainerConfig.lanes
-        groups = {"shared": 1, "per_lane": lanes}.get(sharing)
-        if groups is None:
-            inner["lane_groups"] = f"inner_sharing={sharing!r} (must be one of {SHARING})"
-        else:
-            inner["lane_groups"] = groups
-    d["inner"] = inner
-    return d
 
 
 def _fill_box(d: dict) -> dict:
@@ -259,11 +227,12 @@ def _fill_box(d: dict) -> dict:
     env, up = d.get("env"), d.get("upper")
     if not isinstance(env, Mapping) or not env.get("space") or not isinstance(up or {}, Mapping):
         return d
-    if not isinstance(env["space"], str) or env["space"] not in SPACES:
+    try:
+        space = build_space(env["space"])
+    except ValueError:
         return d  # reported by the env section
     up = dict(up or {})
     if up.get("low") is None and up.get("high") is None:
-        space = SPACES[env["space"]][0]()
         up["low"], up["high"] = tuple(space.low.tolist()), tuple(space.high.tolist())
     d["upper"] = up
     return d
@@ -279,6 +248,11 @@ def _check_box(up, inn, env, errors: list[str]) -> None:
                       "env.sparse, env.target, env.success_radius and env.max_episode_steps "
                       "are for scripts/train_sac.py")
     if env.space is None:
+        if env.id is not None:
+            errors.append(f"env.space: a bi-level run on env.id={env.id!r} needs a configuration "
+                          f"space (a shipped name or a list of parameters, docs/extending.md): "
+                          f"without one the configurator has nothing to set")
+            return
         if up.low is not None and inn.kind != "analytic":
             errors.append(f"upper.low: a configuration box other than Reacher's target box needs "
                           f"env.space (a configurable gymnasium env) or inner.kind=analytic (the "
@@ -287,13 +261,13 @@ def _check_box(up, inn, env, errors: list[str]) -> None:
         return
     if inn.kind == "tabular":
         errors.append(f"inner.kind: 'tabular' is the grid stand-in of Reacher's target, not of "
-                      f"env.space={env.space!r}; use sac or analytic")
+                      f"env.space={space_label(env.space)!r}; use sac or analytic")
     if env.config is not None:
         errors.append("env.config: a bi-level run's configuration is the configurator's "
                       "(upper.start_config); leave env.config null")
-    space = SPACES[env.space][0]()
+    space = build_space(env.space)
     if up.low is None or len(up.low) != space.dim:
-        errors.append(f"upper.low: env.space={env.space!r} has {space.dim} parameters "
+        errors.append(f"upper.low: env.space={space_label(env.space)!r} has {space.dim} parameters "
                       f"{list(space.names)}, the upper box {0 if up.low is None else len(up.low)}")
         return
     for i, (p, lo, hi) in enumerate(zip(space.params, up.low, up.high, strict=True)):
@@ -302,88 +276,3 @@ def _check_box(up, inn, env, errors: list[str]) -> None:
                           f"the space's bounds [{p.low:g}, {p.high:g}]")
 
 
-# ---------------------------------------------------------------- resume compatibility
-# A resumed run continues the same experiment. Each entry is a dotted field or a whole
-# section; the longest entry that matches a field decides, and a field that none matches
-# is treated as fixed (tests/test_resume_compat.py checks that every field is classified).
-# Adding a field is one line in one of the two tuples.
-RESUME_FIXED = (
-    "inner",                   # the lower level: kind, lane groups G, sub-envs per lane
-    "env",                     # the lower level's env and its configuration space
-    "reacher",                 # the env: sparse reward, radii, weights, episode length, bounds
-    "upper",                   # the upper MDP: shifts, horizon K, lambda_cost, reset, bounds,
-                               # objective, discount, inner frames N, observation features,
-                               # J's estimator, the inner reset per outer episode
-    "ppo",                     # the configurator's network sizes and its updates
-    "teacher",                 # the teachers' buffer and rules
-    "sac",                     # the inner learner's network sizes, buffer, updates, HuRL
-    "trainer.lanes", "trainer.configurator", "trainer.eval_episodes", "trainer.reward_scale",
-    "trainer.oracle_grid", "trainer.oracle_shifts", "trainer.oracle_every", "trainer.seed",
-    "trainer.reference_episodes",  # the grid reference's J (the grid oracle acts on it)
-    "trainer.warmup_frames",   # the learner every outer iteration started from
-    "trainer.reference_phase_frames",  # the grid reference's J
-)
-RESUME_ALLOWED = (
-    "run_dir", "resume", "inner_init", "device", "overwrite",
-    "executor", "ray",         # where the groups run: a checkpoint resumes under either
-    "trainer.outer_iterations", "trainer.keep_checkpoints", "trainer.progress",
-    "trainer.tensorboard", "trainer.figure_every", "trainer.max_group_restarts",
-    "trainer.final_evaluation",
-    "reacher.num_envs", "reacher.device", "sac.num_envs", "sac.device", "sac.seed",  # set by
-    "sac.num_threads",                                                   # the factory
-    "sac.hurl.mc_path",  # where the offline data lie (a moved copy of the same file)
-)
-
-
-def resume_rule(name: str) -> str | None:
-    """"fixed" or "allowed" for a dotted field, by its longest matching entry; None when no
-    entry matches (such a field is treated as fixed)."""
-    best, rule = -1, None
-    parts = name.split(".")
-    for entries, kind in ((RESUME_FIXED, "fixed"), (RESUME_ALLOWED, "allowed")):
-        for e in entries:
-            n = e.count(".") + 1
-            if parts[:n] == e.split(".") and n > best:
-                best, rule = n, kind
-    return rule
-
-
-def _leaves(d: Mapping, prefix: str = "") -> dict:
-    out = {}
-    for k, val in d.items():
-        name = f"{prefix}{k}"
-        if isinstance(val, Mapping):
-            out.update(_leaves(val, name + "."))
-        else:
-            out[name] = list(val) if isinstance(val, tuple | list) else val
-    return out
-
-
-def check_resume(saved: Mapping, requested: BilevelConfig | Mapping,
-                 source: str = "the checkpoint") -> list[str]:
-    """Raise :class:`ConfigError` listing, with both values, every field that a resumed run
-    cannot change and that differs between the checkpoint's config (``saved``) and the
-    requested one; returns the changed fields that are allowed. Fields that only one side
-    has (written by another version of the code) are not compared."""
-    if isinstance(requested, BilevelConfig):
-        requested = requested.to_dict()
-    # A checkpoint of the older layout (inner: KIND, inner_sharing) is compared in today's.
-    saved = dict(saved)
-    if isinstance(saved.get("ppo"), Mapping) and "action" not in saved["ppo"]:
-        saved["ppo"] = {**saved["ppo"], "action": "continuous"}  # made before the grid head
-    old, new = _leaves(_migrate(saved)), _leaves(_migrate(dict(requested)))
-    errors, allowed = [], []
-    for name in sorted(set(old) & set(new)):
-        if old[name] == new[name]:
-            continue
-        rule = resume_rule(name)
-        if rule == "allowed":
-            allowed.append(name)
-            continue
-        why = "" if rule else " (not classified for resume, so treated as fixed)"
-        errors.append(f"{name}: {old[name]!r} in the checkpoint, {new[name]!r} requested{why}")
-    if errors:
-        raise ConfigError(errors, title=f"resume: {source} was made with other values of "
-                                        f"fields that a resumed run cannot change (start a "
-                                        f"new run to change them)")
-    return allowed

@@ -11,9 +11,78 @@ A custom-scalars layout ("bilevel" tab) ties the two levels together.
 
 from __future__ import annotations
 
+import math
 import os
 
 from torch.utils.tensorboard import SummaryWriter
+
+#: Every tag a run writes, with what it means: ``(run, tag, meaning)``, ``*`` one name of a
+#: family. The docs' table (docs/bilevel.md, "TensorBoard") is rendered from this list, and a
+#: test checks that the tags of real runs all match it (:func:`undocumented`).
+TAGS = (
+    ("outer", "outer/episode_return", "discounted upper return per outer episode, mean over lanes"),
+    ("outer", "outer/episode_return_undiscounted", "the same, undiscounted"),
+    ("outer", "outer/J_mean", "J over the episode's outer steps and lanes"),
+    ("outer", "outer/J_final", "J after the episode's last inner phase"),
+    ("outer", "outer/J_stderr", "J's standard error over its evaluation episodes, mean over lanes "
+     "and steps (with 2 or more evaluation episodes)"),
+    ("outer", "outer/cost_mean", "the change cost per outer step (a configurator's; a teacher "
+     "places configurations and pays none)"),
+    ("outer", "outer/shift_norm_mean", "the size of the change per outer step"),
+    ("outer", "outer/target_x_final", "Reacher: where the episodes end, mean over lanes"),
+    ("outer", "outer/target_y_final", "Reacher: the same, y"),
+    ("outer", "outer/config_final/*", "a configuration space: where the episodes end, one tag per "
+     "parameter"),
+    ("outer", "outer/oracle_W_star", "the grid oracle's K-step return W* on the reference's J"),
+    ("outer", "outer/oracle_W_star_fresh", "the oracle's chosen path on fresh episodes: W* "
+     "without the maximum over noise"),
+    ("outer", "outer/oracle_W_fixed", "the K-step return of never moving, on the same J grid"),
+    ("outer", "outer/oracle_gap", "W* minus the episode's upper return"),
+    ("outer", "outer/normalized_score", "S = (R - W_fixed) / (W* - W_fixed): 0 is staying put, 1 "
+     "the grid oracle; left out where W* = W_fixed (undefined)"),
+    ("outer", "outer/normalized_score_fresh", "the same against W*_fresh"),
+    ("outer", "outer/J_grid_max", "the largest J of the reference's grid"),
+    ("outer", "outer/J_grid_min", "the smallest"),
+    ("outer", "outer/J_grid_stderr", "median standard error of the grid's J"),
+    ("outer", "outer/J_grid_neighbour_diff", "median J difference between neighbouring cells"),
+    ("outer", "outer/time/outer_steps_per_s", "outer steps per second of the iteration"),
+    ("outer", "outer/time/wall_s", "the run's seconds so far"),
+    ("outer", "outer/ppo/*", "PPO's update: loss_objective, loss_critic, loss_entropy, entropy, "
+     "kl_approx, clip_fraction, grad_norm, log_std, advantage_mean, value_target_mean"),
+    ("outer", "outer/teacher/*", "a teacher's statistics (train_steps, eval_only_steps, "
+     "buffer_size, score_*, ...) and its buffer's histograms (buffer_scores, buffer_<param>)"),
+    ("outer", "outer/<log_prefix>/*", "a user's configurator: what its update returns, under its "
+     "log_prefix (docs/extending.md)"),
+    ("outer", "outer/targets_over_J", "an image: each lane's path over J's heatmap"),
+    ("inner", "inner/eval_return", "J after each inner phase"),
+    ("inner", "inner/J_stderr", "its standard error (with 2 or more evaluation episodes)"),
+    ("inner", "inner/episode_return", "the training episodes' return"),
+    ("inner", "inner/loss_qvalue", "SAC's critic loss"),
+    ("inner", "inner/loss_actor", "SAC's actor loss"),
+    ("inner", "inner/loss_alpha", "SAC's temperature loss"),
+    ("inner", "inner/alpha", "SAC's temperature"),
+    ("inner", "inner/entropy", "the policy's entropy"),
+    ("inner", "inner/lam", "HuRL's lambda (1 without HuRL)"),
+    ("inner", "inner/skipped_updates", "updates skipped for a non-finite loss (sac.nonfinite)"),
+    ("inner", "inner/fps", "inner frames per second"),
+    ("inner", "inner/ups", "SAC updates per second"),
+    ("inner", "inner/frames", "the learner's frames so far"),
+    ("inner", "inner/updates", "the learner's updates so far"),
+    ("inner", "inner/collect_s", "seconds of the phase spent collecting"),
+    ("inner", "inner/update_s", "seconds of the phase spent in updates"),
+    ("inner", "inner/scores/*", "the teachers' scores of each lane's configuration "
+     "(positive_value_loss, value_mean, return_max, success_rate where the task has one)"),
+)
+
+
+def undocumented(tags, log_prefix: str = "ppo") -> list[str]:
+    """The tags of ``tags`` that match no entry of :data:`TAGS` (``<log_prefix>`` the run's
+    configurator's)."""
+    import fnmatch
+
+    pats = [t.replace("<log_prefix>", log_prefix) for _, t, _ in TAGS]
+    return [t for t in tags if not any(fnmatch.fnmatchcase(t, p) for p in pats)]
+
 
 LAYOUT = {
     "bilevel": {
@@ -36,6 +105,15 @@ LAYOUT = {
 }
 
 
+def _log(writer, scalars: dict, step: int, prefix: str) -> None:
+    """The finite ones of ``scalars``: an undefined figure (S where W* = W_fixed, a standard
+    error of one episode) is left out of the chart rather than drawn as NaN."""
+    for k, val in scalars.items():
+        val = float(val)
+        if math.isfinite(val):
+            writer.add_scalar(prefix + k, val, step)
+
+
 class Dashboard:
     """Two SummaryWriters (outer and inner clocks); ``purge`` drops steps a resume redoes."""
 
@@ -53,13 +131,11 @@ class Dashboard:
 
     def log_outer(self, scalars: dict, step: int, prefix: str = "outer/") -> None:
         if self.enabled:
-            for k, val in scalars.items():
-                self.outer.add_scalar(prefix + k, float(val), step)
+            _log(self.outer, scalars, step, prefix)
 
     def log_inner(self, scalars: dict, frames: int, prefix: str = "inner/") -> None:
         if self.enabled:
-            for k, val in scalars.items():
-                self.inner.add_scalar(prefix + k, float(val), frames)
+            _log(self.inner, scalars, frames, prefix)
 
     def histogram(self, tag: str, values, step: int) -> None:
         if self.enabled and len(values):

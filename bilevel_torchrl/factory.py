@@ -11,11 +11,13 @@ import dataclasses
 import functools
 import os
 
+from . import plugins
 from .checkpoint import CheckpointError, load_checkpoint
-from .config import BilevelConfig, check_resume, load_config
+from .config import BilevelConfig, ConfigError, check_resume, load_config
 from .device import resolve_device
-from .envs import SPACES, AnalyticLane, ConfigSpace, TabularLane, make_gym_env, make_space
+from .envs import AnalyticLane, ConfigSpace, TabularLane, make_gym_env, make_space
 from .envs import set_env_config as _set_env_config
+from .envs.spaces import build_space
 from .inner import sac_from_env_config
 from .lower import PerLane, RayExecutor, SACLanes, SerialExecutor, connect_ray
 from .outer import TEACHERS, FixedConfigurator, PPOConfigurator, RandomConfigurator, make_teacher
@@ -87,6 +89,8 @@ def make_lanes(cfg: BilevelConfig, index: int = 0):
     G = cfg.inner.lane_groups
     n, seed = cfg.trainer.lanes // G, cfg.trainer.seed + 1000 * index
     up, first = cfg.upper, index * n  # global index of the group's first lane
+    if cfg.inner.kind in plugins.LOWER_LEVELS:  # a plugin's (docs/extending.md)
+        return plugins.LOWER_LEVELS[cfg.inner.kind](cfg, index)
     if cfg.inner.kind == "analytic":
         box = None if up.low is None else default_box(up)  # None: Reacher's J and box
         return PerLane([AnalyticLane(bounds=up.bounds, config_noise=cfg.reacher.config_noise,
@@ -111,14 +115,21 @@ def make_box(cfg: BilevelConfig):
     parameters when there is one."""
     names = None
     if cfg.env.space is not None:
-        names = SPACES[cfg.env.space][0]().names
+        names = build_space(cfg.env.space).names
     return default_box(cfg.upper, names)
 
 
 def make_configurator(cfg: BilevelConfig, obs_dim: int, box=None):
-    """The outer learner (or a baseline) over the shifts of ``box`` (default: the config's)."""
+    """The outer learner (or a baseline) over the shifts of ``box`` (default: the config's);
+    a user's (a registered name or ``"module:Class"`` of a loaded plugin) is built with the
+    keyword arguments of docs/extending.md and ``trainer.configurator_args``."""
     kind = cfg.trainer.configurator
     box = box or make_box(cfg)
+    if kind in plugins.CONFIGURATORS or plugins.is_spec(kind):
+        build = plugins.CONFIGURATORS.get(kind) or plugins.resolve(kind, "trainer.configurator")
+        return build(box=box, lanes=cfg.trainer.lanes, seed=cfg.trainer.seed, obs_dim=obs_dim,
+                     upper=cfg.upper, device=str(resolve_device(cfg.device)),
+                     **cfg.trainer.configurator_args)
     if kind == "ppo":
         return PPOConfigurator(obs_dim, box.max_shift, cfg.ppo,
                                upper_discount=cfg.upper.upper_discount,
@@ -137,10 +148,12 @@ def group_seeds(cfg: BilevelConfig) -> list[int]:
     return [cfg.trainer.seed + 1000 * g for g in range(cfg.inner.lane_groups)]
 
 
-def build_lanes(config: dict, index: int, threads: int = 0):
+def build_lanes(config: dict, index: int, threads: int = 0, paths: tuple[str, ...] = ()):
     """The lanes of group ``index`` of the run whose config (a plain dict) is ``config``: the
     picklable build function a Ray actor is sent (``threads`` overrides ``sac.num_threads``
-    there)."""
+    there). The config's plugins are imported first (``paths``: the folders the driver
+    found them in); the config is the driver's, never a checkpoint's."""
+    plugins.load(plugins.check_names(config.get("plugins")), paths=paths)
     cfg = load_config(config)
     if threads:
         cfg = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, num_threads=threads))
@@ -151,7 +164,9 @@ def make_executor(cfg: BilevelConfig):
     """The executor of ``cfg.executor`` with ``cfg.inner.lane_groups`` lane groups."""
     seeds, reset = group_seeds(cfg), cfg.upper.inner_reset
     if cfg.executor == "ray":
-        build = functools.partial(build_lanes, cfg.to_dict(), threads=cfg.ray.threads_per_actor)
+        raw = cfg.to_dict()
+        build = functools.partial(build_lanes, raw, threads=cfg.ray.threads_per_actor,
+                                  paths=plugins.search_paths(cfg.plugins))
         return RayExecutor(build, seeds, cfg.trainer.lanes // cfg.inner.lane_groups, cfg.ray,
                            inner_reset=reset)
     return SerialExecutor.build(functools.partial(make_lanes, cfg), seeds, inner_reset=reset)
@@ -161,8 +176,8 @@ def _check_saved(cfg: BilevelConfig, saved: dict, source: str) -> None:
     check_resume(saved, cfg, source)
 
 
-def make_trainer(cfg: BilevelConfig, resume: str | None = None, write: bool = True
-                 ) -> NestedTrainer:
+def make_trainer(cfg: BilevelConfig, resume: str | None = None, write: bool = True,
+                 configurator=None) -> NestedTrainer:
     """Everything of a run, wired: the executor of the lane groups (lower level), the
     configurator (upper level), the trainer; with ``resume`` (a run folder or a checkpoint
     file), continued from it, its config checked against ``cfg`` before anything is built.
@@ -173,11 +188,18 @@ def make_trainer(cfg: BilevelConfig, resume: str | None = None, write: bool = Tr
 
     Seeds Python, NumPy and torch from ``trainer.seed`` first: this is the one place for
     the driver's streams; each lane group seeds and keeps its own (``lower.group``).
+
+    ``configurator``: an object of the configurator protocol to use instead of building one
+    (docs/extending.md); ``cfg.trainer.configurator`` names it in the run's records.
     """
     point = None
     if resume:
         point = read_checkpoint(resume)
-        check_resume(point.state.get("config") or {}, cfg, point.path)
+        saved = point.state.get("config") or {}
+        need = plugins.missing(saved, plugins.requested(cfg.to_dict()))
+        if need:  # never imported from the file: the command line names them, or nothing runs
+            raise ConfigError([plugins.missing_message(f"resume: {point.path}", need)])
+        check_resume(saved, cfg, point.path)
     # resumed in its own folder: the run's files there are its own
     own = point is not None and os.path.realpath(point.run_dir) == os.path.realpath(cfg.run_dir)
     if cfg.executor == "ray":  # an unreachable cluster stops the run before its folder exists
@@ -187,7 +209,8 @@ def make_trainer(cfg: BilevelConfig, resume: str | None = None, write: bool = Tr
         seed_everything(cfg.trainer.seed)
         executor = make_executor(cfg)
         box = make_box(cfg)
-        configurator = make_configurator(cfg, observation_dim(cfg.upper, box.dim), box)
+        if configurator is None:
+            configurator = make_configurator(cfg, observation_dim(cfg.upper, box.dim), box)
         trainer = NestedTrainer(cfg.trainer, cfg.upper, executor, configurator,
                                 run_dir=cfg.run_dir if write else None,
                                 resolved_config=cfg.to_dict(), box=box)

@@ -21,6 +21,7 @@ overwrite: false            # true: clear a run_dir that holds another run
 resume: null                # a run folder or checkpoint file to continue from
 inner_init: null            # a scripts/train_sac.py checkpoint to warm-start the inner SAC
 executor: serial            # serial (this process) | ray (one Ray actor per lane group)
+plugins: []                 # modules of your own code, imported first (docs/extending.md)
 device: auto                # CUDA when present
 
 inner:
@@ -154,6 +155,7 @@ trainer:
   lanes: 8
   eval_episodes: 2
   configurator: ppo         # ppo | fixed | random | grid_oracle
+  configurator_args: {}     # keyword arguments of a user's configurator (docs/extending.md)
   reward_scale: 0.1
   oracle_grid: 0           # 0: spacing = upper.max_shift
   oracle_shifts: 3

@@ -6,11 +6,11 @@
 defaults:
   - default
   - _self_
+  - optional teacher_start: ${env}   # the env's own start unless teacher_start/<env>.yaml
 
 run_dir: runs/teachers/reacher
 
 upper:
-  start_config: [0.1, 0.1]  # the nominal target: fixed's, and where PPO's adversary starts
   phase_frames: 250         # N
   horizon: 4                # K
   lambda_cost: 1.0          # the adversary's change cost: small, so that it plays for J

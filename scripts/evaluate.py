@@ -31,40 +31,35 @@ import sys
 
 import torch
 
+from bilevel_torchrl.api import read_run
 from bilevel_torchrl.checkpoint import CheckpointError
-from bilevel_torchrl.config import ConfigError, load_config
+from bilevel_torchrl.config import ConfigError
 from bilevel_torchrl.console import quiet_libraries
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.outer import normalized_score
 from bilevel_torchrl.plotting import save_figure
-from bilevel_torchrl.trainer import read_checkpoint
 from bilevel_torchrl.trainer.config import TEACHER_KINDS
 
 
 def evaluate(path: str, grid: int | None = None, phase_frames: int = 0, plot: bool = True,
              episodes: int | None = None, executor: str = "serial",
-             ray_address: str | None = None, device: str = "auto") -> dict:
+             ray_address: str | None = None, device: str = "auto",
+             plugin_modules: tuple[str, ...] = ()) -> dict:
     """``grid`` None: the run's own grid (the trainer's ``oracle_grid_size``); ``episodes``
     None: the run's ``trainer.reference_episodes`` per grid point."""
-    point = read_checkpoint(path)
+    def edit(raw):  # this script's grid, episodes and N along the path
+        if grid is not None:
+            raw["trainer"]["oracle_grid"] = grid
+        if episodes is not None:
+            raw["trainer"]["reference_episodes"] = episodes
+        # N along the path (a checkpoint of an older version may name it inner_frames)
+        raw["upper"] = {**{k: v for k, v in raw["upper"].items() if k != "inner_frames"},
+                        "phase_frames": phase_frames}
+
+    # The one reader of a run: where the groups run, the device and every path are the
+    # command line's, never the file's, and nothing it names is imported (docs/security.md).
+    point, cfg = read_run(path, plugin_modules, executor, ray_address, device, edit)
     state, used, run_dir = point.state, point.path, point.run_dir
-    raw = state["config"]
-    # Where the groups run is the command line's, never the file's: a checkpoint is data
-    # and names no Ray cluster to connect to (docs/security.md).
-    raw["executor"], raw["ray"] = executor, {"address": ray_address}
-    # Nor does it name files to read or a device: the group files hold the weights.
-    raw["inner_init"], raw["device"] = None, device
-    raw["sac"] = {**raw.get("sac", {}), "hurl": {**raw.get("sac", {}).get("hurl", {}),
-                                                 "mc_path": None}}
-    raw["trainer"] = dict(raw["trainer"], progress=False, tensorboard=False)
-    if grid is not None:
-        raw["trainer"]["oracle_grid"] = grid
-    if episodes is not None:
-        raw["trainer"]["reference_episodes"] = episodes
-    # N along the path (a checkpoint of an older version may name it inner_frames)
-    raw["upper"] = {**{k: v for k, v in raw["upper"].items() if k != "inner_frames"},
-                    "phase_frames": phase_frames}
-    cfg = load_config(raw, warn_renamed=False)  # the checkpoint's own config
     if cfg.trainer.configurator in TEACHER_KINDS:
         raise ValueError(f"{path}: a teacher's run (trainer.configurator="
                          f"{cfg.trainer.configurator}) has no configurator path; evaluate its "
@@ -181,6 +176,9 @@ def main(argv=None) -> int:
                     help='with --executor ray: null (a local Ray), "auto" or HOST:PORT')
     ap.add_argument("--device", default="auto",
                     help="device of the learners (default auto: CUDA when present)")
+    ap.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                    help="a module of the run's own code to import (the run's plugins and its "
+                         "configurator's module; never imported from the checkpoint)")
     ap.add_argument("--json", action="store_true", help="print JSON")
     ap.add_argument("--no-plot", action="store_true")
     a = ap.parse_args(argv)
@@ -193,7 +191,7 @@ def main(argv=None) -> int:
         if a.phase_frames < 0:
             raise ValueError(f"--phase-frames: must be >= 0, got {a.phase_frames}")
         out = evaluate(a.path, a.grid, a.phase_frames, not a.no_plot, a.episodes, a.executor,
-                       a.ray_address, a.device)
+                       a.ray_address, a.device, tuple(a.plugin))
     except (ValueError, ConfigError, CheckpointError, FileNotFoundError, ConnectionError) as err:
         print(f"evaluate.py: error: {err}", file=sys.stderr)
         return 2

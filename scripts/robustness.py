@@ -7,7 +7,9 @@
 Each RUN_DIR's newest checkpoint is loaded (no training, nothing written there) and J is
 measured at the centres of ``--points`` equal cells per dimension of the box (disjoint from
 the run's training grid; ``bilevel_torchrl.experiments.robustness``), on ``--episodes``
-deterministic episodes per point, on the run's executor (or ``--executor``). Writes to DIR:
+deterministic episodes per point, serially (or ``--executor ray``; never the checkpoint's
+executor, Ray address or paths: ``bilevel_torchrl.api.read_run``). A run of a user's own
+code needs its modules named again (``--plugin MODULE``): none is imported from a file. Writes to DIR:
 robustness.csv (one row per run and grid point), robustness_runs.csv (per run: mean J,
 worst J, CVaR 10%, success rate where the task has one), robustness_summary.csv (per method:
 the median and 25-75 percentiles over its runs) and, for d = 2, robustness.png (each
@@ -23,48 +25,49 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from bilevel_torchrl.api import read_run  # noqa: E402
 from bilevel_torchrl.checkpoint import CheckpointError  # noqa: E402
-from bilevel_torchrl.config import load_config  # noqa: E402
+from bilevel_torchrl.config import ConfigError  # noqa: E402
+from bilevel_torchrl.envs.spaces import space_label  # noqa: E402
 from bilevel_torchrl.experiments import robustness as rob  # noqa: E402
 from bilevel_torchrl.factory import make_box, make_trainer  # noqa: E402
 from bilevel_torchrl.records import atomic_write_csv  # noqa: E402
-from bilevel_torchrl.trainer import read_checkpoint  # noqa: E402
 
 
-def evaluate_run(run_dir: str, n: int = 10, episodes: int = 10, executor: str | None = None,
-                 label: str | None = None) -> tuple[list[dict], dict]:
+def evaluate_run(run_dir: str, n: int = 10, episodes: int = 10, executor: str = "serial",
+                 label: str | None = None, plugin_modules: tuple[str, ...] = (),
+                 ray_address: str | None = None) -> tuple[list[dict], dict]:
     """J (and the success rate, where reported) of ``run_dir``'s final learner on the
-    held-out grid: ``(rows, info)``, one row per grid point."""
-    point = read_checkpoint(run_dir)
-    raw = dict(point.state.get("config") or {})
-    raw["trainer"] = {**raw.get("trainer", {}), "progress": False, "tensorboard": False}
-    if executor is not None:
-        raw["executor"] = executor
-    raw["run_dir"] = point.run_dir
-    cfg = load_config(raw, warn_renamed=False)
+    held-out grid: ``(rows, info)``, one row per grid point. The run is read by the one
+    reader (``api.read_run``): where it runs and every path are these arguments', never the
+    checkpoint's."""
+    point, cfg = read_run(run_dir, plugin_modules, executor or "serial", ray_address)
     box = make_box(cfg)
     points = rob.heldout_grid(box, n)
-    rob.check_disjoint(points, rob.training_grid(box, cfg.trainer.oracle_grid))
+    rob.check_disjoint(points, rob.training_grid(box, cfg.trainer.oracle_grid), box=box)
     tr = make_trainer(cfg, resume=point.path, write=False)
     try:
         out = tr.executor.evaluate_at_scores(points.float(), episodes)
     finally:
         tr.close()
     info = {"run": label or os.path.normpath(run_dir), "method": rob.method_name(cfg),
-            "seed": cfg.trainer.seed, "env": cfg.env.space or "reacher_target",
+            "seed": cfg.trainer.seed,
+            "env": space_label(cfg.env.space) if cfg.env.space else "reacher_target",
             "iteration": int(point.state.get("iteration", 0)),
             "inner_frames": int(point.state.get("inner_frames", 0))}
     return rob.grid_rows(info, box.names, points, out), {**info, "names": list(box.names)}
 
 
 def evaluate(runs: list[str], out: str, points: int = 10, episodes: int = 10,
-             executor: str | None = None, methods: list[str] | None = None,
-             title: str = "", labels: list[str] | None = None) -> list[dict]:
+             executor: str = "serial", methods: list[str] | None = None,
+             title: str = "", labels: list[str] | None = None,
+             plugin_modules: tuple[str, ...] = (), ray_address: str | None = None) -> list[dict]:
     """Evaluate ``runs`` and write the files to ``out``; returns the per-method summary.
     ``labels``: each run's name in the CSVs (default: its path as given)."""
     rows, names = [], None
     for i, run in enumerate(runs):
-        r, info = evaluate_run(run, points, episodes, executor, labels[i] if labels else None)
+        r, info = evaluate_run(run, points, episodes, executor, labels[i] if labels else None,
+                               plugin_modules, ray_address)
         if names is not None and info["names"] != names:
             raise ValueError(f"{run}: its configuration space {info['names']} is not the other "
                              f"runs' {names}; evaluate one space at a time")
@@ -90,8 +93,13 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, help="folder of the CSVs and the heatmap")
     ap.add_argument("--points", type=int, default=10, help="grid points per dimension")
     ap.add_argument("--episodes", type=int, default=10, help="episodes per grid point")
-    ap.add_argument("--executor", choices=("serial", "ray"), default=None,
-                    help="where the grid runs (default: the run's own executor)")
+    ap.add_argument("--executor", choices=("serial", "ray"), default="serial",
+                    help="where the grid runs (default serial; never the checkpoint's)")
+    ap.add_argument("--ray-address", default=None,
+                    help='with --executor ray: null (a local Ray), "auto" or HOST:PORT')
+    ap.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                    help="a module of the runs' own code to import (their plugins and their "
+                         "configurator's module; never imported from a checkpoint)")
     a = ap.parse_args(argv)
     for name, val in (("--points", a.points), ("--episodes", a.episodes)):
         if val < 1:
@@ -102,8 +110,9 @@ def main(argv=None) -> int:
         print(f"robustness.py: no such run folder: {', '.join(missing)}", file=sys.stderr)
         return 2
     try:
-        summary = evaluate(a.runs, a.out, a.points, a.episodes, a.executor)
-    except (CheckpointError, ValueError) as err:
+        summary = evaluate(a.runs, a.out, a.points, a.episodes, a.executor,
+                           plugin_modules=tuple(a.plugin), ray_address=a.ray_address)
+    except (CheckpointError, ConfigError, ValueError, ConnectionError) as err:
         print(f"robustness.py: {err}", file=sys.stderr)
         return 2
     from bilevel_torchrl.experiments.intervals import ci_text

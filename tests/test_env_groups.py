@@ -12,6 +12,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from bilevel_torchrl.config import ConfigError, compose, load_config
 from bilevel_torchrl.envs import hopper_physics_space, make_gym_env, set_env_config
+from bilevel_torchrl.envs.spaces import as_data, build_space, space_label
 from bilevel_torchrl.factory import make_box, make_lanes
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -19,7 +20,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def test_hopper_group_sets_the_env_and_the_upper_box():
     cfg = load_config(compose("smoke", ["env=hopper_physics"]))
-    assert (cfg.env.id, cfg.env.space, cfg.env.max_episode_steps) == ("Hopper-v5", "hopper_physics", 200)
+    assert (cfg.env.id, space_label(cfg.env.space), cfg.env.max_episode_steps) == \
+        ("Hopper-v5", "hopper_physics", 200)
+    # the YAML's inline space is the shipped one, parameter by parameter
+    assert as_data(build_space(cfg.env.space)) == as_data(hopper_physics_space())
     assert cfg.upper.low == (1.5, 0.3) and cfg.upper.high == (7.5, 2.0)
     box = make_box(cfg)
     assert box.names == ("torso_mass", "friction") and box.grid_sizes() == (7, 6)
@@ -97,8 +101,13 @@ def test_train_bilevel_on_hopper_physics_logs_both_levels(tmp_path):
     inner.Reload()
     otags, itags = outer.Tags()["scalars"], inner.Tags()["scalars"]
     for tag in ("outer/episode_return", "outer/config_final/torso_mass", "outer/config_final/friction",
-                "outer/oracle_W_star", "outer/normalized_score"):
+                "outer/oracle_W_star", "outer/oracle_W_fixed"):
         assert tag in otags, tag
+    # S is drawn where it is defined, and left out where W* = W_fixed (never NaN)
+    W = {t: [e.value for e in outer.Scalars(f"outer/oracle_{t}")] for t in ("W_star", "W_fixed")}
+    defined = [a - b > 1e-9 * max(1.0, abs(a), abs(b)) for a, b in zip(W["W_star"], W["W_fixed"])]
+    S = outer.Scalars("outer/normalized_score") if "outer/normalized_score" in otags else []
+    assert len(S) == sum(defined)
     assert any(t.startswith("inner/") for t in itags)
     assert "outer/targets_over_J" in outer.Tags()["images"]  # the J heatmap over mass x friction
 

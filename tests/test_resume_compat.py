@@ -10,7 +10,7 @@ import _script  # tests/_script.py: scripts as forked processes
 import pytest
 import torch
 
-from bilevel_torchrl import config as config_module
+from bilevel_torchrl import compat as config_module
 from bilevel_torchrl.checkpoint import load_checkpoint, load_latest
 from bilevel_torchrl.config import (
     BilevelConfig,

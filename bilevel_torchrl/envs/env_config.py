@@ -43,11 +43,15 @@ class InnerEnvConfig:
     max_episode_steps: int | None = None
     """Time limit in inner frames (also the length of an evaluation rollout); None: the env's
     own (ConfigurableReacher 50, Hopper-v5 1000). Seed 001's sparse Reacher uses 500."""
-    space: str | None = None
-    """A gymnasium env only: the named configuration space that makes its physics
-    configurable (``envs.SPACES``: "hopper_physics" = torso mass and friction of
-    Hopper-v5, "halfcheetah_friction"); checked against ``id``'s model before any work. In a
-    bi-level run the configurator sets it; null: not configurable."""
+    space: Any = None
+    """A gymnasium MuJoCo env only: the configuration space that makes its physics
+    configurable. A shipped name (``envs.SPACES``: "hopper_physics" = torso mass and friction
+    of Hopper-v5, "halfcheetah_friction"), or the space as data: a list of parameters, one
+    mapping each, with the keys ``field`` (body_mass, geom_friction, gravity, actuator_gear,
+    body_pos, site_pos, joint_qpos), ``low``, ``high`` and, as the field needs them,
+    ``target``, ``index``, ``name``, ``noise``, ``limits`` (``envs.Param``; docs/extending.md).
+    Checked against ``id``'s model before any work. In a bi-level run the configurator sets
+    it; null: not configurable."""
     config: tuple[float, ...] | None = None
     """With ``space``: the configuration the envs run at (one value per parameter, in the
     space's order and units); null: the model's own (nominal) values. Stand-alone runs only
@@ -65,6 +69,8 @@ class InnerEnvConfig:
                 raise _err("env.space", self.space, "needs a gymnasium env.id (the "
                            "ConfigurableReacher's target is its own configuration)")
             space = make_space(self.space, self.id)
+            if not isinstance(self.space, str):  # stored as plain data (checkpoints, resume)
+                self.space = [dict(p) for p in self.space]
             if self.config is not None:
                 if isinstance(self.config, str) or len(self.config) != space.dim:
                     raise _err("env.config", self.config, f"must be {space.dim} numbers "

@@ -5,6 +5,7 @@
 - ``levers``: the settings tried on the way, one row each, its measured effect computed from
   the CSV it names (``docs/levers_*.csv``);
 - ``resume_fields``: what a resume may change, from ``config.RESUME_FIXED`` / ``RESUME_ALLOWED``;
+- ``tensorboard_tags``: every tag a run writes, from ``dashboard.TAGS``;
 - :data:`VALUES`: numbers stated in prose, each rendered from its CSV between
   ``<!-- value NAME -->`` and ``<!-- end value -->`` (:func:`.report.update_docs`).
 """
@@ -103,13 +104,24 @@ def resume_fields_table(root: str) -> list[list[str]]:
             [", ".join(f"`{e}`" for e in RESUME_ALLOWED), ", ".join(f"`{e}`" for e in RESUME_FIXED)]]
 
 
+# ------------------------------------------------------------------ TensorBoard tags
+def tensorboard_tags_table(root: str) -> list[list[str]]:
+    from ..dashboard import TAGS
+
+    runs = dict.fromkeys(run for run, _, _ in TAGS)
+    return [["run", "tags (what each is)"],
+            *[[run, "; ".join(f"`{t}` ({what})" for r, t, what in TAGS if r == run)]
+              for run in runs]]
+
+
 ROOT_TABLES: dict[str, tuple[str, str, Callable[[str], list[list[str]]]]] = {
     # name: (what it reads, the command that writes it, renderer)
     "environments": ("docs/**/environments.json", "every script that writes a CSV",
                      environments_table),
     "levers": ("docs/levers_*.csv", "the scripts each lever names", levers_table),
-    "resume_fields": ("bilevel_torchrl/config.py (RESUME_FIXED, RESUME_ALLOWED)", "",
+    "resume_fields": ("bilevel_torchrl/compat.py (RESUME_FIXED, RESUME_ALLOWED)", "",
                       resume_fields_table),
+    "tensorboard_tags": ("bilevel_torchrl/dashboard.py (TAGS)", "", tensorboard_tags_table),
 }
 
 

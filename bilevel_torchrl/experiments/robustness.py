@@ -23,10 +23,17 @@ from ..outer import TeacherConfig
 METRICS = ("mean_J", "worst_J", "cvar10_J", "success_rate")
 
 
+#: The most points a held-out grid may have (n^d): J at each costs episodes of the learner.
+MAX_POINTS = 100_000
+
+
 def heldout_grid(box: ConfigBox, n: int) -> torch.Tensor:
     """``n^d`` points ``[n^d, d]``: the centres of n equal cells per dimension of the box."""
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ValueError(f"points per dimension: must be an int >= 1, got {n!r}")
+    if n ** box.dim > MAX_POINTS:
+        raise ValueError(f"points per dimension: {n} gives {n}^{box.dim} grid points, more than "
+                         f"{MAX_POINTS}")
     axes = [lo + (torch.arange(n, dtype=torch.float64) + 0.5) * (hi - lo) / n
             for lo, hi in zip(box.low.tolist(), box.high.tolist(), strict=True)]
     mesh = torch.meshgrid(*axes, indexing="ij")
@@ -39,13 +46,29 @@ def training_grid(box: ConfigBox, oracle_grid: int = 0) -> torch.Tensor:
     return box.grid(box.grid_sizes(oracle_grid))
 
 
-def check_disjoint(points: torch.Tensor, train: torch.Tensor, tol: float = 1e-9) -> None:
-    """ValueError when a held-out point is a training-grid point."""
+def _clash(points: torch.Tensor, train: torch.Tensor, tol: float = 1e-9) -> int | None:
+    """The index of the first held-out point on the training grid, else None."""
     d = torch.cdist(points, train.to(points.dtype))
-    if bool((d < tol).any()):
-        i = int(torch.nonzero((d < tol).any(-1))[0])
+    hit = (d < tol).any(-1)
+    return int(torch.nonzero(hit)[0]) if bool(hit.any()) else None
+
+
+def working_points(box: ConfigBox, train: torch.Tensor, upto: int = 20) -> list[int]:
+    """The numbers of points per dimension (up to ``upto``) whose held-out grid misses
+    ``train``."""
+    return [n for n in range(1, upto + 1)
+            if n ** box.dim <= MAX_POINTS and _clash(heldout_grid(box, n), train) is None]
+
+
+def check_disjoint(points: torch.Tensor, train: torch.Tensor, tol: float = 1e-9,
+                   box: ConfigBox | None = None) -> None:
+    """ValueError when a held-out point is a training-grid point; with ``box`` it names the
+    numbers of points that would do."""
+    i = _clash(points, train, tol)
+    if i is not None:
+        ok = "" if box is None else f" (these do: {working_points(box, train)})"
         raise ValueError(f"points per dimension: the held-out point {points[i].tolist()} is on "
-                         f"the run's training grid; choose another number of points")
+                         f"the run's training grid; choose another number of points{ok}")
 
 
 def method_name(cfg) -> str:

@@ -4,10 +4,11 @@ random), the teachers (DR, PLR, robust PLR, ACCEL) and the oracles PPO is measur
 
 from .baselines import FixedConfigurator, RandomConfigurator
 from .config import TEACHER_SCORES, PPOConfig, TeacherConfig
-from .oracles import GridOracle, SamplingOracle, normalized_score, shift_grid
+from .oracles import GridOracle, SamplingOracle, normalized_score, shift_grid, undefined_score_reason
 from .ppo import PPOConfigurator
 from .teachers import ACCEL, PLR, TEACHERS, DomainRandomization, LevelBuffer, make_teacher
 
 __all__ = ["ACCEL", "PLR", "TEACHERS", "TEACHER_SCORES", "DomainRandomization", "LevelBuffer",
            "TeacherConfig", "make_teacher", "FixedConfigurator", "GridOracle", "PPOConfig", "PPOConfigurator",
-           "RandomConfigurator", "SamplingOracle", "normalized_score", "shift_grid"]
+           "RandomConfigurator", "SamplingOracle", "normalized_score", "shift_grid",
+           "undefined_score_reason"]

@@ -313,6 +313,16 @@ def normalized_score(R: float, W_fixed: float, W_star: float) -> float:
     return (R - W_fixed) / gap
 
 
+def undefined_score_reason(W_fixed: float, W_star: float) -> str | None:
+    """Why S is undefined (None when it is not): the grid oracle cannot beat staying put."""
+    if math.isfinite(W_star) and math.isfinite(W_fixed) and \
+            W_star - W_fixed > 1e-9 * max(1.0, abs(W_star), abs(W_fixed)):
+        return None
+    return (f"S is undefined: W* = W_fixed ({W_fixed:.4g}): on this J no path of the grid "
+            f"oracle beats staying put, so there is no gap to normalize by (a change cost "
+            f"upper.lambda_cost too large for this env's J, or a J flat over the box)")
+
+
 def _scalar(x):
     """A one-element tensor as a float; anything else as it is (validated by the caller)."""
     return float(x) if isinstance(x, Tensor) and x.numel() == 1 else x

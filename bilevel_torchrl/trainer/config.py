@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 from .. import _validate as v
+from .. import plugins
 
 TEACHER_KINDS = ("domain_randomization", "plr", "robust_plr", "accel")
 CONFIGURATORS = ("ppo", "fixed", "random", "grid_oracle", *TEACHER_KINDS)
@@ -26,7 +28,14 @@ class TrainerConfig:
     configurator: str = "ppo"
     """"ppo" (learned), or a baseline: "fixed" (delta = 0), "random", "grid_oracle"; or a
     teacher that places configurations itself (``teacher``, docs/teachers.md):
-    "domain_randomization", "plr", "robust_plr", "accel"."""
+    "domain_randomization", "plr", "robust_plr", "accel". Or a user's own (docs/extending.md):
+    a name a plugin registered (``plugins.register_configurator``), or ``"module:Class"`` of a
+    module named in ``plugins``; the run is recorded and labelled by this string."""
+
+    configurator_args: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments passed to a user's configurator (``"module:Class"`` or a registered
+    name) besides the documented ones (box, lanes, seed, obs_dim, upper, device); empty for
+    the shipped ones."""
 
     reward_scale: float = 1.0
     """Upper rewards are multiplied by this before the PPO update (logs show raw ones)."""
@@ -94,7 +103,20 @@ class TrainerConfig:
         self.outer_iterations = v.integer(f"{o}.outer_iterations", self.outer_iterations, 1)
         self.lanes = v.integer(f"{o}.lanes", self.lanes, 1)
         self.eval_episodes = v.integer(f"{o}.eval_episodes", self.eval_episodes, 1)
-        self.configurator = v.choice(f"{o}.configurator", self.configurator, CONFIGURATORS)
+        if not (self.configurator in CONFIGURATORS or plugins.is_spec(self.configurator)
+                or self.configurator in plugins.CONFIGURATORS):
+            raise ValueError(f"{o}.configurator: must be one of "
+                             f"{CONFIGURATORS + tuple(plugins.CONFIGURATORS)}, a name registered "
+                             f"by a module in plugins, or 'module:Class', got "
+                             f"{self.configurator!r}")
+        if not isinstance(self.configurator_args, dict) or \
+                not all(isinstance(k, str) for k in self.configurator_args):
+            raise ValueError(f"{o}.configurator_args: must be a mapping of names to values, got "
+                             f"{self.configurator_args!r}")
+        if self.configurator_args and self.configurator in CONFIGURATORS:
+            raise ValueError(f"{o}.configurator_args: only a user's configurator takes them "
+                             f"(trainer.configurator={self.configurator!r}), got "
+                             f"{self.configurator_args!r}")
         self.reward_scale = v.real(f"{o}.reward_scale", self.reward_scale, low=0.0, low_open=True)
         self.oracle_grid = v.integer(f"{o}.oracle_grid", self.oracle_grid, 0)
         if self.oracle_grid == 1:

@@ -9,7 +9,7 @@ do; nothing of it is checkpointed, so a resume goes on from the last iteration's
 
 from __future__ import annotations
 
-from ..outer import normalized_score
+from ..outer import normalized_score, undefined_score_reason
 
 
 def final_evaluation(trainer) -> dict:
@@ -53,6 +53,9 @@ def _evaluate(trainer, up) -> dict:
         "normalized_score_fresh": normalized_score(R, ref["oracle_W_fixed"],
                                                    ref["oracle_W_star_fresh"]),
     })
+    why = undefined_score_reason(ref["oracle_W_fixed"], ref["oracle_W_star"])
+    if why:
+        out["normalized_score_undefined"] = why
     out.update(final_configuration(trainer.box, batch))
     out.update({k: ref[k] for k in ("oracle_W_star", "oracle_W_star_fresh", "oracle_W_fixed",
                                      "J_grid_neighbour_diff", "J_grid_stderr") if k in ref})

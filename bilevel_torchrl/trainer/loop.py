@@ -227,7 +227,8 @@ class NestedTrainer:
             "J_final": float(batch["next", "J"][:, -1].mean()),
             # standard error of J over its evaluation episodes, mean over lanes and steps
             "J_stderr": float(batch["next", "J_stderr"].nanmean()),
-            "cost_mean": float(batch["next", "cost"].mean()),
+            **({} if getattr(self.configurator, "places", False) else  # a teacher pays none
+               {"cost_mean": float(batch["next", "cost"].mean())}),
             "shift_norm_mean": float(batch["next", "shift"].norm(dim=-1).mean()),
             **final_configuration(self.box, batch),
             "time/outer_steps_per_s": cfg.lanes * up.horizon / max(elapsed, 1e-9),

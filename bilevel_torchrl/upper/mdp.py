@@ -150,11 +150,13 @@ class UpperMDP:
     def place(self, s: UpperState, configs: Tensor, where: str | None = None):
         """A teacher's outer step: each lane configured at ``configs`` ``[L, d]`` (clipped
         into the box; the applied shift is the whole change, whatever its size), then the
-        inner phase and J, as :meth:`step` (the same return)."""
+        inner phase and J, as :meth:`step` (the same return, with no change cost: a teacher
+        places configurations, it does not pay for moving them)."""
         requested = self.box.clip(self._configs(configs))
         shift = requested - s.targets.float()
         res = self.lower.step(requested, self.cfg.phase_frames)
-        return (None if res.stopped else self.transition(s, shift, res, where)), res, shift
+        return (None if res.stopped else self.transition(s, shift, res, where, free=True)), \
+            res, shift
 
     def probe(self, configs: Tensor) -> InnerResult:
         """J and the teachers' scores at ``configs`` ``[L, d]`` (clipped into the box), each
@@ -177,11 +179,12 @@ class UpperMDP:
         return (None if res.stopped else self.transition(s, shift, res, where)), res
 
     def transition(self, s: UpperState, shift: Tensor, res: InnerResult,
-                   where: str | None = None) -> UpperStep:
-        """R and the next state from the lower level's result (realized targets and J)."""
+                   where: str | None = None, free: bool = False) -> UpperStep:
+        """R and the next state from the lower level's result (realized targets and J);
+        ``free``: no change cost (a teacher's placement)."""
         J = res.J.float()
         self._check_J(J, where or f"outer step {s.k} (lower level's J)")
-        cost = self.box.cost(shift, self.cfg.lambda_cost)
+        cost = torch.zeros_like(J) if free else self.box.cost(shift, self.cfg.lambda_cost)
         R = configurator_reward(J, cost, self.cfg.objective)
         nxt = UpperState(res.targets.float(), J, s.k + 1, s.frames + int(res.frames))
         return UpperStep(nxt, R, shift, cost, nxt.k >= self.cfg.horizon)

@@ -4,7 +4,8 @@
 #   python scripts/train_bilevel.py env=halfcheetah_friction
 env:
   id: HalfCheetah-v5
-  space: halfcheetah_friction
+  space:                     # the same as envs.halfcheetah_friction_space
+    - {field: geom_friction, target: "*", low: 0.1, high: 1.2, name: friction}
   config: null
   # sparse, success_radius, target: scripts/train_sac.py's Reacher only (env.id null)
   sparse: false
@@ -17,3 +18,4 @@ upper:
   max_shift: [0.11]          # the oracle's grid of 11 points
   start_config: [0.4]        # the nominal friction
   cost_weights: null
+  lambda_cost: 25.0          # a friction step costs 25 * 0.11 = 2.75 (J: a 200-frame return)
