@@ -10,3 +10,13 @@ Subpackages:
 """
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    """``bilevel_torchrl.train``: :func:`bilevel_torchrl.api.train`, imported on first use (the
+    package itself stays light to import)."""
+    if name == "train":
+        from .api import train
+
+        return train
+    raise AttributeError(f"module 'bilevel_torchrl' has no attribute {name!r}")

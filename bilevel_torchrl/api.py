@@ -144,8 +144,11 @@ def train(config: Mapping | Sequence[str] | None = None, configurator=None, call
                   f"{t.get('eval_only_steps', 0):.0f} evaluation-only steps{buf}; judge it with "
                   f"scripts/robustness.py {cfg.run_dir} --out DIR")
     if final is not None:
+        paired = final.get("normalized_score_paired", math.nan)
         print(f"final evaluation (the configurator's deterministic shifts on the final learner): "
-              f"S {_score_text(final)}, upper return {final['upper_return']:.3f}")
+              f"S {_score_text(final)}, upper return {final['upper_return']:.3f}" +
+              (f"; paired with the oracle's and the fixed episode: S {paired:.3f}"
+               if math.isfinite(paired) else ""))
     print(f"checkpoint: {summary['checkpoint']}")
     return json_safe(summary)
 

@@ -38,6 +38,7 @@ from bilevel_torchrl.console import quiet_libraries
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.outer import normalized_score
 from bilevel_torchrl.plotting import save_figure
+from bilevel_torchrl.records import json_safe
 from bilevel_torchrl.trainer.config import TEACHER_KINDS
 
 
@@ -196,7 +197,7 @@ def main(argv=None) -> int:
         print(f"evaluate.py: error: {err}", file=sys.stderr)
         return 2
     if a.json:
-        print(json.dumps(out, indent=2))
+        print(json.dumps(json_safe(out), indent=2, allow_nan=False))  # strict JSON: NaN as null
         return 0
     print(f"checkpoint {out['checkpoint']} (outer iteration {out['iteration']})")
     if out.get("grid") and len(out["names"]) == 2:

@@ -105,21 +105,23 @@ def process_wall(folder: str) -> tuple[float | None, str]:
     return rec["wall_s"], rec.get("note", "")
 
 
-def evaluate_finished(folder: str) -> dict:
-    """The final evaluation of a finished run whose summary has none (a run of a version
-    without it): resumed from its last checkpoint, writing nothing into the run; kept in
-    <folder>/final_evaluation.json."""
-    from bilevel_torchrl.config import load_config
+def evaluate_finished(folder: str, name: str = "final_evaluation.json") -> dict:
+    """The final evaluation of a finished run, again: resumed from its last checkpoint
+    (serially, by the one reader of a run), writing nothing into the run but
+    <folder>/<name>. For a run of a version whose summary has none, or none of the paired
+    score; it repeats the run's own numbers (the same state and random streams)."""
+    import dataclasses
+
+    from bilevel_torchrl.api import read_run
     from bilevel_torchrl.factory import make_trainer
     from bilevel_torchrl.records import atomic_write_json
-    from bilevel_torchrl.trainer import final_evaluation, read_checkpoint
+    from bilevel_torchrl.trainer import final_evaluation
 
-    path = os.path.join(folder, "final_evaluation.json")
+    path = os.path.join(folder, name)
     if not os.path.exists(path):
-        point = read_checkpoint(folder)
-        cfg = load_config(point.state["config"], warn_renamed=False)
-        cfg.run_dir, cfg.trainer.progress, cfg.trainer.tensorboard = folder, False, False
-        trainer = make_trainer(cfg, resume=folder, write=False)
+        point, cfg = read_run(folder)
+        trainer = make_trainer(dataclasses.replace(cfg, run_dir=point.run_dir),
+                               resume=point.path, write=False)
         try:
             atomic_write_json(final_evaluation(trainer), path)
         finally:
@@ -144,6 +146,8 @@ def collect(runs: str, settings, seeds) -> list[dict]:
                              "normalized_score": h["normalized_score"],
                              "normalized_score_fresh": h.get("normalized_score_fresh")})
             fe = summary.get("final_evaluation") or evaluate_finished(folder)
+            if "normalized_score_paired" not in fe:  # run before the paired score was kept
+                fe = {**evaluate_finished(folder, "final_evaluation_paired.json"), **fe}
             last = refs[-1]
             rows.append({"setting": setting, "seed": seed, "kind": "final",
                          "description": SETTINGS[setting][0],
@@ -152,6 +156,7 @@ def collect(runs: str, settings, seeds) -> list[dict]:
                          "normalized_score_fresh": last.get("normalized_score_fresh"),
                          "final_S": fe.get("normalized_score"),
                          "final_S_fresh": fe.get("normalized_score_fresh"),
+                         "final_S_paired": fe.get("normalized_score_paired"),
                          "process_wall_s": wall, "process_note": note})
     return rows
 
@@ -182,12 +187,13 @@ def plot(rows: list[dict], path: str) -> None:
 
 
 def summary_rows(rows: list[dict]) -> list[dict]:
-    """IQM, median and mean [95% CI] and n per setting of both scores (S of the last
-    reference's training episode, S of the final evaluation), and each setting's probability
+    """IQM, median and mean [95% CI] and n per setting of the scores (S of the last
+    reference's training episode, S of the final evaluation, against W* and paired), and each
+    setting's probability
     of improvement over the default (:func:`~bilevel_torchrl.experiments.intervals.summarize`)."""
     finals = [r for r in rows if r["kind"] == "final"]
     out = []
-    for metric in ("final_S", "normalized_score"):
+    for metric in ("final_S", "final_S_paired", "normalized_score"):
         scores = {}
         for r in finals:
             scores.setdefault(r["setting"], []).append(r[metric])

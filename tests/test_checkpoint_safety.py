@@ -2,6 +2,7 @@
 
 import hashlib
 import io
+import json
 import os
 import random
 import sys
@@ -251,12 +252,23 @@ def test_a_checkpoint_symlinked_out_of_its_run_folder_is_refused(tmp_path):
 def test_evaluate_ignores_the_executor_and_ray_address_a_checkpoint_names(tmp_path):
     run, _ = _smoke_run(tmp_path)
     state, path, _ = load_latest(str(run))
+    # where and how to run, and every path: planted in the file, used by neither script
     state["config"]["executor"] = "ray"
     state["config"]["ray"] = dict(state["config"]["ray"], address="127.0.0.1:9")
+    state["config"]["device"] = "cuda:7"
+    state["config"]["inner_init"] = str(tmp_path / "planted_inner_init.pt")
+    state["config"]["sac"]["hurl"]["mc_path"] = str(tmp_path / "planted_mc.pt")
     save_checkpoint(state, path)
     out = script("evaluate.py", str(run), "--no-plot", "--json")
     assert out.returncode == 0, out.stderr[-2000:]  # serial: no cluster was asked for
     assert "ray.address" not in out.stderr
+    json.loads(out.stdout)  # strict JSON (an undefined figure is null, never NaN)
+    out = script("robustness.py", str(run), "--out", str(tmp_path / "rob"), "--points", "4",
+                 "--episodes", "1")
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "ray.address" not in out.stderr and "planted" not in out.stderr
+    rows = (tmp_path / "rob" / "robustness.csv").read_text()
+    assert "nan" not in rows.lower()  # one episode per point: no standard error, left empty
     # asked for on the command line, an unreachable head is one clear line, exit 2
     out = _script.run([sys.executable, os.path.join(ROOT, "scripts", "evaluate.py"), str(run),
                        "--no-plot", "--executor", "ray", "--ray-address", "127.0.0.1:9"],

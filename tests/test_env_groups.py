@@ -105,7 +105,8 @@ def test_train_bilevel_on_hopper_physics_logs_both_levels(tmp_path):
         assert tag in otags, tag
     # S is drawn where it is defined, and left out where W* = W_fixed (never NaN)
     W = {t: [e.value for e in outer.Scalars(f"outer/oracle_{t}")] for t in ("W_star", "W_fixed")}
-    defined = [a - b > 1e-9 * max(1.0, abs(a), abs(b)) for a, b in zip(W["W_star"], W["W_fixed"])]
+    defined = [a - b > 1e-9 * max(1.0, abs(a), abs(b)) for a, b in
+               zip(W["W_star"], W["W_fixed"], strict=True)]
     S = outer.Scalars("outer/normalized_score") if "outer/normalized_score" in otags else []
     assert len(S) == sum(defined)
     assert any(t.startswith("inner/") for t in itags)

@@ -1,7 +1,7 @@
 """docs/extending.md's worked example as a user runs it, from the project's root with the
 shipped scripts and no wrapper: InvertedPendulum-v5 with an inline space (pole mass and
 gravity) from an out-of-tree config folder, a configurator of one's own from a plugin module,
-a teacher beside it, a resume, robustness.py on both, and the same under Ray."""
+a teacher beside it, a resume and robustness.py on both."""
 
 import csv
 import json
@@ -64,13 +64,5 @@ def test_the_users_configurator_and_a_teacher_train_resume_and_are_judged(tmp_pa
     assert len(rows) == 2 * 4 * 4
     assert {r["env"] for r in rows} == {"pole_mass+gravity_z"}
 
-
-def test_the_example_runs_under_ray_with_the_plugin_in_every_actor(tmp_path):
-    # the actors check the config too: without the plugin they would not know its name
-    run = tmp_path / "ray"
-    ok(script("train_bilevel.py", *CONFIGS, *SMALL, "trainer.outer_iterations=1",
-              "executor=ray", "inner.lane_groups=2", "ray.num_cpus=2", f"run_dir={run}",
-              fork=False))
-    ok(script("train_bilevel.py", *CONFIGS, *SMALL, "trainer.outer_iterations=2",
-              "inner.lane_groups=2", f"resume={run}"))  # on to serial: a resume may move
-    assert json.loads((run / "summary.json").read_text())["iterations"] == 2
+# Under Ray: tests/test_ray.py::test_the_extending_example_runs_on_ray_with_its_plugin_in_every_actor
+# (it joins that module's local Ray).

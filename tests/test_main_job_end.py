@@ -62,3 +62,24 @@ def test_a_resume_after_the_warm_up_gives_the_uninterrupted_numbers(whole, tmp_p
         [[repr(h[k]) for k in keys] for h in b["history"]]  # repr: NaN equals NaN
     # warmed up once: 120 frames per lane, then 2 iterations of 2 x 50
     assert b["inner_frames"] == 2 * (120 + 2 * 2 * 50)
+
+
+def test_the_paired_final_score_runs_each_plan_from_the_same_learner_and_streams(tmp_path):
+    # The fixed configurator's own episode and the fixed episode of the paired score start from
+    # the same saved state and random streams: the same return, to the bit.
+    run = tmp_path / "fixed"
+    train(run, "trainer.final_evaluation=true", "trainer.configurator=fixed")
+    fe = json.loads((run / "summary.json").read_text())["final_evaluation"]
+    assert fe["upper_return"] == fe["fixed_episode_return"]
+    assert fe["normalized_score_paired"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_on_an_exact_lower_level_the_paired_score_is_the_grid_score(tmp_path):
+    # With closed-form J (no noise, no learning) the oracle's plan run as an episode returns W*
+    # and staying put W_fixed, so both scores agree.
+    run = tmp_path / "analytic"
+    train(run, "inner=analytic", "trainer.final_evaluation=true", "trainer.warmup_frames=0")
+    fe = json.loads((run / "summary.json").read_text())["final_evaluation"]
+    assert fe["oracle_episode_return"] == pytest.approx(fe["oracle_W_star"], abs=1e-5)
+    assert fe["fixed_episode_return"] == pytest.approx(fe["oracle_W_fixed"], abs=1e-5)
+    assert fe["normalized_score_paired"] == pytest.approx(fe["normalized_score"], abs=1e-5)

@@ -209,11 +209,12 @@ class Count:
 
 
 def test_train_from_python_runs_as_the_script_does(tmp_path):
+    import bilevel_torchrl
+
     cb = Count()
-    summary = api.train(["inner=analytic", "trainer.outer_iterations=2", "trainer.lanes=2",
-                         "trainer.progress=false", f"run_dir={tmp_path / 'r'}",
-                         "trainer.final_evaluation=false"],
-                        configurator=Toward(0.05), callbacks=[cb])
+    over = ["inner=analytic", "trainer.outer_iterations=2", "trainer.lanes=2",
+            "trainer.progress=false", f"run_dir={tmp_path / 'r'}", "trainer.final_evaluation=false"]
+    summary = bilevel_torchrl.train(over, configurator=Toward(0.05), callbacks=[cb])
     assert summary["iterations"] == 2 and cb.ends == 2
     assert os.path.exists(tmp_path / "r" / "summary.json")
     state = load_latest(str(tmp_path / "r"))[0]

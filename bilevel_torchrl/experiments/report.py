@@ -164,17 +164,19 @@ def main_job_seeds_table(data):
     """configs/default.yaml over ten or more seeds: per seed, then IQM [95% CI] (rliable)."""
     (rows,) = data
     rs = _final_rows(rows, "default")
-    out = [["seed", "S, last training episode", "final evaluation S", "process wall s",
-            "environment"]]
+    out = [["seed", "S, last training episode", "final evaluation S", "final evaluation S, paired",
+            "process wall s", "environment"]]
     for r in rs:
         out.append([r["seed"], fmt(r["normalized_score"], ".3f"), fmt(r["final_S"], ".3f"),
+                    fmt(r.get("final_S_paired", ""), ".3f"),
                     f"{fmt(r['process_wall_s'], '.0f')} ({r['process_note']})", f"`{r['measured_on']}`"])
 
     def interval(col):
-        return f"**{iqm_text(float(r[col]) for r in rs)}**"
+        vals = [r.get(col, "") for r in rs]
+        return "-" if "" in vals else f"**{iqm_text(float(x) for x in vals)}**"
 
     out.append([f"IQM [95% CI], n = {len(rs)}", interval("normalized_score"), interval("final_S"),
-                "", ""])
+                interval("final_S_paired"), "", ""])
     return out
 
 

@@ -89,7 +89,9 @@ def grid_rows(info: dict, names, points: torch.Tensor, out: dict) -> list[dict]:
     rows = []
     for i, p in enumerate(points.tolist()):
         row = {**info, **{name: x for name, x in zip(names, p, strict=True)},
-               "J": float(out["J"][i]), "J_stderr": float(out["J_stderr"][i])}
+               "J": float(out["J"][i]),
+               # one episode per point has no standard error: left empty, not NaN
+               "J_stderr": se if math.isfinite(se := float(out["J_stderr"][i])) else ""}
         if "success_rate" in out:
             row["success_rate"] = float(out["success_rate"][i])
         rows.append(row)
