@@ -253,3 +253,21 @@ def test_the_tensorboard_table_is_the_list_the_code_checks_against(planted_run):
         tags = acc.Tags()["scalars"] + acc.Tags()["images"]
         assert tags and undocumented(tags) == []
     assert undocumented(["outer/made_up"]) == ["outer/made_up"]
+
+
+def test_a_class_reference_in_a_checkpoint_is_not_imported_either(planted_run, tmp_path):
+    from bilevel_torchrl.checkpoint import save_checkpoint
+
+    d, run = planted_run
+    copy = tmp_path / "copy"
+    import shutil
+
+    shutil.copytree(run, copy)
+    state, path, _ = load_latest(str(copy))
+    state["config"]["plugins"] = []
+    state["config"]["trainer"]["configurator"] = "planted_mod:Still"
+    save_checkpoint(state, path)
+    mark = d / "mark_class"
+    r = script("evaluate.py", str(copy), "--no-plot", cwd=str(d), env={"PLANTED_MARK": str(mark)})
+    assert r.returncode == 2 and "names the plugin module(s) ['planted_mod']" in r.stderr
+    assert not mark.exists()

@@ -262,6 +262,42 @@ def test_a_run_cut_before_its_first_checkpoint_is_started_again(tmp_path):
     assert load_latest(str(run))[0]["iteration"] == 2
 
 
+@pytest.mark.parametrize("where", ["checkpoints/my_model.pth", "tb/notes.txt", "groups/g.pt"])
+def test_a_users_files_in_a_runs_folders_are_never_removed(tmp_path, where):
+    # a fresh folder holding only a user's files where a run writes: refused, nothing touched
+    run = tmp_path / "run"
+    (run / where).parent.mkdir(parents=True)
+    (run / where).write_text("mine")
+    r = train(f"run_dir={run}")
+    assert r.returncode == 2 and f"holds files a run does not write ({where})" in r.stderr
+    assert (run / where).read_text() == "mine" and not (run / "summary.json").exists()
+
+
+def test_overwrite_removes_the_runs_own_files_only(tmp_path):
+    run = tmp_path / "run"
+    assert train(f"run_dir={run}").returncode == 0
+    (run / "checkpoints" / "README.txt").write_text("mine")
+    before = digest(run)
+    r = train(f"run_dir={run}", "overwrite=true", "upper.lambda_cost=3")
+    assert r.returncode == 2 and "checkpoints/README.txt" in r.stderr
+    assert {k: v for k, v in digest(run).items() if k != ".lock"} == \
+        {k: v for k, v in before.items() if k != ".lock"}
+    os.unlink(run / "checkpoints" / "README.txt")
+    assert train(f"run_dir={run}", "overwrite=true", "upper.lambda_cost=3").returncode == 0
+    assert load_latest(str(run))[0]["config"]["upper"]["lambda_cost"] == 3.0
+
+
+def test_train_sac_never_removes_a_users_files(tmp_path):
+    run = tmp_path / "sac"
+    (run / "policies").mkdir(parents=True)
+    (run / "policies" / "keep.txt").write_text("mine")
+    r = _script.run([sys.executable, os.path.join(ROOT, "scripts", "train_sac.py"),
+                     "--config-name", "sac_smoke", f"run_dir={run}", "train.progress=false"],
+                    cwd=ROOT)
+    assert r.returncode == 2 and "policies/keep.txt" in r.stderr, r.stderr[-2000:]
+    assert (run / "policies" / "keep.txt").read_text() == "mine"
+
+
 def test_resuming_from_an_older_checkpoint_of_a_folder_is_refused(tmp_path):
     run = tmp_path / "run"
     assert train(f"run_dir={run}", "trainer.outer_iterations=3").returncode == 0

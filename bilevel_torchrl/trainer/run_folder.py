@@ -14,7 +14,6 @@ import contextlib
 import fcntl
 import glob
 import os
-import shutil
 
 LOCK = ".lock"
 #: What a bi-level run writes into its folder: the files that show it holds a run, and
@@ -22,10 +21,21 @@ LOCK = ".lock"
 #: A run is there once it has saved something to continue from (or finished); a folder
 #: with only the events of a run cut before its first checkpoint is started again.
 RUN_PATTERNS = ("checkpoints/ckpt_*.pt", "groups/*.pt", "summary.json")
-RUN_FILES = ("checkpoints", "groups", "tb", "summary.json")
+#: Every file a bi-level run writes, by name pattern: what a restart of a cut run and
+#: ``overwrite`` remove, one file at a time (a folder is removed only once empty).
+RUN_FILES = ("checkpoints/ckpt_*.pt", "checkpoints/evaluate_*.png", "groups/group*_*.pt",
+             "tb/outer/events.out.tfevents.*", "tb/inner/events.out.tfevents.*",
+             "summary.json", "history.json")
 #: The same for a stand-alone inner run (scripts/train_sac.py).
 SAC_PATTERNS = ("ckpt.pt", "final_eval.json")
-SAC_FILES = ("ckpt.pt", "final_eval.json", "evals.jsonl", "tb", "policies")
+SAC_FILES = ("ckpt.pt", "final_eval.json", "evals.jsonl", "tb/events.out.tfevents.*",
+             "policies/actor_*.pt")
+#: Files a run folder may hold that a restart keeps: the lock, the experiment runner's
+#: records of the run (experiments.runner), the records experiment scripts keep beside it,
+#: and unfinished atomic writes (``.tmp_*``, removed).
+KEPT = (LOCK, "run_spec.json", "run_result.json", "stdout.log", "process_wall.json",
+        "final_evaluation*.json", "curve.json")
+_TMP = ".tmp_*"
 
 
 class RunFolderError(RuntimeError):
@@ -117,8 +127,10 @@ def claim(run_dir: str, *, resumed: bool = False, overwrite: bool = False,
     except OSError as err:
         raise RunFolderError(f"run_dir: cannot write to {run_dir} "
                              f"({err.strerror or err})") from None
-    cut = not holds_run(run_dir, patterns) and any(
-        os.path.exists(os.path.join(run_dir, f)) for f in files)
+    own = _matching(run_dir, files)
+    cut = not holds_run(run_dir, patterns) and bool(own)
+    if not resumed:  # the run's own folders hold only what a run writes there
+        _refuse_others(run_dir, lock, own, {f.split("/")[0] for f in files if "/" in f})
     if holds_run(run_dir, patterns) and not resumed or cut:
         if not overwrite and not cut:
             lock.release()
@@ -126,10 +138,41 @@ def claim(run_dir: str, *, resumed: bool = False, overwrite: bool = False,
             raise RunFolderError(
                 f"run_dir: {run_dir} already holds a run; continue it with {how}, "
                 f"or give a new run_dir (overwrite=true clears it)")
-        for name in files:
-            p = os.path.join(run_dir, name)
-            if os.path.isdir(p):
-                shutil.rmtree(p)
-            elif os.path.exists(p):
-                os.unlink(p)
+        # Nothing is removed that a run did not write: a folder that also holds other
+        # files stops the run instead, naming them.
+        _refuse_others(run_dir, lock, own, None)
+        for f in own + _matching(run_dir, (_TMP, f"*/{_TMP}", f"*/*/{_TMP}")):
+            os.unlink(f)
+        for d in sorted({os.path.dirname(f) for f in own}, key=len, reverse=True):
+            while d != run_dir and os.path.isdir(d) and not os.listdir(d):
+                os.rmdir(d)  # only the folders this removal emptied
+                d = os.path.dirname(d)
     return lock
+
+
+def _refuse_others(run_dir: str, lock: RunLock, own: list[str], folders) -> None:
+    """Stop (releasing ``lock``) when ``run_dir`` (or only its sub-folders ``folders``)
+    holds files other than ``own``, the kept ones and unfinished atomic writes."""
+    found = _matching(run_dir, ("**/*",), files=True)
+    if folders is not None:
+        found = [f for f in found if os.path.relpath(f, run_dir).split(os.sep)[0] in folders]
+    other = sorted(set(found) - set(own) - set(_matching(run_dir, (*KEPT, _TMP, f"*/{_TMP}",
+                                                                      f"*/*/{_TMP}"))))
+    if other:
+        lock.release()
+        shown = ", ".join(os.path.relpath(f, run_dir) for f in other[:3])
+        more = f" and {len(other) - 3} more" if len(other) > 3 else ""
+        raise RunFolderError(
+            f"run_dir: {run_dir} holds files a run does not write ({shown}{more}); nothing "
+            f"of them is removed or mixed with a run's: move them, or give a new run_dir")
+
+
+def _matching(run_dir: str, patterns, files: bool = False) -> list[str]:
+    """The files under ``run_dir`` that match ``patterns`` (``files``: regular files only,
+    hidden ones included)."""
+    out = []
+    for p in patterns:
+        for f in glob.glob(os.path.join(run_dir, p), recursive=True, include_hidden=True):
+            if not files or os.path.isfile(f) or os.path.islink(f):
+                out.append(f)
+    return sorted(set(out))
