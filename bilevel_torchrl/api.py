@@ -28,16 +28,22 @@ def run_folder(cfg, named: bool, job: tuple[int, str] | None = None) -> str:
     ``<run_dir>/<number>_<overrides>``; ``run_dir`` as named; or the first free folder of
     the config's ``run_dir`` (``runs/bilevel``, ``runs/bilevel_1``, ...)."""
     if cfg.resume:
-        r = os.path.abspath(cfg.resume)
+        r, own = os.path.abspath(cfg.resume), None
         if os.path.isdir(r):
-            return r
-        if os.path.basename(os.path.dirname(r)) == "checkpoints":  # a run's own checkpoint
+            own = r
+        elif os.path.basename(os.path.dirname(r)) == "checkpoints":  # a run's own checkpoint
             found = list_checkpoints(os.path.dirname(os.path.dirname(r)))
             if found and os.path.abspath(found[-1]) != r:  # going on from it would overwrite
                 raise RunFolderError(f"resume: {cfg.resume} is not the newest checkpoint of its "
                                      f"run folder ({found[-1]}); resume the folder, or copy it "
                                      f"and resume the copy from there")
-            return os.path.dirname(os.path.dirname(r))
+            own = os.path.dirname(os.path.dirname(r))
+        if own is not None:
+            if named and os.path.realpath(cfg.run_dir) != os.path.realpath(own):
+                raise RunFolderError(f"run_dir: a resumed run goes on in its own folder {own}, "
+                                     f"not run_dir={cfg.run_dir}; leave run_dir out, or copy the "
+                                     f"run there and resume the copy")
+            return own
     if job is not None:
         number, overrides = job
         return os.path.join(cfg.run_dir, f"{number}_{overrides}" if overrides else str(number))
@@ -107,6 +113,7 @@ def train(config: Mapping | Sequence[str] | None = None, configurator=None, call
             {k: trainer.partial[k] for k in ("k", "frames_done")},
             "checkpoint": getattr(trainer, "last_checkpoint", None),
             "resumed_from": trainer.resumed_from,
+            "stop_signal": trainer.stop_signal,  # SIGINT or SIGTERM stopped it (after a checkpoint)
             "final": {k: val for k, val in last.items() if isinstance(val, int | float)},
             "timings_s": dict(trainer.timings),
         }

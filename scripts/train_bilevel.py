@@ -39,7 +39,7 @@ def main(cfg: DictConfig) -> None:
     named = any(o.split("=", 1)[0].lstrip("+~") == "run_dir" for o in hc.overrides.task)
     job = (hc.job.num, hc.job.override_dirname) if hc.mode == RunMode.MULTIRUN else None
     try:
-        train(OmegaConf.to_container(cfg, resolve=True), named=named, job=job)
+        summary = train(OmegaConf.to_container(cfg, resolve=True), named=named, job=job)
     except (ConfigError, RunFolderError) as err:
         print(f"train_bilevel.py: {err}", file=sys.stderr)
         sys.exit(2)
@@ -58,6 +58,8 @@ def main(cfg: DictConfig) -> None:
         print(f"train_bilevel.py: the last good checkpoint is {last_checkpoint()}",
               file=sys.stderr)
         sys.exit(3)
+    if summary.get("stop_signal"):  # stopped by a signal after its clean checkpoint: as shells expect
+        sys.exit(128 + summary["stop_signal"])
 
 
 if __name__ == "__main__":

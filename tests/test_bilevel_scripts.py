@@ -96,7 +96,7 @@ def test_evaluate_reports_grid_path_and_worst_case(smoke_run):
     if gap > 1e-6:
         assert out["normalized_score_fresh"] == pytest.approx((out["upper_return"] - at["W_fixed"]) / gap)
     else:
-        assert math.isnan(out["normalized_score_fresh"])
+        assert out["normalized_score_fresh"] is None  # undefined: null in strict JSON
 
 
 def test_evaluate_uses_the_trainers_grid_where_the_grid_oracle_moves(tmp_path):

@@ -65,13 +65,13 @@ def test_sigkill_at_random_moments_then_resume_reaches_the_same_end(tmp_path):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_sigint_and_sigterm_checkpoint_and_exit_zero(tmp_path, sig):
+def test_sigint_and_sigterm_checkpoint_and_exit_as_shells_expect(tmp_path, sig):
     run = tmp_path / "run"
     p = start(run, "trainer.outer_iterations=100000")
     wait_for_checkpoint(run)
     p.send_signal(sig)
     out, err = p.communicate(timeout=120)
-    assert p.returncode == 0, err
+    assert p.returncode == 128 + sig, err  # 130 for SIGINT, 143 for SIGTERM, after the checkpoint
     state, path, _ = load_latest(str(run))
     assert f"checkpoint: {path}" in out
     assert 1 <= state["iteration"] < 100000
@@ -93,7 +93,7 @@ def test_sigint_inside_a_sac_inner_phase_stops_after_the_current_update(tmp_path
     time.sleep(3)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
-    assert p.returncode == 0, err
+    assert p.returncode == 130, err
     assert "stopped during outer iteration 1: outer step 1 of 2" in out
     state, path, _ = load_latest(str(run))
     assert path.endswith("ckpt_00000000p.pt") and f"checkpoint: {path}" in out

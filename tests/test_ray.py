@@ -202,7 +202,7 @@ def test_sigint_reaches_the_actors_and_the_iteration_in_progress_is_checkpointed
     time.sleep(4)
     p.send_signal(signal.SIGINT)  # to the driver only: it forwards the stop to the actors
     out, err = p.communicate(timeout=120)
-    assert p.returncode == 0, err
+    assert p.returncode == 130, err
     assert "stopped during outer iteration 1: outer step 1 of 2" in out
     state, path, _ = load_latest(str(run_dir))
     assert path.endswith("ckpt_00000000p.pt")

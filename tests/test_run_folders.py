@@ -102,12 +102,17 @@ def test_a_second_process_on_a_run_folder_stops_naming_the_holder(tmp_path):
     assert load_latest(str(run))[0]["iteration"] == done + 1
 
 
-def test_resume_continues_in_its_folder_whatever_run_dir_the_config_names(tmp_path):
+def test_resume_continues_in_its_folder_and_refuses_another_named_one(tmp_path):
     run, other = tmp_path / "run", tmp_path / "other"
     assert train(f"run_dir={run}").returncode == 0
+    # another run_dir on the command line: one line, nothing written anywhere
     r = train(f"run_dir={other}", f"resume={run}", "trainer.outer_iterations=3")
+    assert r.returncode == 2 and "a resumed run goes on in its own folder" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not other.exists()
+    # the config's run_dir (not named) does not matter: the run goes on in its folder
+    r = train(f"resume={run}", "trainer.outer_iterations=3")
     assert r.returncode == 0, r.stderr[-2000:]
-    assert f"run folder: {run}" in r.stdout and not other.exists()
+    assert f"run folder: {run}" in r.stdout
     assert load_latest(str(run))[0]["iteration"] == 3
 
 

@@ -61,7 +61,7 @@ class StopSignals(Callback):
         try:
             self._old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
             for s in self._old:
-                signal.signal(s, lambda signum, frame: trainer.request_stop())
+                signal.signal(s, lambda signum, frame: trainer.request_stop(signum))
         except ValueError:  # not the main thread
             self._old = None
 

@@ -86,6 +86,7 @@ class NestedTrainer:
         self.inner_frames = 0  # summed over lanes
         self.history: list[dict] = []
         self._stop = False
+        self.stop_signal: int | None = None  # the signal that asked for the stop, if one did
         self.partial: dict | None = None
         self.group_files: list[dict] | None = None  # the last checkpoint's lane-group files
         self.group_restarts = 0
@@ -327,10 +328,13 @@ class NestedTrainer:
         self.resumed_from = point.path
         return point.path
 
-    def request_stop(self) -> None:
+    def request_stop(self, signum: int | None = None) -> None:
         """End the current inner phase after its current update, checkpoint the outer
-        iteration in progress, and return from ``run`` (the SIGINT/SIGTERM handler)."""
+        iteration in progress, and return from ``run`` (the SIGINT/SIGTERM handler, which
+        passes its signal: ``stop_signal``, for the script's exit status)."""
         self._stop = True
+        if signum is not None and self.stop_signal is None:
+            self.stop_signal = int(signum)
         self.executor.request_stop()
 
     def close(self) -> None:
