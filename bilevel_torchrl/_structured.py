@@ -24,6 +24,8 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+MAX_COUNT = 10**9  # = _validate.MAX_COUNT (a sibling module: not imported here)
+
 
 class ConfigError(ValueError):
     """A config with bad fields; ``errors`` lists one message per field."""
@@ -64,6 +66,8 @@ def _coerce(cls: type, name: str, value: Any) -> Any:
     false, a string field only a string (OmegaConf would make 1 or "yes" a bool, 0 "0")."""
     kinds = _scalar_types(cls, name)
     if isinstance(value, float) and value.is_integer() and kinds == {int}:
+        if abs(value) > MAX_COUNT:  # 1e308 is not a count: named as given
+            raise ValueError(f"must be <= {MAX_COUNT}, got {value!r}")
         return int(value)
     if isinstance(value, int) and not isinstance(value, bool) and float in kinds \
             and int not in kinds:

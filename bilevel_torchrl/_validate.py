@@ -42,15 +42,30 @@ def owned_choice(owner: str, name: str, value: Any, options: tuple[str, ...]) ->
     return choice(f"{owner}.{name}", value, options)
 
 
-def integer(name: str, value: Any, low: int | None = None) -> int:
-    """An int (an integral float such as Hydra's ``1e5`` is accepted) >= ``low``."""
-    if isinstance(value, float) and value.is_integer():
+#: The largest count any field takes (frames, iterations, buffer sizes, seeds, ...): beyond it
+#: no run on a real machine finishes, and a value such as ``1e308`` stops before any work.
+MAX_COUNT = 10**9
+#: The largest learning rate any optimizer takes (Adam above 1 only diverges).
+MAX_LR = 1.0
+
+
+def integer(name: str, value: Any, low: int | None = None, high: int = MAX_COUNT) -> int:
+    """An int (an integral float such as Hydra's ``1e5`` is accepted) in [``low``, ``high``]."""
+    given = value
+    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
         value = int(value)
     if isinstance(value, bool) or not isinstance(value, int):
         raise ValueError(f"{name}: must be an integer, got {value!r}")
     if low is not None and value < low:
         raise ValueError(f"{name}: must be >= {low}, got {value}")
+    if value > high:
+        raise ValueError(f"{name}: must be <= {high}, got {given!r}")
     return value
+
+
+def learning_rate(name: str, value: Any) -> float:
+    """A learning rate: in (0, :data:`MAX_LR`]."""
+    return real(name, value, low=0.0, low_open=True, high=MAX_LR)
 
 
 def path(name: str, value: Any, *, what: str = "a path", optional: bool = True) -> str | None:

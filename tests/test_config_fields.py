@@ -67,3 +67,19 @@ def test_the_scripts_refuse_a_mistyped_key_before_any_work(tmp_path, script, arg
                      f"run_dir={run}"], cwd=ROOT)
     assert r.returncode == 2 and f"did you mean {field!r}?" in r.stderr
     assert "Traceback" not in r.stderr and not run.exists()
+
+
+def test_counts_and_learning_rates_are_bounded_before_any_work():
+    from bilevel_torchrl import _structured, _validate
+    from bilevel_torchrl.config import ConfigError, load_config
+
+    assert _structured.MAX_COUNT == _validate.MAX_COUNT
+    for over, said in (({"trainer": {"lanes": 1e308}}, "trainer.lanes: must be <= 1000000000, "
+                                                        "got 1e+308"),
+                       ({"trainer": {"lanes": 5000}}, "trainer.lanes: must be <= 4096, got 5000"),
+                       ({"ppo": {"lr": 1e308}}, "ppo.lr: must be <= 1.0, got 1e+308"),
+                       ({"sac": {"critic_lr": 2}}, "sac.critic_lr: must be <= 1.0"),
+                       ({"upper": {"phase_frames": 10**12}}, "upper.phase_frames: must be <= ")):
+        with pytest.raises(ConfigError) as err:
+            load_config(over)
+        assert any(e.startswith(said) for e in err.value.errors), err.value.errors

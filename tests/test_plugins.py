@@ -271,3 +271,32 @@ def test_a_class_reference_in_a_checkpoint_is_not_imported_either(planted_run, t
     r = script("evaluate.py", str(copy), "--no-plot", cwd=str(d), env={"PLANTED_MARK": str(mark)})
     assert r.returncode == 2 and "names the plugin module(s) ['planted_mod']" in r.stderr
     assert not mark.exists()
+
+
+class Broken(Toward):
+    """A configurator whose parameters turn non-finite after its first update."""
+
+    learns = True
+
+    def __init__(self):
+        super().__init__(0.05)
+        self.w = torch.zeros(3)
+
+    def update(self, batch):
+        self.w = self.w / 0.0 if bool((self.w != 0).any()) else self.w + 1.0
+        return {}
+
+    def state_dict(self):
+        return {"w": self.w.clone()}
+
+
+def test_a_non_finite_configurator_is_never_saved_as_a_good_checkpoint(tmp_path):
+    from bilevel_torchrl.guards import NonFiniteError
+
+    over = ["inner=analytic", "trainer.outer_iterations=3", "trainer.lanes=2",
+            "trainer.progress=false", f"run_dir={tmp_path / 'r'}", "trainer.final_evaluation=false"]
+    with pytest.raises(NonFiniteError, match=r"outer iteration 2: the configurator's w hold NaN "
+                                             r"or inf.*last good checkpoint is .*ckpt_00000001.pt"):
+        api.train(over, configurator=Broken())
+    state, path, _ = load_latest(str(tmp_path / "r"))
+    assert path.endswith("ckpt_00000001.pt") and bool(torch.isfinite(state["configurator"]["w"]).all())

@@ -126,7 +126,7 @@ class HuRLConfig:
         self.mc_hidden = _hidden("hurl.mc_hidden", self.mc_hidden)
         _choice("hurl.mc_activation", self.mc_activation, ACTIVATIONS)
         self.mc_epochs = _int("hurl.mc_epochs", self.mc_epochs, 1)
-        _positive("hurl.mc_lr", self.mc_lr)
+        _v.learning_rate("hurl.mc_lr", self.mc_lr)
         self.mc_batch_size = _int("hurl.mc_batch_size", self.mc_batch_size, 1)
 
 
@@ -218,8 +218,9 @@ class SACConfig:
         t = _real("tau", self.tau)
         if not 0.0 < t <= 1.0:
             raise _err("tau", self.tau, "must be in (0, 1]")
-        for name in ("actor_lr", "critic_lr", "alpha_lr", "alpha_init"):
-            _positive(name, getattr(self, name))
+        for name in ("actor_lr", "critic_lr", "alpha_lr"):
+            _v.learning_rate(name, getattr(self, name))
+        _positive("alpha_init", self.alpha_init)
         if not isinstance(self.fixed_alpha, bool):
             raise _err("fixed_alpha", self.fixed_alpha, "must be a bool")
         if isinstance(self.target_entropy, str):

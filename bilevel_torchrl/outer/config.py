@@ -81,7 +81,7 @@ class PPOConfig:
     def __post_init__(self):
         o = "PPOConfig"
         self.hidden = v.layers(f"{o}.hidden", self.hidden)
-        self.lr = v.real(f"{o}.lr", self.lr, low=0.0, low_open=True)
+        self.lr = v.learning_rate(f"{o}.lr", self.lr)
         self.gae_lambda = v.real(f"{o}.gae_lambda", self.gae_lambda, low=0.0, high=1.0)
         self.clip_epsilon = v.real(f"{o}.clip_epsilon", self.clip_epsilon, low=0.0, low_open=True)
         self.epochs = v.integer(f"{o}.epochs", self.epochs, 1)

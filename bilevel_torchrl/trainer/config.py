@@ -10,6 +10,8 @@ from .. import plugins
 
 TEACHER_KINDS = ("domain_randomization", "plr", "robust_plr", "accel")
 CONFIGURATORS = ("ppo", "fixed", "random", "grid_oracle", *TEACHER_KINDS)
+#: The most lanes a run takes: each holds its own envs and J evaluations.
+MAX_LANES = 4096
 
 
 @dataclass
@@ -101,7 +103,7 @@ class TrainerConfig:
     def __post_init__(self):
         o = "TrainerConfig"
         self.outer_iterations = v.integer(f"{o}.outer_iterations", self.outer_iterations, 1)
-        self.lanes = v.integer(f"{o}.lanes", self.lanes, 1)
+        self.lanes = v.integer(f"{o}.lanes", self.lanes, 1, MAX_LANES)
         self.eval_episodes = v.integer(f"{o}.eval_episodes", self.eval_episodes, 1)
         if not (self.configurator in CONFIGURATORS or plugins.is_spec(self.configurator)
                 or self.configurator in plugins.CONFIGURATORS):
