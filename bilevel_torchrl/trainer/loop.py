@@ -33,7 +33,7 @@ from .config import TrainerConfig
 from .episode import Interrupted, collect
 from .figures import trajectory_figure
 from .final import final_configuration
-from .persistence import ResumePoint, read_checkpoint
+from .persistence import ResumePoint, counter, load_entry, read_checkpoint
 from .reference import AfterPhase, has_solution, make_reference_oracle, measure
 from .warmup import warm_up
 
@@ -277,20 +277,30 @@ class NestedTrainer:
         return state
 
     def _load_driver_state(self, state: dict) -> None:
-        self.iteration = int(state["iteration"])
-        self.outer_steps = int(state["outer_steps"])
-        self.inner_frames = int(state["inner_frames"])
-        self.configurator.load_state_dict(state["configurator"])
+        # each entry checked against the run: one line naming the one that does not fit
+        self.iteration, self.outer_steps, self.inner_frames = (
+            counter(state, k) for k in ("iteration", "outer_steps", "inner_frames"))
+        load_entry("configurator", self.configurator.load_state_dict, state.get("configurator"))
         if state.get("grid_J") is not None:
-            self.oracle.refresh(state["grid_J"])
+            load_entry("grid_J", self._load_grid_J, state["grid_J"])
         if state.get("sampling") is not None and self.oracle_kind == "sampling":
-            self.oracle.load_state_dict(state["sampling"])
-        set_rng_state(state["rng"])
-        self.gen.set_state(state["trainer_gen"])
+            load_entry("sampling", self.oracle.load_state_dict, state["sampling"])
+        load_entry("rng", set_rng_state, state.get("rng"))
+        load_entry("trainer_gen", self.gen.set_state, state.get("trainer_gen"))
+        if not isinstance(state.get("history"), list):
+            raise CheckpointError(f"checkpoint entry history: must be a list, got "
+                                  f"{type(state.get('history')).__name__}")
         self.history = list(state["history"])
         self.partial = state.get("partial")
         self.warmed_up = bool(state.get("warmed_up", True))  # older checkpoints: past it
         self.timings.update(state.get("timings", {}))
+
+    def _load_grid_J(self, J) -> None:
+        want = self.oracle.points.shape[:1] if hasattr(self.oracle, "points") else None
+        if not isinstance(J, torch.Tensor) or (want is not None and J.shape != want):
+            raise ValueError(f"expected a tensor of shape {list(want or [])}, got "
+                             f"{list(getattr(J, 'shape', [])) or type(J).__name__}")
+        self.oracle.refresh(J)
 
     def state_dict(self, groups: list[dict] | None = None) -> dict:
         """Everything a resume needs: the driver's state, the config and the list of lane-group
@@ -304,7 +314,7 @@ class NestedTrainer:
         """Restore a :meth:`state_dict`; the lane groups from their files under ``run_dir``
         (older checkpoints held the lower level inline, under ``inner``)."""
         if state.get("groups"):
-            self.executor.load(run_dir or self.run_dir, state["groups"])
+            load_entry("groups", self.executor.load, run_dir or self.run_dir, state["groups"])
             self.group_files = state["groups"]
         elif state.get("inner"):
             inner = state["inner"]

@@ -78,6 +78,33 @@ def write_checkpoint(trainer, partial: bool = False) -> str | None:
     return path
 
 
+#: The errors of a checkpoint entry that does not fit the run (a reshaped tensor, a missing
+#: key, a wrong type): reported as one line naming the entry.
+_ENTRY_ERRORS = (RuntimeError, KeyError, TypeError, ValueError, IndexError, AttributeError)
+
+
+def load_entry(name: str, load, *args) -> None:
+    """``load(*args)``: one entry of a checkpoint into the run; an entry that does not fit
+    the run's config is a :class:`CheckpointError` naming it."""
+    try:
+        load(*args)
+    except CheckpointError:
+        raise
+    except _ENTRY_ERRORS as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CheckpointError(f"checkpoint entry {name}: does not fit this run's config "
+                              f"({first[:300]})") from None
+
+
+def counter(state: dict, name: str) -> int:
+    """A counter of a checkpoint: an int in [0, 10^9], else a :class:`CheckpointError`."""
+    val = state.get(name)
+    if isinstance(val, bool) or not isinstance(val, int) or not 0 <= val <= 10**9:
+        raise CheckpointError(f"checkpoint entry {name}: must be a count in [0, 1000000000], "
+                              f"got {val!r}")
+    return val
+
+
 def _nonfinite(state, prefix: str = "") -> list[str]:
     """The names of the floating tensors in a (nested) state dict that hold NaN or inf."""
     out = []

@@ -168,8 +168,9 @@ class UpperConfig:
         for i, (m, a, b) in enumerate(zip(shifts, lows, highs, strict=True)):
             if m > b - a:
                 where = "max_shift" if isinstance(self.max_shift, float) else f"max_shift[{i}]"
+                box = "upper.low/upper.high" if self.low is not None else "upper.bounds"
                 raise ValueError(f"{o}.{where}: must be at most the box's width {b - a:g} "
-                                 f"(dimension {i}), got {m:g}")
+                                 f"(dimension {i}, from {box}), got {m:g}")
         if self.cost_weights is not None:
             self.cost_weights = _vector(o, "cost_weights", self.cost_weights, [0.0] * d,
                                         [float("inf")] * d, size=d)

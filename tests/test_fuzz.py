@@ -1,0 +1,149 @@
+"""A fuzzing harness over the config surface: for every field of the typed configs (read
+from the dataclasses, not a hand list), extreme, negative, zero, huge, non-finite,
+wrong-typed and wrong-length values. Each config is accepted, with every count bounded, or
+refused with a ConfigError naming the field; never another exception. Derandomized: the
+same examples on every run, a fixed number of them."""
+
+import dataclasses
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bilevel_torchrl._validate import MAX_COUNT
+from bilevel_torchrl.config import SECTIONS, BilevelConfig, ConfigError, load_config
+
+
+def fields_of(cls, prefix=""):
+    for f in dataclasses.fields(cls):
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        if dataclasses.is_dataclass(default):
+            yield from fields_of(type(default), f"{prefix}{f.name}.")
+        else:
+            yield f"{prefix}{f.name}"
+
+
+FIELDS = sorted(n for n in fields_of(BilevelConfig))
+NASTY = st.one_of(
+    st.none(), st.booleans(), st.sampled_from([0, -1, 1, 2, 10**9 + 1, 10**30, -(10**30)]),
+    st.sampled_from([0.0, -0.5, 0.5, 1e-300, 1e308, -1e308, math.inf, -math.inf, math.nan]),
+    st.integers(min_value=-(10**12), max_value=10**12),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from(["", "x", "auto", "1e308", "nan", "ppo", "../..", "os:system"]),
+    st.lists(st.sampled_from([0, 1, -1, 0.5, 1e308, math.nan, "a", None]), max_size=4),
+    st.dictionaries(st.sampled_from(["a", "field", "low"]), st.integers(-2, 2), max_size=2),
+)
+
+
+def nested(name: str, value) -> dict:
+    out = cur = {}
+    *heads, last = name.split(".")
+    for h in heads:
+        cur[h] = {}
+        cur = cur[h]
+    cur[last] = value
+    return out
+
+
+def counts(cfg, prefix=""):
+    """Every int of a built config, by name."""
+    for f in dataclasses.fields(cfg):
+        val = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(val):
+            yield from counts(val, f"{prefix}{f.name}.")
+        elif isinstance(val, int) and not isinstance(val, bool):
+            yield f"{prefix}{f.name}", val
+
+
+def test_the_harness_covers_every_section():
+    assert {n.split(".")[0] for n in FIELDS} >= set(SECTIONS)
+    assert len(FIELDS) > 120
+
+
+@settings(max_examples=400, derandomize=True, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(name=st.sampled_from(FIELDS), value=NASTY)
+def test_any_value_of_any_field_is_accepted_bounded_or_refused_naming_it(name, value):
+    try:
+        cfg = load_config(nested(name, value))
+    except ConfigError as err:
+        field = name.split(".")[-1]
+        assert any(field in e for e in err.errors), (name, value, err.errors)
+        return
+    for where, n in counts(cfg):
+        assert abs(n) <= MAX_COUNT, (name, value, where, n)
+
+
+@pytest.mark.parametrize("name", ["trainer.lanes", "upper.phase_frames", "sac.buffer_size",
+                                  "trainer.outer_iterations", "inner.envs_per_lane"])
+def test_a_huge_count_is_refused_naming_the_field(name):
+    with pytest.raises(ConfigError) as err:
+        load_config(nested(name, 1e308))
+    assert any(name.split(".")[-1] in e and "1e+308" in e for e in err.value.errors)
+
+
+# ------------------------------------------------------------------ checkpoint entries
+@pytest.fixture(scope="module")
+def analytic_run(tmp_path_factory):
+    from bilevel_torchrl import api
+
+    run = tmp_path_factory.mktemp("fuzz") / "run"
+    api.train([*ANALYTIC, f"run_dir={run}"], config_name="smoke")
+    return run
+
+
+ANALYTIC = ["inner=analytic", "trainer.outer_iterations=2", "trainer.lanes=2",
+            "trainer.progress=false", "trainer.final_evaluation=false", "trainer.oracle_every=1"]
+
+
+def _reshaped(state):
+    """The configurator's state with its first floating tensor of another shape."""
+    import torch
+
+    def walk(d):
+        for k, v in d.items():
+            if isinstance(v, torch.Tensor) and v.is_floating_point():
+                d[k] = torch.zeros(v.numel() + 1)
+                return True
+            if isinstance(v, dict) and walk(v):
+                return True
+        return False
+
+    import copy
+
+    out = copy.deepcopy(state)
+    assert walk(out)
+    return out
+
+
+MUTATIONS = [("iteration", 10**18), ("iteration", -1), ("iteration", "x"), ("outer_steps", None),
+             ("inner_frames", 2.5), ("configurator", None), ("configurator", {}),
+             ("configurator", _reshaped), ("grid_J", "x"), ("grid_J", "shape"), ("rng", None),
+             ("trainer_gen", "x"), ("history", None), ("groups", [{"file": "groups/x.pt"}])]
+
+
+@pytest.mark.parametrize("entry, value", MUTATIONS, ids=[f"{e}-{i}" for i, (e, _) in
+                                                         enumerate(MUTATIONS)])
+def test_a_checkpoint_entry_that_does_not_fit_is_one_error_naming_it(analytic_run, tmp_path,
+                                                                     entry, value):
+    import shutil
+
+    import torch
+
+    from bilevel_torchrl.checkpoint import CheckpointError, load_latest, save_checkpoint
+    from bilevel_torchrl.config import compose
+    from bilevel_torchrl.factory import make_trainer
+
+    run = tmp_path / "run"
+    shutil.copytree(analytic_run, run)
+    state, path, _ = load_latest(str(run))
+    if callable(value):
+        value = value(state[entry])
+    elif value == "shape":
+        value = torch.zeros(state[entry].numel() + 3)
+    state[entry] = value
+    save_checkpoint(state, path)
+    cfg = load_config(compose("smoke", [*ANALYTIC, f"run_dir={run}"]))
+    with pytest.raises(CheckpointError, match=f"checkpoint entry {entry}|lane-group files"):
+        make_trainer(cfg, resume=str(run), write=False).close()
