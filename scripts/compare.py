@@ -42,6 +42,7 @@ from bilevel_torchrl.experiments.runner import Run
 from bilevel_torchrl.experiments.tasks import read_history, read_summary
 from bilevel_torchrl.records import atomic_write_csv
 from bilevel_torchrl.trainer import CONFIGURATORS
+from bilevel_torchrl.trainer.config import TEACHER_KINDS
 
 METHODS = CONFIGURATORS  # the trainer's configurators, in their order
 LABELS = {"ppo": "PPO configurator", "fixed": "fixed configuration", "random": "random shifts",
@@ -183,7 +184,9 @@ def main(argv=None) -> int:
     ap.add_argument("--config-name", default="compare")
     ap.add_argument("--config-dir", default=None, help="folder of the config (default: configs/)")
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
-    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    ap.add_argument("--methods", nargs="+", choices=METHODS,
+                    default=[m for m in METHODS if m not in TEACHER_KINDS],
+                    help="default: every configurator but the teachers (scripts/teachers_compare.py)")
     ap.add_argument("--baseline", default="fixed", choices=METHODS,
                     help="the method each other is compared with (probability of improvement)")
     ap.add_argument("--out", default="docs", help="folder of comparison.csv and comparison.png")
@@ -224,7 +227,7 @@ def main(argv=None) -> int:
         runner.run_grid(runs, placement, on_result=report)
     except runner.GridError as err:
         print(f"compare.py: {err}", file=sys.stderr)
-        return 1
+        return err.status
     hists = {(r.labels["method"], r.labels["seed"]): read_history(r.folder) for r in runs}
     finals = {(r.labels["method"], r.labels["seed"]): read_summary(r.folder)["final_evaluation"]
               for r in runs}

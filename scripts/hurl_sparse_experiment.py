@@ -128,7 +128,7 @@ def main(argv=None) -> None:
                         on_result=done)
     except runner.GridError as err:
         print(f"hurl_sparse_experiment.py: {err}", file=sys.stderr)
-        return 1
+        return err.status
     report(a.run_dir, a.out, iterations, time.perf_counter() - t0)
 
 

@@ -223,7 +223,7 @@ def main(argv=None) -> int:
             runner.run_grid(grid(a.settings, a.seeds, a.runs), placement, on_result=done)
         except runner.GridError as err:
             print(f"main_job_seeds.py: {err}", file=sys.stderr)
-            return 1
+            return err.status
     rows = collect(a.runs, list(SETTINGS), a.seeds)  # every setting that has runs
     if not rows:
         print(f"main_job_seeds.py: no finished runs under {a.runs}", file=sys.stderr)

@@ -267,6 +267,8 @@ def main(argv=None) -> int:
             runner.run_grid([to_run(s) for s in specs], placement, on_result=done)
         except runner.GridError as err:
             print(f"sweep_cost.py: {err}", file=sys.stderr)
+            if isinstance(err, runner.GridConfigError):  # nothing ran: nothing to report
+                return err.status
     rows = read_results(a.runs)
     if not rows:
         print(f"no finished runs under {a.runs}", file=sys.stderr)

@@ -160,6 +160,8 @@ def main(argv=None) -> int:
             runner.run_grid(grid(a.env, a.methods, a.seeds, a.runs), placement, on_result=done)
         except runner.GridError as err:  # the finished runs are still evaluated below
             print(f"teachers_compare.py: {err}", file=sys.stderr)
+            if isinstance(err, runner.GridConfigError):  # nothing ran: nothing to report
+                return err.status
     # every method that has finished runs, the ones run now or before
     shown = [m for m in METHODS if m in a.methods or any(
         finished(os.path.join(a.runs, a.env, m, f"seed{s}")) for s in a.seeds)]

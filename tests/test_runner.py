@@ -67,15 +67,28 @@ def test_a_run_asked_for_more_iterations_goes_on_from_its_checkpoint(tmp_path, c
     assert "1 runs: 0 done before, 1 to run" in capsys.readouterr().out
 
 
-def test_a_failed_run_is_named_and_the_others_finish(tmp_path):
+def test_a_grid_with_a_bad_config_starts_no_run_and_names_it(tmp_path):
     good = bilevel_run(tmp_path / "good", 0)
     bad = Run(str(tmp_path / "bad"), "bilevel", {"config_name": "smoke", "overrides": [
         *FAST, "trainer.lanes=0"]}, {"seed": 0})
+    with pytest.raises(runner.GridConfigError) as e:
+        run_grid([good, bad], Placement(jobs=2))
+    assert e.value.status == 2 and e.value.failed == [
+        (bad.folder, "trainer.lanes: must be >= 1, got 0")]
+    assert not (tmp_path / "good").exists() and not (tmp_path / "bad").exists()
+
+
+def test_a_failed_run_is_named_and_the_others_finish(tmp_path):
+    good = bilevel_run(tmp_path / "good", 0)
+    bad = Run(str(tmp_path / "bad"), "bilevel", {"config_name": "smoke", "overrides": [
+        *FAST, "executor=ray", "ray.address=127.0.0.1:9"]}, {"seed": 0})  # found when built
     for placement in (Placement(), Placement(jobs=2)):
         with pytest.raises(GridError) as e:
             run_grid([bad, good], placement)
+        assert e.value.status == 1
         assert e.value.failed[0][0] == bad.folder and "stdout.log" in str(e.value)
-        assert "trainer.lanes" in (tmp_path / "bad" / "stdout.log").read_text()
+        assert "no Ray cluster answers at '127.0.0.1:9'" in \
+            (tmp_path / "bad" / "stdout.log").read_text()
         assert runner.read_result(good.folder)["result"]["iterations"] == 2
         assert runner.read_result(bad.folder) is None
 

@@ -56,13 +56,29 @@ STOPPED = 3  # a local run's exit status when a stop signal ended it before its 
 
 
 class GridError(RuntimeError):
-    """Some runs of a grid failed (the others finished); ``failed`` holds their folders."""
+    """Some runs of a grid failed (the others finished); ``failed`` holds their folders.
+    ``status``: the exit status a script gives (1; 2 for runs whose config is bad, refused
+    before any run started)."""
+
+    status = 1
 
     def __init__(self, failed: list[tuple[str, str]], total: int):
         self.failed = failed
         lines = "\n".join(f"  {folder}: {why}" for folder, why in failed)
         super().__init__(f"{len(failed)} of {total} runs failed (rerun the same command to "
                          f"retry them; the others are kept):\n{lines}")
+
+
+class GridConfigError(GridError):
+    """Runs whose config is bad, found before any run of the grid starts."""
+
+    status = 2
+
+    def __init__(self, failed: list[tuple[str, str]], total: int):
+        self.failed = failed
+        lines = "\n".join(f"  {folder}: {why}" for folder, why in failed)
+        RuntimeError.__init__(self, f"{len(failed)} of {total} runs have a bad config; none was "
+                                    f"started:\n{lines}")
 
 
 @dataclass
@@ -209,12 +225,31 @@ def run_grid(runs: Sequence[Run], placement: Placement, *,
             records[r.folder] = rec
             if on_result:
                 on_result(r, rec)
+    bad = _bad_configs(todo)
+    if bad:
+        raise GridConfigError(bad, len(runs))
     print(f"{len(runs)} runs: {len(runs) - len(todo)} done before, {len(todo)} to run "
           f"({_describe(placement)})", flush=True)
     failed = (_run_ray if placement.ray else _run_local)(todo, placement, records, on_result)
     if failed:
         raise GridError(failed, len(runs))
     return records
+
+
+def _bad_configs(runs: Sequence[Run]) -> list[tuple[str, str]]:
+    """The runs whose config is refused (a ``bilevel`` task's, composed and checked as the
+    run will be), with the first lines of why: a grid starts no run until all are good."""
+    from . import tasks
+
+    bad = []
+    for r in runs:
+        if r.task != "bilevel":
+            continue
+        try:
+            tasks.check_bilevel(r.folder, **r.kwargs)
+        except ValueError as err:  # ConfigError is one
+            bad.append((r.folder, " / ".join(str(err).splitlines()[1:4]).strip(" -") or str(err)))
+    return bad
 
 
 def _describe(p: Placement) -> str:

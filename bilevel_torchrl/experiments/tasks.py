@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 
+from .. import plugins
 from ..api import HISTORY, train
 from ..checkpoint import list_checkpoints
 from ..config import CONFIG_DIR, compose, load_config
@@ -50,6 +51,15 @@ def read_history(folder: str) -> list[dict]:
 
     found = list_checkpoints(folder)
     return load_checkpoint(found[-1])["history"] if found else []
+
+
+def check_bilevel(folder: str, config_name: str, overrides: list[str],
+                  config_dir: str | None = None, placement: str = "local") -> None:
+    """The config of a :func:`bilevel` run, composed and checked (its plugins imported) as the
+    run will be: raises ``ConfigError`` (a ValueError) before any work."""
+    raw = compose(config_name, [*overrides, f"run_dir={folder}"], config_dir or CONFIG_DIR)
+    plugins.load(plugins.requested(raw))
+    load_config(raw)
 
 
 def bilevel(folder: str, config_name: str, overrides: list[str], config_dir: str | None = None,
