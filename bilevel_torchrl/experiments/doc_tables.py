@@ -158,6 +158,8 @@ VALUES: dict[str, Value] = {
     "main_job.final_S.worst": Value(MAIN, _worst("final_S")),
     "main_job.S": Value(MAIN, _interval("normalized_score")),
     "main_job.S.worst": Value(MAIN, _worst("normalized_score")),
+    "main_job.final_S_paired": Value(MAIN, _interval("final_S_paired")),
+    "main_job.final_S_paired.worst": Value(MAIN, _worst("final_S_paired")),
     "main_job.wall": Value(MAIN, _wall),
 }
 

@@ -58,23 +58,6 @@ CONFIGURATORS = {"grid_oracle": "grid oracle (bi-level VI on the inner learner's
                  "ppo": "PPO", "fixed": "fixed configuration", "random": "random shifts"}
 
 
-def configurators_table(data):
-    """The upper return of each configurator's last iteration over seeds: IQM [95% CI] (n),
-    and the probability that it beats the fixed configuration's."""
-    (rows,) = data
-    last = max(int(r["iteration"]) for r in rows)
-
-    def returns(m):
-        return [r["episode_return"] for r in by_seed(where(rows, method=m, iteration=last))]
-
-    out = [["configurator", f"upper return, iteration {last}: IQM [95% CI] (n)",
-            "P(> fixed configuration's)"]]
-    for m, label in CONFIGURATORS.items():
-        out.append([label, iqm_cell(returns(m)),
-                    "-" if m == "fixed" else poi_cell(returns(m), returns("fixed"))])
-    return out
-
-
 def scores_table(data, baseline: str = "fixed"):
     """compare.py's comparison_scores.csv per method: S and S_fresh on the last reference and,
     where the runs had one, of the final evaluation, each IQM [95% CI] (n), and the
@@ -220,9 +203,10 @@ TABLES: dict[str, Table] = {
                             main_job_seeds_table),
     "main_job_standin": Table(("docs/main_job_standin.csv",),
                               "python scripts/main_job_standin.py", standin_table),
-    "configurators_lambda05": Table(
-        ("docs/comparison.csv",), "python scripts/compare.py --seeds 0 1 2 -- "
-        "upper.lambda_cost=0.5 trainer.outer_iterations=10", configurators_table),
+    "configurators": Table(
+        ("docs/compare/comparison_scores.csv",), "python scripts/compare.py --seeds 0 1 2 3 4 5 "
+        "6 7 8 9 --jobs 2 --runs runs/compare --out docs/compare -- "
+        "trainer.final_evaluation=true", scores_table),
     "paper_scores": Table(
         ("docs/paper/comparison_scores.csv",), "python scripts/compare.py --config-name paper "
         "--seeds 0 1 2 --out docs/paper --runs runs/paper --jobs 2", paper_scores_table),
