@@ -62,7 +62,7 @@ def last_checkpoint() -> str:
 
 
 def train(config: Mapping | Sequence[str] | None = None, configurator=None, callbacks=(),
-          named: bool = True, job: tuple[int, str] | None = None, config_name: str = "default",
+          named: bool | None = None, job: tuple[int, str] | None = None, config_name: str = "default",
           config_dirs: Sequence[str] = ()) -> dict:
     """One bi-level run, as ``scripts/train_bilevel.py`` runs it: the run folder claimed (or
     resumed), the outer iterations, the final evaluation, then ``summary.json`` and
@@ -74,9 +74,12 @@ def train(config: Mapping | Sequence[str] | None = None, configurator=None, call
     object of the configurator protocol to use; the run records it as
     ``"<module>:<class name>"`` (``trainer.configurator``). ``callbacks``: extra
     :class:`~.trainer.Callback` objects. ``named``: ``run_dir`` was named by the user (else
-    the first free folder of it); ``job``: a Hydra sweep job's number and overrides."""
+    the first free folder of it; None: whether the overrides name it, and true for a mapping);
+    ``job``: a Hydra sweep job's number and overrides."""
     if config is None or (isinstance(config, Sequence) and not isinstance(config, str | bytes)):
         raw = compose(config_name, list(config or []), extra_dirs=config_dirs)
+        if named is None:  # run_dir among the overrides, as the script reads its command line
+            named = any(str(o).lstrip("+~").startswith("run_dir=") for o in config or [])
     elif isinstance(config, Mapping):
         raw = dict(config)
     else:
@@ -89,6 +92,7 @@ def train(config: Mapping | Sequence[str] | None = None, configurator=None, call
     else:
         plugins.load(plugins.requested(raw))
     quiet_libraries()
+    named = True if named is None else named
     cfg = load_config(raw)
     cfg.run_dir = run_folder(cfg, named, job)
     _RUN_DIR.append(cfg.run_dir)

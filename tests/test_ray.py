@@ -212,24 +212,24 @@ def test_sigint_reaches_the_actors_and_the_iteration_in_progress_is_checkpointed
     assert group["lanes"]["learner"]["counters"]["frames"] == 2 * done
 
 
-def test_the_extending_example_runs_on_ray_with_its_plugin_in_every_actor(tmp_path, local_ray):
-    """docs/extending.md's example with the shipped script under ``executor=ray
-    inner.lane_groups=2``: the actors check the config too, so without the plugin (imported
-    there from the folder the driver found it in) they would not know its configurator's name.
-    Then resumed serially from Python, with the user's config folder."""
-    from test_example import CONFIGS, SMALL
+def test_the_extending_example_runs_on_ray_with_its_plugin_in_every_actor(tmp_path):
+    """docs/extending.md's example under ``executor=ray inner.lane_groups=2``, run as
+    scripts/train_bilevel.py runs it (``bilevel_torchrl.train``) on this module's Ray: the actors
+    check the config too, so without the plugin (imported there from the folder the driver
+    found it in) they would not know its configurator's name. Then resumed serially."""
+    from test_example import SMALL
 
     import bilevel_torchrl
 
     run_dir = tmp_path / "ray"
-    r = subprocess.run([sys.executable, TRAIN, *CONFIGS, *SMALL, "trainer.outer_iterations=1",
-                        "executor=ray", "inner.lane_groups=2", f"ray.address={local_ray}",
-                        f"run_dir={run_dir}"], capture_output=True, text=True, cwd=ROOT,
-                       timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
+    dirs = [os.path.join(ROOT, "examples", "pendulum", "configs")]
+    first = bilevel_torchrl.train(
+        [*SMALL, "trainer.outer_iterations=1", "executor=ray", "inner.lane_groups=2",
+         f"run_dir={run_dir}"], config_name="pendulum", config_dirs=dirs)
+    assert first["iterations"] == 1
     summary = bilevel_torchrl.train(
         [*SMALL, "trainer.outer_iterations=2", "inner.lane_groups=2", f"resume={run_dir}"],
-        config_name="pendulum", config_dirs=[os.path.join(ROOT, "examples", "pendulum", "configs")])
+        config_name="pendulum", config_dirs=dirs)
     assert summary["iterations"] == 2 and summary["resumed_from"].endswith("ckpt_00000001.pt")
 
 

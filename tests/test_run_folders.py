@@ -323,3 +323,13 @@ def test_a_killed_runs_lock_file_does_not_make_its_folder_busy(tmp_path):
     assert next_free(str(run)) == str(run)
     claim(str(run)).release()
     assert (run / ".lock").exists()  # the lock file stays; the flock is what holds
+
+
+def test_a_resume_with_nothing_left_keeps_its_checkpoint_in_the_summary(tmp_path):
+    run = tmp_path / "run"
+    assert train(f"run_dir={run}").returncode == 0
+    r = train(f"resume={run}")  # the 2 iterations are done: nothing to run
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["checkpoint"].endswith("ckpt_00000002.pt")
+    assert summary["resumed_from"] == summary["checkpoint"]

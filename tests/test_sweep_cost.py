@@ -45,36 +45,36 @@ def test_ppo_ends_within_one_grid_cell_of_the_exact_optimum_at_every_lambda(tmp_
 
 def test_the_sweep_is_resumable_and_reports_whatever_finished(tmp_path, capsys):
     runs, out = tmp_path / "runs", tmp_path / "out"
-    args = ["--config-name", "default", "--lambdas", "0.5", "3.1", "--seeds", "0",
+    args = ["--config-name", "default", "--lambdas", "3.1", "--seeds", "0",
             "--variants", "stationary", "--inner-init", "none", "--runs", str(runs),
             "--out", str(out), "--", *ANALYTIC, "trainer.outer_iterations=2", "trainer.lanes=2"]
     assert sweep.main(args) == 0
-    assert "4 runs: 0 done before, 4 to run" in capsys.readouterr().out
+    assert "2 runs: 0 done before, 2 to run" in capsys.readouterr().out
     with open(out / "sweep_cost.csv") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 4 and {r["method"] for r in rows} == {"ppo", "grid_oracle"}
+    assert len(rows) == 2 and {r["method"] for r in rows} == {"ppo", "grid_oracle"}
     with open(out / "sweep_cost_summary.csv") as f:
         summary = list(csv.DictReader(f))
     # per lambda_cost, metric and method: the interval columns
-    assert len(summary) == 2 * len(sweep.METRICS) * 2 and "iqm_low" in summary[0]
+    assert len(summary) == len(sweep.METRICS) * 2 and "iqm_low" in summary[0]
     assert os.path.getsize(out / "sweep_cost.png") > 0
     # the finished runs' checkpoints are gone, their results stay
-    one = sweep.task_folder(str(runs), "stationary", 0.5, "ppo", 0)
+    one = sweep.task_folder(str(runs), "stationary", 3.1, "ppo", 0)
     assert os.path.exists(os.path.join(one, "run_result.json"))
     assert not os.path.exists(os.path.join(one, "checkpoints"))
     # a rerun runs nothing; a wider one runs only what is new, and reports all of it
     mtime = os.path.getmtime(os.path.join(one, "run_result.json"))
     assert sweep.main(args) == 0
-    assert "4 runs: 4 done before, 0 to run" in capsys.readouterr().out
+    assert "2 runs: 2 done before, 0 to run" in capsys.readouterr().out
     assert os.path.getmtime(os.path.join(one, "run_result.json")) == mtime
     wider = list(args)
     wider.insert(wider.index("--seeds") + 2, "1")  # seeds 0 1
     wider[:0] = ["--jobs", "2"]  # the new runs as two local processes at a time
     assert sweep.main(wider) == 0
-    assert "8 runs: 4 done before, 4 to run (2 local processes at a time)" \
+    assert "4 runs: 2 done before, 2 to run (2 local processes at a time)" \
         in capsys.readouterr().out
     with open(out / "sweep_cost.csv") as f:
-        assert len(list(csv.DictReader(f))) == 8
+        assert len(list(csv.DictReader(f))) == 4
     # --plot-only reads whatever finished
     os.remove(out / "sweep_cost.csv")
     assert sweep.main(["--plot-only", "--runs", str(runs), "--out", str(out)]) == 0

@@ -335,7 +335,8 @@ class NestedTrainer:
             if self.resume_check is not None:
                 self.resume_check(point.state.get("config") or {}, point.path)
         self.load_state_dict(point.state, point.run_dir)
-        self.resumed_from = point.path
+        # the last good checkpoint until this run writes one (a full disk, a summary)
+        self.resumed_from = self.last_checkpoint = point.path
         return point.path
 
     def request_stop(self, signum: int | None = None) -> None:
