@@ -223,12 +223,13 @@ def test_the_extending_example_runs_on_ray_with_its_plugin_in_every_actor(tmp_pa
 
     run_dir = tmp_path / "ray"
     dirs = [os.path.join(ROOT, "examples", "pendulum", "configs")]
+    quick = ["trainer.oracle_every=0", "trainer.final_evaluation=false"]  # the groups' work only
     first = bilevel_torchrl.train(
-        [*SMALL, "trainer.outer_iterations=1", "executor=ray", "inner.lane_groups=2",
+        [*SMALL, *quick, "trainer.outer_iterations=1", "executor=ray", "inner.lane_groups=2",
          f"run_dir={run_dir}"], config_name="pendulum", config_dirs=dirs)
     assert first["iterations"] == 1
     summary = bilevel_torchrl.train(
-        [*SMALL, "trainer.outer_iterations=2", "inner.lane_groups=2", f"resume={run_dir}"],
+        [*SMALL, *quick, "trainer.outer_iterations=2", "inner.lane_groups=2", f"resume={run_dir}"],
         config_name="pendulum", config_dirs=dirs)
     assert summary["iterations"] == 2 and summary["resumed_from"].endswith("ckpt_00000001.pt")
 
