@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import os
 
 from . import plugins
@@ -176,6 +177,50 @@ def _check_saved(cfg: BilevelConfig, saved: dict, source: str) -> None:
     check_resume(saved, cfg, source)
 
 
+#: Bytes per replay transition beyond its observations and action (reward, flags, the
+#: collector's keys): an allowance, so that the estimate errs high.
+_TRANSITION_EXTRA = 64
+_ENV_BYTES = 2**20  # one sub-env's MuJoCo model, data and wrappers: an allowance
+_REACHER_DIMS = (10, 2)  # Reacher-v5's observation and action sizes
+
+
+def memory_estimate(cfg: BilevelConfig) -> tuple[int, str]:
+    """``(bytes, what)``: what the run's replay buffers (each allocated whole by TorchRL's
+    ``LazyTensorStorage`` at its first write) and sub-envs take, roughly; ``what`` says how."""
+    subenvs = cfg.trainer.lanes * cfg.inner.envs_per_lane
+    total, parts = subenvs * _ENV_BYTES, [f"{subenvs} sub-envs"]
+    if cfg.inner.kind == "sac":
+        obs, act = _REACHER_DIMS
+        if cfg.env.id is not None:
+            import gymnasium as gym
+
+            env = gym.make(cfg.env.id)
+            obs, act = (int(math.prod(s.shape or (1,))) for s in
+                        (env.observation_space, env.action_space))
+            env.close()
+        per = (2 * obs + act) * 4 + _TRANSITION_EXTRA
+        G = cfg.inner.lane_groups
+        total += G * cfg.sac.buffer_size * per
+        parts.insert(0, f"{G} x sac.buffer_size={cfg.sac.buffer_size} transitions of about {per} "
+                        f"bytes")
+    return total, " and ".join(parts)
+
+
+def check_memory(cfg: BilevelConfig, available: int | None = None) -> None:
+    """A ConfigError, before any work, when the run would need more memory than the machine
+    has (``available``: its bytes; default: this machine's)."""
+    if available is None:
+        try:
+            available = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        except (ValueError, OSError, AttributeError):
+            return
+    need, what = memory_estimate(cfg)
+    if need > 0.9 * available:
+        raise ConfigError([f"memory: the run needs about {need / 2**30:.1f} GiB ({what}) and "
+                           f"this machine has {available / 2**30:.1f} GiB; lower sac.buffer_size, "
+                           f"trainer.lanes or inner.envs_per_lane"])
+
+
 def make_trainer(cfg: BilevelConfig, resume: str | None = None, write: bool = True,
                  configurator=None) -> NestedTrainer:
     """Everything of a run, wired: the executor of the lane groups (lower level), the
@@ -192,6 +237,7 @@ def make_trainer(cfg: BilevelConfig, resume: str | None = None, write: bool = Tr
     ``configurator``: an object of the configurator protocol to use instead of building one
     (docs/extending.md); ``cfg.trainer.configurator`` names it in the run's records.
     """
+    check_memory(cfg)
     point = None
     if resume:
         point = read_checkpoint(resume)

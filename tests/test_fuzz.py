@@ -147,3 +147,25 @@ def test_a_checkpoint_entry_that_does_not_fit_is_one_error_naming_it(analytic_ru
     cfg = load_config(compose("smoke", [*ANALYTIC, f"run_dir={run}"]))
     with pytest.raises(CheckpointError, match=f"checkpoint entry {entry}|lane-group files"):
         make_trainer(cfg, resume=str(run), write=False).close()
+
+
+def test_a_run_larger_than_the_machine_stops_naming_its_estimate():
+    import torch
+
+    from bilevel_torchrl.config import compose
+    from bilevel_torchrl.factory import check_memory, make_lanes, memory_estimate
+
+    # the estimate of a replay transition errs high, within 2x of what TorchRL allocates
+    cfg = load_config(compose("smoke", ["trainer.lanes=1"]))
+    lanes = make_lanes(cfg)
+    lanes.configure(torch.zeros(1, 2))
+    lanes.train(60)
+    st = lanes.learner.buffer.storage._storage
+    real = sum(v.numel() * v.element_size() for v in st.values(True, True)) / cfg.sac.buffer_size
+    need, _ = memory_estimate(cfg)
+    per = (need - cfg.trainer.lanes * 2**20) / cfg.sac.buffer_size
+    assert real <= per <= 2 * real
+    check_memory(cfg, available=2 * need)  # fits: nothing said
+    with pytest.raises(ConfigError, match=r"memory: the run needs about .* GiB \(1 x "
+                                          r"sac.buffer_size=10000 transitions"):
+        check_memory(cfg, available=need)
