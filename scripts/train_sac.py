@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 import time
 
@@ -102,10 +103,13 @@ def _save_policy(learner: SACLearner, folder: str, env_id: str | None) -> None:
 def main(cfg: DictConfig) -> dict:
     quiet_libraries()
     try:
-        return train(cfg)
+        out = train(cfg)
     except (ConfigError, CheckpointError, RunFolderError) as err:  # train.resume, train.bc_path,
         print(f"train_sac.py: error: {err}", file=sys.stderr)  # sac.hurl.mc_path
         sys.exit(2)
+    if out.get("stop_signal"):  # stopped by a signal after its checkpoint: as shells expect
+        sys.exit(128 + out["stop_signal"])
+    return out
 
 
 def train(cfg: DictConfig) -> dict:
@@ -143,8 +147,8 @@ def _train(learner: SACLearner, run: SACRunConfig, state: dict | None, resume) -
     next_pol = _next(learner.frames, t.policy_every)
     bar = tqdm(total=total, initial=min(learner.frames, total), disable=not t.progress,
                unit="frame", dynamic_ncols=True)
-    last = {}
-    while learner.frames < total:
+    last, stop = {}, _StopOnSignal()
+    while learner.frames < total and not stop.signum:
         chunk = min(t.log_every, total - learner.frames)
         m = learner.train(chunk)
         step = learner.frames
@@ -177,6 +181,15 @@ def _train(learner: SACLearner, run: SACRunConfig, state: dict | None, resume) -
             next_pol = _next(step, t.policy_every)
         bar.set_postfix(postfix)
     bar.close()
+    stop.restore()
+    if stop.signum:  # a clean checkpoint, and no final evaluation: the run is not over
+        writer.flush()
+        writer.close()
+        learner.save(ckpt, include_buffer=t.save_buffer)
+        print(f"stopped by signal {stop.signum} after {learner.frames} frames; checkpoint: "
+              f"{ckpt}; continue with train.resume=auto run_dir={run_dir}")
+        learner.close()
+        return {"frames": learner.frames, "stop_signal": stop.signum}
     if last.get("frames") == learner.frames:  # evaluated at these frames already
         final = dict(last)
     else:
@@ -203,6 +216,27 @@ def _train(learner: SACLearner, run: SACRunConfig, state: dict | None, resume) -
 
 
 EVAL_KEYS = ("return", "success_rate", "reach_rate", "length")
+
+
+class _StopOnSignal:
+    """SIGINT and SIGTERM end the training loop after the chunk in progress (``signum``)."""
+
+    def __init__(self):
+        self.signum = None
+        self._old = {}
+        try:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        except ValueError:  # not the main thread
+            self._old = {}
+
+    def _handle(self, signum, frame) -> None:
+        self.signum = self.signum or int(signum)
+
+    def restore(self) -> None:
+        for sig, h in self._old.items():
+            signal.signal(sig, h)
+        self._old = {}
 
 
 def _log_eval(writer, path: str, learner: SACLearner, ev: dict, elapsed: float) -> None:

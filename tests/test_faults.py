@@ -105,3 +105,24 @@ def test_sigint_inside_a_sac_inner_phase_stops_after_the_current_update(tmp_path
     learner = read_group_states(str(run), state)[0]["lanes"]["learner"]
     assert learner["counters"]["frames"] == 2 * done
     assert state["inner_frames"] == 2 * done
+
+
+def test_train_sac_stops_on_a_signal_with_a_checkpoint_and_exits_as_shells_expect(tmp_path):
+    run = tmp_path / "sac"
+    sac = os.path.join(ROOT, "scripts", "train_sac.py")
+    p = _script.popen([sys.executable, sac, "--config-name", "sac_smoke", f"run_dir={run}",
+                       "train.progress=false", "train.total_frames=10000000",
+                       "train.log_every=100"], cwd=ROOT)
+    t0 = time.time()
+    while not (run / "tb").exists():  # training has started
+        assert time.time() - t0 < 120, "training did not start"
+        time.sleep(0.1)
+    time.sleep(2)
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 143, err[-2000:]
+    assert "stopped by signal 15 after" in out and (run / "ckpt.pt").exists()
+    assert not (run / "final_eval.json").exists()  # not finished: a resume goes on
+    r = _script.run([sys.executable, sac, "--config-name", "sac_smoke", f"run_dir={run}",
+                     "train.progress=false", "train.resume=auto"], cwd=ROOT, timeout=300)
+    assert r.returncode == 0 and "resumed from" in r.stdout, r.stderr[-2000:]
