@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 
 from . import provenance
@@ -57,11 +58,15 @@ def atomic_write_csv(rows: list[dict], path: str, fmt=None, record_environment: 
     for r in rows:
         cols += [k for k in r if k not in cols]
 
+    def cell(v):  # strict: an undefined figure (NaN, inf) is an empty cell, as in JSON null
+        v = fmt(v) if fmt else v
+        return "" if isinstance(v, float) and not math.isfinite(v) else v
+
     def write(f):
         w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
         for r in rows:
-            w.writerow({k: fmt(v) for k, v in r.items()} if fmt else r)
+            w.writerow({k: cell(v) for k, v in r.items()})
 
     return atomic_write(path, write, binary=False)
 

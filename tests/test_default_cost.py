@@ -137,7 +137,9 @@ def test_every_row_of_the_cost_band_table(setting):
     cfg, points, J = setting
     with open(os.path.join(ROOT, "docs", "cost_bands.csv"), newline="") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) >= 3
+    assert len(rows) >= 3 and rows[-1]["lambda_high"] == ""  # the last band has no upper edge
+    for r in rows:  # strict CSV: no infinity written, an empty edge is unbounded
+        r["lambda_high"] = r["lambda_high"] or "inf"
     assert float(rows[0]["lambda_low"]) == 0.0 and math.isinf(float(rows[-1]["lambda_high"]))
     for a, b in zip(rows, rows[1:], strict=False):
         assert a["lambda_high"] == b["lambda_low"]  # contiguous

@@ -169,3 +169,19 @@ def test_a_run_larger_than_the_machine_stops_naming_its_estimate():
     with pytest.raises(ConfigError, match=r"memory: the run needs about .* GiB \(1 x "
                                           r"sac.buffer_size=10000 transitions"):
         check_memory(cfg, available=need)
+
+
+def test_csv_and_json_records_are_strict(tmp_path):
+    import json
+
+    from bilevel_torchrl.records import atomic_write_csv, atomic_write_json
+
+    rows = [{"a": math.nan, "b": math.inf, "c": -math.inf, "d": 1.5, "e": "nan-free"}]
+    atomic_write_csv(rows, str(tmp_path / "r.csv"), record_environment=False)
+    assert (tmp_path / "r.csv").read_text().splitlines()[1] == ",,,1.5,nan-free"
+    atomic_write_json({"x": math.nan, "y": [math.inf]}, str(tmp_path / "r.json"))
+    def refuse(c):
+        raise ValueError(c)
+
+    assert json.loads((tmp_path / "r.json").read_text(), parse_constant=refuse) == \
+        {"x": None, "y": [None]}

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from .bench_tables import BENCH
-from .cells import by_seed, fmt, iqm_cell, poi_cell, read_csv, where
+from .cells import by_seed, fmt, iqm_cell, num, poi_cell, read_csv, where
 from .doc_tables import ROOT_TABLES, VALUES, render_value
 from .intervals import iqm_text
 from .robustness import robustness_table
@@ -47,7 +47,7 @@ def cost_bands_table(data):
     out = [["lambda_cost", "path of the grid oracle (the start first)", "moves",
             "shift distance (m)"]]
     for r in rows:
-        hi = float(r["lambda_high"])
+        hi = float(r["lambda_high"]) if r["lambda_high"] else math.inf  # empty: no upper edge
         span = f"{fmt(r['lambda_low'], 'g')} to {fmt(hi, 'g')}" if math.isfinite(hi) \
             else f"above {fmt(r['lambda_low'], 'g')}"
         out.append([span, r["path"], r["moves"], fmt(r["shift_distance"], ".3f")])
@@ -174,7 +174,8 @@ def standin_table(data):
         same = sum(abs(float(r["shift_distance"]) - float(r["oracle_plan_shift_distance"]))
                    < 1e-6 for r in rs)
         out.append([fmt(sigma, "g"), iqm_cell(r["final_S"] for r in rs),
-                    fmt(min(float(r["final_S"]) for r in rs), ".3f"), f"{same} of {len(rs)}"])
+                    fmt(min((x for x in (num(r["final_S"]) for r in rs) if not math.isnan(x)),
+                            default=math.nan), ".3f"), f"{same} of {len(rs)}"])
     return out
 
 
