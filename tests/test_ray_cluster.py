@@ -1,13 +1,20 @@
 """A multi-node run on Ray's simulated cluster (``ray.cluster_utils.Cluster``): a head with no
 CPUs and two one-CPU nodes, joined through ``ray.address``. Each lane group's actor lands on
 its own node, and the run gives the serial executor's numbers; a grid of runs placed on it by
-the experiment runner gives the CSVs of the same grid run in one process."""
+the experiment runner gives the CSVs of the same grid run in one process; a user's plugin reaches
+the actors on the nodes."""
+
+import os
 
 import ray
 from ray.cluster_utils import Cluster
+from test_example import SMALL
 
+import bilevel_torchrl
 from bilevel_torchrl.config import compose, load_config
 from bilevel_torchrl.factory import make_trainer
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 OVER = ["trainer.progress=false", "trainer.figure_every=0", "inner.lane_groups=2",
         "trainer.outer_iterations=2"]
@@ -33,6 +40,14 @@ def test_groups_and_grids_spread_over_the_nodes_of_a_cluster_and_match_serial(tm
         tr, h_ray, placement = run([f"run_dir={tmp_path / 'ray'}", "executor=ray",
                                     f"ray.address={cluster.address}"])
         on, on_scores, runs = grid_csv(tmp_path, "cluster", ["--ray-address", cluster.address])
+        # a user's plugin reaches the actors on the nodes too (docs/extending.md's example):
+        # they check the config, whose configurator only the plugin registers
+        plug = bilevel_torchrl.train(
+            [*SMALL, "trainer.oracle_every=0", "trainer.final_evaluation=false",
+             "trainer.outer_iterations=1", "executor=ray", "inner.lane_groups=2",
+             f"ray.address={cluster.address}", f"run_dir={tmp_path / 'plugin'}"],
+            config_name="pendulum", config_dirs=[os.path.join(ROOT, "examples", "pendulum",
+                                                              "configs")])
     finally:
         ray.shutdown()
         cluster.shutdown()
@@ -41,3 +56,4 @@ def test_groups_and_grids_spread_over_the_nodes_of_a_cluster_and_match_serial(tm
     assert [h["J_mean"] for h in h_ray] == [h["J_mean"] for h in h_serial]
     assert (on, on_scores) == serial_grid  # the grid's CSVs as the runs in one process gave
     assert (runs / "ppo_seed1" / "run_result.json").exists()
+    assert plug["iterations"] == 1
