@@ -97,8 +97,9 @@ class BilevelConfig:
     """A scripts/train_sac.py checkpoint whose weights warm-start the inner learner(s)."""
 
     overwrite: bool = False
-    """true: a run_dir that holds another run is cleared first (its checkpoints, lane-group
-    files, TensorBoard events and summary); false: such a run_dir stops the run before any
+    """true: a run_dir that holds another run is cleared first: its checkpoints, lane-group
+    files, TensorBoard events, summary and history, by name (a folder that also holds other
+    files stops the run instead, naming them); false: such a run_dir stops the run before any
     work, naming the two ways on (``resume=DIR``, or a new run_dir)."""
 
     executor: str = "serial"
