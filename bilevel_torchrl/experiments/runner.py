@@ -57,28 +57,22 @@ STOPPED = 3  # a local run's exit status when a stop signal ended it before its 
 
 class GridError(RuntimeError):
     """Some runs of a grid failed (the others finished); ``failed`` holds their folders.
-    ``status``: the exit status a script gives (1; 2 for runs whose config is bad, refused
-    before any run started)."""
+    ``status``: the exit status a script gives."""
 
     status = 1
+    what = "failed (rerun the same command to retry them; the others are kept)"
 
     def __init__(self, failed: list[tuple[str, str]], total: int):
         self.failed = failed
         lines = "\n".join(f"  {folder}: {why}" for folder, why in failed)
-        super().__init__(f"{len(failed)} of {total} runs failed (rerun the same command to "
-                         f"retry them; the others are kept):\n{lines}")
+        super().__init__(f"{len(failed)} of {total} runs {self.what}:\n{lines}")
 
 
 class GridConfigError(GridError):
     """Runs whose config is bad, found before any run of the grid starts."""
 
     status = 2
-
-    def __init__(self, failed: list[tuple[str, str]], total: int):
-        self.failed = failed
-        lines = "\n".join(f"  {folder}: {why}" for folder, why in failed)
-        RuntimeError.__init__(self, f"{len(failed)} of {total} runs have a bad config; none was "
-                                    f"started:\n{lines}")
+    what = "have a bad config; none was started"
 
 
 @dataclass
