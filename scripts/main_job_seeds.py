@@ -110,8 +110,6 @@ def evaluate_finished(folder: str, name: str = "final_evaluation.json") -> dict:
     (serially, by the one reader of a run), writing nothing into the run but
     <folder>/<name>. For a run of a version whose summary has none, or none of the paired
     score; it repeats the run's own numbers (the same state and random streams)."""
-    import dataclasses
-
     from bilevel_torchrl.api import read_run
     from bilevel_torchrl.factory import make_trainer
     from bilevel_torchrl.records import atomic_write_json
@@ -119,9 +117,8 @@ def evaluate_finished(folder: str, name: str = "final_evaluation.json") -> dict:
 
     path = os.path.join(folder, name)
     if not os.path.exists(path):
-        point, cfg = read_run(folder)
-        trainer = make_trainer(dataclasses.replace(cfg, run_dir=point.run_dir),
-                               resume=point.path, write=False)
+        point, cfg = read_run(folder)  # its run_dir is the run's own folder
+        trainer = make_trainer(cfg, resume=point.path, write=False)
         try:
             atomic_write_json(final_evaluation(trainer), path)
         finally:
