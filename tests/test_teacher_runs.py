@@ -150,3 +150,25 @@ def test_a_teacher_run_logs_its_buffer_and_the_scores(tmp_path):
             "inner/scores/return_max"} <= set(inner.Tags()["scalars"])
     size = [e.value for e in outer.Scalars("outer/teacher/buffer_size")]
     assert size == [4.0, 4.0]  # 2 lanes x K = 2 new configurations filled it in iteration 1
+
+
+@pytest.mark.parametrize("teacher", ["plr", "accel"])
+def test_a_buffer_with_free_slots_is_saved_in_a_good_checkpoint(tmp_path, teacher):
+    """The shipped capacity (64) outlasts the first iteration's placements: the buffer's free
+    slots must not read as non-finite state, or no checkpoint is ever written."""
+    tr = make_trainer(smoke(tmp_path, f"trainer.configurator={teacher}", "teacher.capacity=64",
+                            "trainer.outer_iterations=1"))
+    try:
+        tr.run()
+        buf = tr.configurator.state_dict()["buffer"]
+    finally:
+        tr.close()
+    assert 0 < buf["size"] < 64
+    assert tr.last_checkpoint is not None and torch.isfinite(buf["max_return"]).all()
+    again = make_trainer(smoke(tmp_path, f"trainer.configurator={teacher}", "teacher.capacity=64",
+                               "trainer.outer_iterations=1"), resume=str(tmp_path))
+    try:
+        state = again.configurator.state_dict()["buffer"]
+    finally:
+        again.close()
+    assert torch.equal(state["max_return"], buf["max_return"])

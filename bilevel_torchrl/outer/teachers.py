@@ -42,7 +42,9 @@ class LevelBuffer:
         self.capacity, self.dim = int(capacity), int(dim)
         self.configs = torch.zeros(self.capacity, self.dim, dtype=torch.float64)
         self.scores = torch.zeros(self.capacity, dtype=torch.float64)
-        self.max_return = torch.full((self.capacity,), -float("inf"), dtype=torch.float64)
+        # a free slot's R_max is never read (insert sets it); 0 rather than -inf keeps the
+        # buffer finite, as every good checkpoint must be
+        self.max_return = torch.zeros(self.capacity, dtype=torch.float64)
         self.last_placed = torch.zeros(self.capacity, dtype=torch.long)
         self.size = 0
         self.clock = 0
@@ -116,6 +118,7 @@ class LevelBuffer:
         for k in ("configs", "scores", "max_return", "last_placed"):
             setattr(self, k, state[k].clone())
         self.size, self.clock = int(state["size"]), int(state["clock"])
+        self.max_return[self.size:] = 0.0  # older checkpoints held -inf in free slots
 
 
 def configuration_score(kind: str, scores: dict, prior_max: Tensor | None = None) -> Tensor:
