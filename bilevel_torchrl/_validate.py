@@ -14,7 +14,8 @@ from typing import Any
 
 def real(name: str, value: Any, *, low: float | None = None, high: float | None = None,
          low_open: bool = False, high_open: bool = False) -> float:
-    """A finite float within the given (closed unless ``*_open``) bounds."""
+    """A finite float within the given (closed unless ``*_open``) bounds; a side left open
+    (None) is still bounded by :data:`MAX_REAL`."""
     if isinstance(value, bool) or not isinstance(value, Real):
         raise ValueError(f"{name}: must be a real number, got {value!r}")
     value = float(value)
@@ -24,6 +25,8 @@ def real(name: str, value: Any, *, low: float | None = None, high: float | None 
         raise ValueError(f"{name}: must be {'>' if low_open else '>='} {low}, got {value}")
     if high is not None and (value >= high if high_open else value > high):
         raise ValueError(f"{name}: must be {'<' if high_open else '<='} {high}, got {value}")
+    if abs(value) > MAX_REAL:
+        raise ValueError(f"{name}: must be within +-{MAX_REAL:g}, got {value}")
     return value
 
 
@@ -32,9 +35,10 @@ def owned_real(owner: str, name: str, value: Any, **bounds) -> float:
     return real(f"{owner}.{name}", value, **bounds)
 
 
-def owned_integer(owner: str, name: str, value: Any, low: int | None = None) -> int:
+def owned_integer(owner: str, name: str, value: Any, low: int | None = None,
+                  high: int | None = None) -> int:
     """:func:`integer` of the field ``<owner>.<name>``."""
-    return integer(f"{owner}.{name}", value, low)
+    return integer(f"{owner}.{name}", value, low, MAX_COUNT if high is None else high)
 
 
 def owned_choice(owner: str, name: str, value: Any, options: tuple[str, ...]) -> str:
@@ -42,11 +46,30 @@ def owned_choice(owner: str, name: str, value: Any, options: tuple[str, ...]) ->
     return choice(f"{owner}.{name}", value, options)
 
 
+# The finite range of each kind of quantity a field holds: what a run on a real machine can
+# use. A value beyond it (``1e308``, a width of a million) stops before any work; the run's
+# memory, which several fields set together, is estimated and checked on top of these.
 #: The largest count any field takes (frames, iterations, buffer sizes, seeds, ...): beyond it
-#: no run on a real machine finishes, and a value such as ``1e308`` stops before any work.
+#: no run on a real machine finishes.
 MAX_COUNT = 10**9
+#: The largest magnitude of any real field without a narrower range (coefficients, scales,
+#: weights, costs): beyond it float32 losses and rewards overflow.
+MAX_REAL = 1e6
 #: The largest learning rate any optimizer takes (Adam above 1 only diverges).
 MAX_LR = 1.0
+#: A hidden layer's width, and the layers of one network.
+MAX_WIDTH = 8192
+MAX_LAYERS = 32
+#: A batch's or minibatch's samples, a level buffer's entries.
+MAX_BATCH = 2**20
+#: Episodes behind one estimate (an evaluation, a J), optimizer epochs per update.
+MAX_EPISODES = 10**6
+MAX_EPOCHS = 10**4
+#: CPUs or threads of one process or actor.
+MAX_THREADS = 1024
+#: Steps of one episode (an env's time limit, the outer horizon K), points of a grid axis.
+MAX_STEPS = 10**6
+MAX_GRID_AXIS = 1001
 
 
 def integer(name: str, value: Any, low: int | None = None, high: int = MAX_COUNT) -> int:
@@ -91,13 +114,16 @@ def choice(name: str, value: Any, options: tuple[str, ...]) -> str:
 
 
 def layers(name: str, value: Any) -> tuple[int, ...]:
-    """Hidden-layer widths: a non-empty sequence of positive ints."""
+    """Hidden-layer widths: a non-empty sequence of positive ints (see :data:`MAX_WIDTH`)."""
     try:
         widths = tuple(value)
     except TypeError:
         raise ValueError(f"{name}: must be a list of layer widths, got {value!r}") from None
     if not widths or any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in widths):
         raise ValueError(f"{name}: must be a non-empty list of positive ints, got {value!r}")
+    if len(widths) > MAX_LAYERS or max(widths) > MAX_WIDTH:
+        raise ValueError(f"{name}: at most {MAX_LAYERS} layers of at most {MAX_WIDTH} units "
+                         f"each, got {value!r}")
     return widths
 
 

@@ -47,7 +47,7 @@ from .inner import SACConfig
 from .lower import RayConfig
 from .outer import PPOConfig, TeacherConfig
 from .trainer import TrainerConfig
-from .trainer.config import teacher_errors
+from .trainer.config import MAX_LANES, teacher_errors
 from .upper import UpperConfig
 
 INNER_KINDS = ("sac", "analytic", "tabular")
@@ -76,7 +76,7 @@ class InnerConfig:
         if self.kind not in plugins.LOWER_LEVELS:
             self.kind = v.choice("inner.kind", self.kind, INNER_KINDS)
         self.lane_groups = v.integer("inner.lane_groups", self.lane_groups, 1)
-        self.envs_per_lane = v.integer("inner.envs_per_lane", self.envs_per_lane, 1)
+        self.envs_per_lane = v.integer("inner.envs_per_lane", self.envs_per_lane, 1, MAX_LANES)
 
 
 @dataclass

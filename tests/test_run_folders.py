@@ -240,7 +240,8 @@ def test_a_full_disk_is_one_line_naming_the_file_and_the_last_good_checkpoint(sm
 @pytest.mark.parametrize("over,said", [
     (["device=cuda"], "device: this machine has no CUDA device"),
     (["upper.lambda_cost=1e308"], "upper.lambda_cost: must be <= 1000000.0"),
-    (["upper.max_shift=1e30"], "upper.max_shift: must be at most the box's width 0.5"),
+    (["upper.max_shift=1e30"], "upper.max_shift: must be within +-1e+06, got 1e+30"),
+    (["upper.max_shift=30"], "upper.max_shift: must be at most the box's width 0.5"),
 ])
 def test_absurd_values_stop_before_any_work(tmp_path, over, said):
     if over == ["device=cuda"] and torch.cuda.is_available():

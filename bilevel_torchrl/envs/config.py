@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .._validate import MAX_STEPS
 from .._validate import owned_integer as _int
 from .._validate import owned_real as _real
 
@@ -65,7 +66,8 @@ class ReacherConfig:
         self.reward_dist_weight = _real(o, "reward_dist_weight", self.reward_dist_weight)
         self.reward_control_weight = _real(o, "reward_control_weight",
                                            self.reward_control_weight)
-        self.max_episode_steps = _int(o, "max_episode_steps", self.max_episode_steps, 1)
+        self.max_episode_steps = _int(o, "max_episode_steps", self.max_episode_steps, 1,
+                                      MAX_STEPS)
         self.num_envs = _int(o, "num_envs", self.num_envs, 1)
         if not isinstance(self.device, str):
             raise ValueError(f"{o}.device: must be a str, got {self.device!r}")

@@ -31,8 +31,8 @@ def _real(name: str, v: Any) -> float:
     return _v.real(name, v)
 
 
-def _int(name: str, v: Any, lo: int | None = None) -> int:
-    return _v.integer(name, v, lo)
+def _int(name: str, v: Any, lo: int | None = None, hi: int = _v.MAX_COUNT) -> int:
+    return _v.integer(name, v, lo, hi)
 
 
 def _positive(name: str, v: Any) -> float:
@@ -125,9 +125,9 @@ class HuRLConfig:
             raise _err("hurl.mc_path", self.mc_path, "must name an offline data file for mc")
         self.mc_hidden = _hidden("hurl.mc_hidden", self.mc_hidden)
         _choice("hurl.mc_activation", self.mc_activation, ACTIVATIONS)
-        self.mc_epochs = _int("hurl.mc_epochs", self.mc_epochs, 1)
+        self.mc_epochs = _int("hurl.mc_epochs", self.mc_epochs, 1, _v.MAX_EPOCHS)
         _v.learning_rate("hurl.mc_lr", self.mc_lr)
-        self.mc_batch_size = _int("hurl.mc_batch_size", self.mc_batch_size, 1)
+        self.mc_batch_size = _int("hurl.mc_batch_size", self.mc_batch_size, 1, _v.MAX_BATCH)
 
 
 @dataclass
@@ -208,7 +208,7 @@ class SACConfig:
             self.device in ("cpu", "cuda", "auto") or self.device.startswith("cuda:")
         ):
             raise _err("device", self.device, "must be cpu, cuda, cuda:N or auto")
-        self.num_envs = _int("num_envs", self.num_envs, 1)
+        self.num_envs = _int("num_envs", self.num_envs, 1, _v.MAX_BATCH)
         self.actor_hidden = _hidden("actor_hidden", self.actor_hidden)
         self.critic_hidden = _hidden("critic_hidden", self.critic_hidden)
         _choice("activation", self.activation, ACTIVATIONS)
@@ -229,7 +229,7 @@ class SACConfig:
         else:
             _real("target_entropy", self.target_entropy)
         _choice("loss_function", self.loss_function, LOSS_FUNCTIONS)
-        self.batch_size = _int("batch_size", self.batch_size, 1)
+        self.batch_size = _int("batch_size", self.batch_size, 1, _v.MAX_BATCH)
         self.buffer_size = _int("buffer_size", self.buffer_size, 1)
         self.init_random_frames = _int("init_random_frames", self.init_random_frames, 0)
         self.frames_per_batch = _int("frames_per_batch", self.frames_per_batch, 1)
@@ -243,11 +243,12 @@ class SACConfig:
         if not u >= 0 or math.isinf(u):
             raise _err("utd_ratio", self.utd_ratio, "must be finite and >= 0")
         if self.updates_per_batch is not None:
-            self.updates_per_batch = _int("updates_per_batch", self.updates_per_batch, 0)
+            self.updates_per_batch = _int("updates_per_batch", self.updates_per_batch, 0,
+                                         _v.MAX_BATCH)
         _choice("backend", self.backend, BACKENDS)
-        self.eval_episodes = _int("eval_episodes", self.eval_episodes, 1)
+        self.eval_episodes = _int("eval_episodes", self.eval_episodes, 1, _v.MAX_EPISODES)
         _choice("nonfinite", self.nonfinite, ("raise", "skip"))
-        self.num_threads = _int("num_threads", self.num_threads, 0)
+        self.num_threads = _int("num_threads", self.num_threads, 0, _v.MAX_THREADS)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form (checkpoints, TensorBoard hparams)."""

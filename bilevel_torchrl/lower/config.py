@@ -28,6 +28,8 @@ class RayConfig:
     def __post_init__(self):
         if self.address is not None and (not isinstance(self.address, str) or not self.address):
             raise ValueError(f"ray.address: must be null, \"auto\" or HOST:PORT, got {self.address!r}")
-        self.num_cpus = v.integer("ray.num_cpus", self.num_cpus, 0)
-        self.cpus_per_actor = v.real("ray.cpus_per_actor", self.cpus_per_actor, low=0.0)
-        self.threads_per_actor = v.integer("ray.threads_per_actor", self.threads_per_actor, 0)
+        self.num_cpus = v.integer("ray.num_cpus", self.num_cpus, 0, v.MAX_THREADS)
+        self.cpus_per_actor = v.real("ray.cpus_per_actor", self.cpus_per_actor, low=0.0,
+                                     high=v.MAX_THREADS)
+        self.threads_per_actor = v.integer("ray.threads_per_actor", self.threads_per_actor, 0,
+                                           v.MAX_THREADS)

@@ -84,8 +84,9 @@ class PPOConfig:
         self.lr = v.learning_rate(f"{o}.lr", self.lr)
         self.gae_lambda = v.real(f"{o}.gae_lambda", self.gae_lambda, low=0.0, high=1.0)
         self.clip_epsilon = v.real(f"{o}.clip_epsilon", self.clip_epsilon, low=0.0, low_open=True)
-        self.epochs = v.integer(f"{o}.epochs", self.epochs, 1)
-        self.minibatch_size = v.integer(f"{o}.minibatch_size", self.minibatch_size, 1)
+        self.epochs = v.integer(f"{o}.epochs", self.epochs, 1, v.MAX_EPOCHS)
+        self.minibatch_size = v.integer(f"{o}.minibatch_size", self.minibatch_size, 1,
+                                        v.MAX_BATCH)
         self.entropy_coeff = v.real(f"{o}.entropy_coeff", self.entropy_coeff, low=0.0)
         self.critic_coeff = v.real(f"{o}.critic_coeff", self.critic_coeff, low=0.0)
         self.max_grad_norm = v.real(f"{o}.max_grad_norm", self.max_grad_norm, low=0.0,
@@ -162,7 +163,7 @@ class TeacherConfig:
 
     def __post_init__(self):
         o = "teacher"
-        self.capacity = v.integer(f"{o}.capacity", self.capacity, 1)
+        self.capacity = v.integer(f"{o}.capacity", self.capacity, 1, v.MAX_BATCH)
         self.replay_prob = v.real(f"{o}.replay_prob", self.replay_prob, low=0.0, high=1.0)
         self.temperature = v.real(f"{o}.temperature", self.temperature, low=0.0, low_open=True)
         self.staleness_coef = v.real(f"{o}.staleness_coef", self.staleness_coef, low=0.0,

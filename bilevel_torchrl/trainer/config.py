@@ -104,7 +104,8 @@ class TrainerConfig:
         o = "TrainerConfig"
         self.outer_iterations = v.integer(f"{o}.outer_iterations", self.outer_iterations, 1)
         self.lanes = v.integer(f"{o}.lanes", self.lanes, 1, MAX_LANES)
-        self.eval_episodes = v.integer(f"{o}.eval_episodes", self.eval_episodes, 1)
+        self.eval_episodes = v.integer(f"{o}.eval_episodes", self.eval_episodes, 1,
+                                       v.MAX_EPISODES)
         if not (self.configurator in CONFIGURATORS or plugins.is_spec(self.configurator)
                 or self.configurator in plugins.CONFIGURATORS):
             raise ValueError(f"{o}.configurator: must be one of "
@@ -120,20 +121,25 @@ class TrainerConfig:
                              f"(trainer.configurator={self.configurator!r}), got "
                              f"{self.configurator_args!r}")
         self.reward_scale = v.real(f"{o}.reward_scale", self.reward_scale, low=0.0, low_open=True)
-        self.oracle_grid = v.integer(f"{o}.oracle_grid", self.oracle_grid, 0)
+        self.oracle_grid = v.integer(f"{o}.oracle_grid", self.oracle_grid, 0,
+                                     v.MAX_GRID_AXIS)
         if self.oracle_grid == 1:
             raise ValueError(f"{o}.oracle_grid: must be 0 (auto) or >= 2, got 1")
-        self.oracle_shifts = v.integer(f"{o}.oracle_shifts", self.oracle_shifts, 2)
+        self.oracle_shifts = v.integer(f"{o}.oracle_shifts", self.oracle_shifts, 2,
+                                       v.MAX_GRID_AXIS)
         self.oracle_every = v.integer(f"{o}.oracle_every", self.oracle_every, 0)
-        self.reference_episodes = v.integer(f"{o}.reference_episodes", self.reference_episodes, 0)
+        self.reference_episodes = v.integer(f"{o}.reference_episodes", self.reference_episodes,
+                                            0, v.MAX_EPISODES)
         self.figure_every = v.integer(f"{o}.figure_every", self.figure_every, 0)
         self.reference_phase_frames = v.integer(f"{o}.reference_phase_frames",
                                                 self.reference_phase_frames, 0)
         self.seed = v.integer(f"{o}.seed", self.seed, 0)
-        self.keep_checkpoints = v.integer(f"{o}.keep_checkpoints", self.keep_checkpoints, 1)
+        self.keep_checkpoints = v.integer(f"{o}.keep_checkpoints", self.keep_checkpoints, 1,
+                                          v.MAX_EPOCHS)
         self.progress = v.boolean(f"{o}.progress", self.progress)
         self.tensorboard = v.boolean(f"{o}.tensorboard", self.tensorboard)
-        self.max_group_restarts = v.integer(f"{o}.max_group_restarts", self.max_group_restarts, 0)
+        self.max_group_restarts = v.integer(f"{o}.max_group_restarts",
+                                            self.max_group_restarts, 0, v.MAX_EPOCHS)
         self.warmup_frames = v.integer(f"{o}.warmup_frames", self.warmup_frames, 0)
         self.final_evaluation = v.boolean(f"{o}.final_evaluation", self.final_evaluation)
 

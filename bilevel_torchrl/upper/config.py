@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from .._validate import MAX_STEPS
 from .._validate import owned_choice as _choice
 from .._validate import owned_integer as _int
 from .._validate import owned_real as _real
@@ -134,7 +135,7 @@ class UpperConfig:
 
     def __post_init__(self):
         o = "UpperConfig"
-        self.horizon = _int(o, "horizon", self.horizon, 1)
+        self.horizon = _int(o, "horizon", self.horizon, 1, MAX_STEPS)
         self.lambda_cost = _real(o, "lambda_cost", self.lambda_cost, low=0.0,
                                  high=LAMBDA_COST_MAX)
         self.reset_mode = _choice(o, "reset_mode", self.reset_mode, ("fixed", "uniform"))
