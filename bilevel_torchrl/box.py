@@ -215,6 +215,15 @@ class ConfigBox:
 
 def nearest(points: Tensor, theta: Tensor) -> Tensor:
     """Index of the point of ``points`` ``[m, d]`` nearest each ``theta`` ``[..., d]``
-    (lowest index on ties): the grid cell a configuration snaps to."""
-    dist = torch.cdist(theta.reshape(-1, points.shape[-1]).to(points.dtype), points)
-    return dist.argmin(-1).reshape(theta.shape[:-1])
+    (lowest index on ties): the grid cell a configuration snaps to. The distances are formed
+    for a chunk of ``theta`` at a time, at most :data:`NEAREST_CHUNK` of them, so that a
+    fine grid's memory grows with its points rather than with their square."""
+    flat = theta.reshape(-1, points.shape[-1]).to(points.dtype)
+    rows = max(1, NEAREST_CHUNK // max(1, points.shape[0]))
+    out = [torch.cdist(flat[i:i + rows], points).argmin(-1) for i in range(0, len(flat), rows)]
+    idx = torch.cat(out) if out else torch.zeros(0, dtype=torch.long)
+    return idx.reshape(theta.shape[:-1])
+
+
+#: The most distances :func:`nearest` holds at once (float64: 128 MiB).
+NEAREST_CHUNK = 2**24

@@ -12,14 +12,16 @@ import functools
 import math
 import os
 
+from . import box as box_module
 from . import plugins
+from .box import GRID_ORACLE_MAX_DIM
 from .checkpoint import CheckpointError, load_checkpoint
 from .config import BilevelConfig, ConfigError, check_resume, load_config
 from .device import resolve_device
 from .envs import AnalyticLane, ConfigSpace, TabularLane, make_gym_env, make_space
 from .envs import set_env_config as _set_env_config
 from .envs.spaces import build_space
-from .inner import sac_from_env_config
+from .inner import memory, sac_from_env_config
 from .lower import PerLane, RayExecutor, SACLanes, SerialExecutor, connect_ray
 from .outer import TEACHERS, FixedConfigurator, PPOConfigurator, RandomConfigurator, make_teacher
 from .seeding import seed_everything
@@ -177,48 +179,45 @@ def _check_saved(cfg: BilevelConfig, saved: dict, source: str) -> None:
     check_resume(saved, cfg, source)
 
 
-#: Bytes per replay transition beyond its observations and action (reward, flags, the
-#: collector's keys): an allowance, so that the estimate errs high.
-_TRANSITION_EXTRA = 64
-_ENV_BYTES = 2**20  # one sub-env's MuJoCo model, data and wrappers: an allowance
-_REACHER_DIMS = (10, 2)  # Reacher-v5's observation and action sizes
-
-
 def memory_estimate(cfg: BilevelConfig) -> tuple[int, str]:
-    """``(bytes, what)``: what the run's replay buffers (each allocated whole by TorchRL's
-    ``LazyTensorStorage`` at its first write) and sub-envs take, roughly; ``what`` says how."""
+    """``(bytes, what)``: what the run's learners (``inner.memory``), sub-envs and oracle
+    grid take, roughly; ``what`` says how."""
     subenvs = cfg.trainer.lanes * cfg.inner.envs_per_lane
-    total, parts = subenvs * _ENV_BYTES, [f"{subenvs} sub-envs"]
+    total, parts = subenvs * memory.ENV_BYTES, [f"{subenvs} sub-envs"]
     if cfg.inner.kind == "sac":
-        obs, act = _REACHER_DIMS
-        if cfg.env.id is not None:
-            import gymnasium as gym
-
-            env = gym.make(cfg.env.id)
-            obs, act = (int(math.prod(s.shape or (1,))) for s in
-                        (env.observation_space, env.action_space))
-            env.close()
-        per = (2 * obs + act) * 4 + _TRANSITION_EXTRA
+        obs, act = memory.env_dims(cfg.env.id)
+        one, what = memory.learner_bytes(cfg.sac, obs, act)
         G = cfg.inner.lane_groups
-        total += G * cfg.sac.buffer_size * per
-        parts.insert(0, f"{G} x sac.buffer_size={cfg.sac.buffer_size} transitions of about {per} "
-                        f"bytes")
+        total += G * one
+        parts[:0] = [f"{G} x {what[0]}", *what[1:]]
+    grid = _grid_bytes(cfg)
+    if grid:
+        total += grid[0]
+        parts.append(grid[1])
     return total, " and ".join(parts)
+
+
+def _grid_bytes(cfg: BilevelConfig) -> tuple[int, str] | None:
+    """The oracle grid's upper MDP: m points x B shifts of a next index, a cost and the
+    step's float64 temporaries (``upper.grid.grid_upper_mdp``); None without a grid."""
+    box = default_box(cfg.upper)  # its sizes only: no names needed
+    if box.dim > GRID_ORACLE_MAX_DIM:
+        return None
+    m = math.prod(box.grid_sizes(cfg.trainer.oracle_grid))
+    B = cfg.trainer.oracle_shifts ** box.dim
+    need = m * B * (16 + 3 * 8 * box.dim) + 8 * box_module.NEAREST_CHUNK
+    if need < 2**27:
+        return None
+    return need, (f"an oracle grid of {m} points x {B} shifts (trainer.oracle_grid, "
+                  f"trainer.oracle_shifts)")
 
 
 def check_memory(cfg: BilevelConfig, available: int | None = None) -> None:
     """A ConfigError, before any work, when the run would need more memory than the machine
     has (``available``: its bytes; default: this machine's)."""
-    if available is None:
-        try:
-            available = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-        except (ValueError, OSError, AttributeError):
-            return
     need, what = memory_estimate(cfg)
-    if need > 0.9 * available:
-        raise ConfigError([f"memory: the run needs about {need / 2**30:.1f} GiB ({what}) and "
-                           f"this machine has {available / 2**30:.1f} GiB; lower sac.buffer_size, "
-                           f"trainer.lanes or inner.envs_per_lane"])
+    memory.check(need, what, "sac.buffer_size, trainer.lanes or inner.envs_per_lane, or the "
+                 "fields the estimate names", available)
 
 
 def make_trainer(cfg: BilevelConfig, resume: str | None = None, write: bool = True,

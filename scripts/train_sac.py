@@ -28,11 +28,12 @@ from omegaconf import DictConfig
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from bilevel_torchrl._structured import ConfigError, field_names, unknown_keys
+from bilevel_torchrl._structured import ConfigError, field_names, override_errors, unknown_keys
 from bilevel_torchrl.checkpoint import CheckpointError, load_checkpoint, save_data
 from bilevel_torchrl.console import quiet_libraries
 from bilevel_torchrl.inner import SACLearner, behavior_clone, sac_from_env_config
 from bilevel_torchrl.inner.hurl import load_offline
+from bilevel_torchrl.inner.memory import check_sac_run
 from bilevel_torchrl.inner.run_config import SACRunConfig, load_sac_config
 from bilevel_torchrl.trainer import TRAINER_KIND
 from bilevel_torchrl.trainer.run_folder import SAC_FILES, SAC_PATTERNS, RunFolderError, claim
@@ -78,6 +79,7 @@ def build(cfg: DictConfig):
     folder's lock of a Hydra config: every bad field of the env, sac and train sections in
     one ConfigError, a resume checked and the folder claimed, before any work."""
     run = load_sac_config(cfg)
+    check_sac_run(run)
     ckpt = os.path.join(run.run_dir, "ckpt.pt")
     resume = run.train.resume
     if resume == "auto":
@@ -268,6 +270,7 @@ def _next(frames: int, every: int) -> int | None:
 
 if __name__ == "__main__":
     bad = unknown_keys(sys.argv[1:], field_names(SACRunConfig), also=("env",))
+    bad += override_errors(sys.argv[1:], SACRunConfig)
     if bad:
         print("train_sac.py: invalid config:\n  - " + "\n  - ".join(bad), file=sys.stderr)
         sys.exit(2)
