@@ -22,3 +22,21 @@ def check_finite(where: str, **values) -> None:
             bad.append(f"{name}={val}")
     if bad:
         raise NonFiniteError(f"{where}: non-finite " + ", ".join(bad))
+
+
+def nonfinite_entries(state, prefix: str = "", skip: tuple[str, ...] = ()) -> list[str]:
+    """The names of the floating tensors in a (nested) state dict that hold NaN or inf: what
+    must never be saved as a good checkpoint. Entries named in ``skip`` are not read."""
+    out = []
+    items = state.items() if isinstance(state, dict) else enumerate(state) \
+        if isinstance(state, list | tuple) else ()
+    for k, val in items:
+        name = f"{prefix}{k}"
+        if k in skip:
+            continue
+        if isinstance(val, torch.Tensor):
+            if val.is_floating_point() and not bool(torch.isfinite(val).all()):
+                out.append(name)
+        elif isinstance(val, dict | list | tuple):
+            out += nonfinite_entries(val, name + ".", skip)
+    return out

@@ -25,7 +25,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from bilevel_torchrl._structured import field_names, unknown_keys
+from bilevel_torchrl._structured import field_names, override_errors, unknown_keys
 from bilevel_torchrl.api import WRITE_ERRORS, last_checkpoint, train
 from bilevel_torchrl.checkpoint import CheckpointError
 from bilevel_torchrl.config import RENAMED_UPPER, BilevelConfig, ConfigError
@@ -55,8 +55,9 @@ def main(cfg: DictConfig) -> None:
         sys.exit(2)
     except NonFiniteError as err:  # the last checkpoint on disk is the last good state
         print(f"train_bilevel.py: stopped: {err}", file=sys.stderr)
-        print(f"train_bilevel.py: the last good checkpoint is {last_checkpoint()}",
-              file=sys.stderr)
+        if "the last good checkpoint is" not in str(err):
+            print(f"train_bilevel.py: the last good checkpoint is {last_checkpoint()}",
+                  file=sys.stderr)
         sys.exit(3)
     if summary.get("stop_signal"):  # stopped by a signal after its clean checkpoint: as shells expect
         sys.exit(128 + summary["stop_signal"])
@@ -66,6 +67,7 @@ if __name__ == "__main__":
     # Unknown keys, each with the nearest field, before Hydra's own one-key error.
     bad = unknown_keys(sys.argv[1:], field_names(BilevelConfig) + [f"upper.{k}" for k in RENAMED_UPPER],
                        also=("env", "inner", "inner_sharing", "envs_per_lane"))
+    bad += override_errors(sys.argv[1:], BilevelConfig)
     if bad:
         print("train_bilevel.py: invalid config:\n  - " + "\n  - ".join(bad), file=sys.stderr)
         sys.exit(2)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import inspect
+import os
 import threading
 import time
 
@@ -20,6 +21,7 @@ import torch
 from torch import Tensor
 
 from ..checkpoint import CheckpointError, file_sha256, load_checkpoint, save_checkpoint
+from ..guards import NonFiniteError, nonfinite_entries
 from ..seeding import rng_state, seed_everything, set_rng_state
 from ..upper import INNER_RESETS, InnerResult
 
@@ -276,8 +278,16 @@ class LaneGroup:
             self.initial = state["initial"]  # the run's own start (inner_init may have moved)
 
     def save(self, path: str) -> str:
-        """Write this group's state atomically to ``path``; returns the file's SHA-256."""
-        save_checkpoint(self.state_dict(), path)
+        """Write this group's state atomically to ``path``; returns the file's SHA-256. A
+        learner whose state holds NaN or inf is never saved (:class:`NonFiniteError`)."""
+        state = self.state_dict()
+        # a replay buffer's storage is allocated whole and uninitialized beyond what it holds;
+        # what it holds passed the env's own guard (envs.batch) as it was collected
+        bad = nonfinite_entries(state, skip=("buffer",))
+        if bad:
+            raise NonFiniteError(f"{os.path.basename(path)}: the lower level's "
+                                 f"{', '.join(bad[:4])} hold NaN or inf, so they are not saved")
+        save_checkpoint(state, path)
         return file_sha256(path)
 
     def load(self, path: str, sha256: str | None = None) -> None:

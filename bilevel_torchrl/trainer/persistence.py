@@ -9,8 +9,6 @@ import os
 import sys
 from dataclasses import dataclass
 
-import torch
-
 from ..checkpoint import (
     CheckpointError,
     CheckpointWriteError,
@@ -18,7 +16,7 @@ from ..checkpoint import (
     load_latest,
     save_run_checkpoint,
 )
-from ..guards import NonFiniteError
+from ..guards import NonFiniteError, nonfinite_entries
 
 #: The ``kind`` of ``NestedTrainer.state_dict``.
 TRAINER_KIND = "bilevel_torchrl.NestedTrainer"
@@ -58,7 +56,7 @@ def write_checkpoint(trainer, partial: bool = False) -> str | None:
         return None
     run_dir, it = trainer.run_dir, trainer.iteration
     tag = f"{it:08d}" + ("p" if partial else "")
-    bad = _nonfinite(trainer.configurator.state_dict())
+    bad = nonfinite_entries(trainer.configurator.state_dict())
     if bad:  # never saved as a good checkpoint: the last one stands
         raise NonFiniteError(f"outer iteration {it}: the configurator's {', '.join(bad[:4])} hold "
                              f"NaN or inf, so they are not saved; the last good checkpoint is "
@@ -67,11 +65,10 @@ def write_checkpoint(trainer, partial: bool = False) -> str | None:
         files = trainer.executor.save(run_dir, tag)
         path = save_run_checkpoint(trainer.state_dict(files), run_dir, it,
                                    trainer.cfg.keep_checkpoints, partial=partial)
-    except CheckpointWriteError as err:  # a full disk: the last good checkpoint stands
+    except (CheckpointWriteError, NonFiniteError) as err:  # the last good checkpoint stands
         _prune_group_files(run_dir)  # no group file without its checkpoint
-        raise CheckpointWriteError(f"{err}; the last good checkpoint is "
-                                   f"{trainer.last_checkpoint or 'none (no iteration saved)'}"
-                                   ) from None
+        raise type(err)(f"outer iteration {it}: {err}; the last good checkpoint is "
+                        f"{trainer.last_checkpoint or 'none (no iteration saved)'}") from None
     trainer.group_files = files
     _prune_group_files(run_dir)
     trainer.last_checkpoint = path
@@ -103,21 +100,6 @@ def counter(state: dict, name: str) -> int:
         raise CheckpointError(f"checkpoint entry {name}: must be a count in [0, 1000000000], "
                               f"got {val!r}")
     return val
-
-
-def _nonfinite(state, prefix: str = "") -> list[str]:
-    """The names of the floating tensors in a (nested) state dict that hold NaN or inf."""
-    out = []
-    items = state.items() if isinstance(state, dict) else enumerate(state) \
-        if isinstance(state, list | tuple) else ()
-    for k, val in items:
-        name = f"{prefix}{k}"
-        if isinstance(val, torch.Tensor):
-            if val.is_floating_point() and not bool(torch.isfinite(val).all()):
-                out.append(name)
-        elif isinstance(val, dict | list | tuple):
-            out += _nonfinite(val, name + ".")
-    return out
 
 
 def _prune_group_files(run_dir: str) -> None:
