@@ -252,3 +252,47 @@ def unknown_keys(overrides: list[str], known: list[str], also: tuple[str, ...] =
         hint = f" (did you mean {near[0]!r}?)" if near else ""
         out.append(f"{key}: not a config field{hint}; docs/config.md lists them")
     return out
+
+
+def override_errors(overrides: list[str], cls: type) -> list[str]:
+    """A message, naming the field, for each command-line override that Hydra would refuse
+    with a traceback-like error of its own (exit 1): a value its grammar cannot read, and a
+    mapping given to a field that is not one (or a list to a mapping), which it cannot
+    merge. The scripts print them and exit 2 before Hydra starts."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    mapping = {n for n, t in _field_types(cls).items() if "dict" in t or "Mapping" in t}
+    names = set(_field_types(cls))
+    parser = OverridesParser.create()
+    out = []
+    for o in overrides:
+        if o.startswith("-") or "=" not in o:
+            continue
+        key = o.split("=", 1)[0].lstrip("+~")
+        try:
+            (ov,) = parser.parse_overrides([o])
+            value = ov.value()
+        except HydraException as err:
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            out.append(f"{key}: cannot read the override {o!r}: {first}")
+            continue
+        if key not in names:
+            continue
+        if isinstance(value, dict) and key not in mapping:
+            out.append(f"{key}: must not be a mapping, got {o.split('=', 1)[1]}")
+        elif isinstance(value, list) and key in mapping:
+            out.append(f"{key}: must be a mapping, got {o.split('=', 1)[1]}")
+    return out
+
+
+def _field_types(cls: type, prefix: str = "") -> dict[str, str]:
+    """Every field's dotted name and its annotation, as written."""
+    out = {}
+    for f in fields(cls):
+        sub = _dataclass_field(cls, f.name)
+        if sub:
+            out.update(_field_types(sub, f"{prefix}{f.name}."))
+        else:
+            out[f"{prefix}{f.name}"] = str(f.type)
+    return out

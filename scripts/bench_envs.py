@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
+from bilevel_torchrl.console import count, path_arg
 from bilevel_torchrl.envs import DENSE_ID, make_reacher_env
 from bilevel_torchrl.records import atomic_write_csv
 
@@ -174,11 +175,11 @@ def median_of(fn, repeats: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--frames", type=int, default=20000, help="env steps per measurement")
-    parser.add_argument("--repeats", type=int, default=3, help="measurements per figure")
+    parser.add_argument("--frames", type=count(1), default=20000, help="env steps per measurement")
+    parser.add_argument("--repeats", type=count(1), default=3, help="measurements per figure")
     parser.add_argument("--alternatives", action="store_true",
                         help="also time the batching mechanisms not chosen")
-    parser.add_argument("--csv", default=None, help="also write the medians to this CSV")
+    parser.add_argument("--csv", type=path_arg, default=None, help="also write the medians to this CSV")
     args = parser.parse_args()
     rows = []
 

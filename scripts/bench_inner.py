@@ -38,6 +38,9 @@ import statistics
 import sys
 import time
 
+from bilevel_torchrl._validate import MAX_THREADS
+from bilevel_torchrl.console import count, path_arg, real
+
 FAST = dict(  # the time-to-solve settings of ours
     actor_hidden=(64, 64),
     critic_hidden=(64, 64),
@@ -211,20 +214,21 @@ def main(argv=None) -> dict:
     ap.add_argument("--quick", action="store_true", help="small budgets (minutes)")
     ap.add_argument("--sections", nargs="+", default=["throughput", "solve", "sparse"],
                     choices=["throughput", "solve", "sparse"])
-    ap.add_argument("--threads", type=int, default=1, help="torch threads of every job (0: default)")
-    ap.add_argument("--tp-frames", type=int, default=None,
+    ap.add_argument("--threads", type=count(0, MAX_THREADS), default=1,
+                    help="torch threads of every job (0: default)")
+    ap.add_argument("--tp-frames", type=count(1), default=None,
                     help="timed frames per round, throughput")
-    ap.add_argument("--tp-rounds", type=int, default=None, help="rounds, throughput")
-    ap.add_argument("--solve-at", type=float, default=-5.0)
-    ap.add_argument("--eval-every", type=int, default=1000)
-    ap.add_argument("--max-frames-ours", type=int, default=None)
-    ap.add_argument("--solve-seeds", type=int, default=None, help="seeds of ours, solve")
-    ap.add_argument("--max-frames-sb3", type=int, default=None)
-    ap.add_argument("--sparse-frames", type=int, default=None)
-    ap.add_argument("--sparse-seeds", type=int, default=None)
+    ap.add_argument("--tp-rounds", type=count(1), default=None, help="rounds, throughput")
+    ap.add_argument("--solve-at", type=real(), default=-5.0)
+    ap.add_argument("--eval-every", type=count(1), default=1000)
+    ap.add_argument("--max-frames-ours", type=count(1), default=None)
+    ap.add_argument("--solve-seeds", type=count(1), default=None, help="seeds of ours, solve")
+    ap.add_argument("--max-frames-sb3", type=count(1), default=None)
+    ap.add_argument("--sparse-frames", type=count(1), default=None)
+    ap.add_argument("--sparse-seeds", type=count(1), default=None)
     ap.add_argument("--no-sb3", action="store_true", help="skip the SB3 jobs")
     ap.add_argument("--json", default=None, help="also write all results to this file")
-    ap.add_argument("--csv", default=None,
+    ap.add_argument("--csv", type=path_arg, default=None,
                     help="also write a row per job here (rows of the sections not run kept)")
     a = ap.parse_args(argv)
     q = a.quick

@@ -36,6 +36,7 @@ import time
 import torch
 
 from bilevel_torchrl.config import compose, load_config
+from bilevel_torchrl.console import count, path_arg
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.upper import InnerResult
 
@@ -216,12 +217,12 @@ def cost_model(args) -> list[dict]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--config-name", default="default")
-    ap.add_argument("--iterations", type=int, default=4)
-    ap.add_argument("--oracle-every", type=int, default=0,
+    ap.add_argument("--iterations", type=count(1), default=4)
+    ap.add_argument("--oracle-every", type=count(), default=0,
                     help="reference every this many iterations (0: none; the last row's W*/S need it)")
     ap.add_argument("--variants", nargs="+", default=["serial:1", "serial:2", "ray:2"])
     ap.add_argument("--cost-model", action="store_true")
-    ap.add_argument("--csv", default=None, help="also write the rows here, under --label")
+    ap.add_argument("--csv", type=path_arg, default=None, help="also write the rows here, under --label")
     ap.add_argument("--label", default="run", help="this run's name in --csv")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides for every variant")
     a = ap.parse_args(argv)

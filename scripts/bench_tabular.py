@@ -20,6 +20,7 @@ import time
 import numpy as np
 import torch
 
+from bilevel_torchrl.console import count, path_arg, real
 from bilevel_torchrl.records import atomic_write_csv
 from bilevel_torchrl.tabular import lower_level_vi, upper_level_vi
 
@@ -91,16 +92,16 @@ def numpy_upper_vectorized(Q, J, C, lam, iters):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--m", type=int, default=1024)
-    ap.add_argument("--S", type=int, default=64)
-    ap.add_argument("--A", type=int, default=4)
-    ap.add_argument("--B", type=int, default=8)
-    ap.add_argument("--iters", type=int, default=200)
-    ap.add_argument("--gamma", type=float, default=0.9)
-    ap.add_argument("--lam", type=float, default=0.9)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--m", type=count(1), default=1024)
+    ap.add_argument("--S", type=count(1), default=64)
+    ap.add_argument("--A", type=count(1), default=4)
+    ap.add_argument("--B", type=count(1), default=8)
+    ap.add_argument("--iters", type=count(1), default=200)
+    ap.add_argument("--gamma", type=real(0.0, 1.0, high_open=True), default=0.9)
+    ap.add_argument("--lam", type=real(0.0, 1.0, high_open=True), default=0.9)
+    ap.add_argument("--seed", type=count(), default=0)
     ap.add_argument("--json", action="store_true", help="print one JSON object instead")
-    ap.add_argument("--csv", default=None, help="also write the rows (and the settings) here")
+    ap.add_argument("--csv", type=path_arg, default=None, help="also write the rows (and the settings) here")
     a = ap.parse_args()
 
     rng = np.random.default_rng(a.seed)

@@ -18,6 +18,8 @@ import sys
 
 import torch
 
+from bilevel_torchrl._validate import MAX_GRID_AXIS
+from bilevel_torchrl.console import count, path_arg, real
 from bilevel_torchrl.plotting import pyplot, save_figure
 from bilevel_torchrl.tabular import (
     bilevel_value_iteration,
@@ -80,15 +82,17 @@ def save_picture(path, grid, grid_res, rand_rows, lam):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--size", type=int, default=5, help="gridworld side")
-    ap.add_argument("--slip", type=float, default=0.1, help="gridworld slip probability")
-    ap.add_argument("--gamma", type=float, default=0.9, help="lower-level discount")
-    ap.add_argument("--lam", type=float, default=0.8, help="upper-level discount lambda")
-    ap.add_argument("--cost", type=float, default=0.1, help="cost per goal move (lambda_cost)")
-    ap.add_argument("--config-noise", type=float, default=0.0,
+    ap.add_argument("--size", type=count(2, MAX_GRID_AXIS), default=5, help="gridworld side")
+    ap.add_argument("--slip", type=real(0.0, 1.0), default=0.1, help="gridworld slip probability")
+    ap.add_argument("--gamma", type=real(0.0, 1.0, high_open=True), default=0.9,
+                    help="lower-level discount")
+    ap.add_argument("--lam", type=real(0.0, 1.0, high_open=True), default=0.8,
+                    help="upper-level discount lambda")
+    ap.add_argument("--cost", type=real(0.0), default=0.1, help="cost per goal move (lambda_cost)")
+    ap.add_argument("--config-noise", type=real(0.0, 1.0), default=0.0,
                     help="probability that a goal move lands on a random shift (a stochastic Q)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the random instance")
-    ap.add_argument("--out", default="runs/bilevel_vi", help="folder of the picture")
+    ap.add_argument("--seed", type=count(), default=0, help="seed of the random instance")
+    ap.add_argument("--out", type=path_arg, default="runs/bilevel_vi", help="folder of the picture")
     ap.add_argument("--json", action="store_true", help="print JSON instead of tables")
     a = ap.parse_args(argv)
 

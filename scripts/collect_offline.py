@@ -22,6 +22,7 @@ import argparse
 import sys
 
 from bilevel_torchrl.checkpoint import CheckpointError, save_data
+from bilevel_torchrl.console import count, path_arg, real
 from bilevel_torchrl.envs import ReacherConfig, check_env_id, make_gym_env, make_reacher_env
 from bilevel_torchrl.inner.offline import collect, policy_files
 
@@ -31,14 +32,14 @@ def main(argv=None) -> None:
     ap.add_argument("--policies", nargs="+", required=True)
     ap.add_argument("--env-id", default=None,
                     help="a gymnasium id (e.g. Hopper-v5); default: the ConfigurableReacher")
-    ap.add_argument("--max-episode-steps", type=int, default=None)
-    ap.add_argument("--frames-per-policy", type=int, default=2000)
-    ap.add_argument("--gamma", type=float, default=0.99)
+    ap.add_argument("--max-episode-steps", type=count(1), default=None)
+    ap.add_argument("--frames-per-policy", type=count(1), default=2000)
+    ap.add_argument("--gamma", type=real(0.0, 1.0, high_open=True), default=0.99)
     ap.add_argument("--sparse", action="store_true")
-    ap.add_argument("--success-radius", type=float, default=0.01)
-    ap.add_argument("--target", type=float, nargs=2, default=None)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--success-radius", type=real(0.0), default=0.01)
+    ap.add_argument("--target", type=real(), nargs=2, default=None)
+    ap.add_argument("--seed", type=count(), default=0)
+    ap.add_argument("--out", type=path_arg, required=True)
     a = ap.parse_args(argv)
     if a.frames_per_policy < 1:
         raise ValueError(f"--frames-per-policy: must be >= 1, got {a.frames_per_policy}")

@@ -36,6 +36,7 @@ import time
 import numpy as np
 
 from bilevel_torchrl.config import compose, split_overrides
+from bilevel_torchrl.console import count, path_arg
 from bilevel_torchrl.experiments import runner
 from bilevel_torchrl.experiments.intervals import ci_text, performance_profile, summarize
 from bilevel_torchrl.experiments.runner import Run
@@ -183,14 +184,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--config-name", default="compare")
     ap.add_argument("--config-dir", default=None, help="folder of the config (default: configs/)")
-    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
+    ap.add_argument("--seeds", type=count(), nargs="+", default=list(range(10)))
     ap.add_argument("--methods", nargs="+", choices=METHODS,
                     default=[m for m in METHODS if m not in TEACHER_KINDS],
                     help="default: every configurator but the teachers (scripts/teachers_compare.py)")
     ap.add_argument("--baseline", default="fixed", choices=METHODS,
                     help="the method each other is compared with (probability of improvement)")
-    ap.add_argument("--out", default="docs", help="folder of comparison.csv and comparison.png")
-    ap.add_argument("--runs", default="runs/compare", help="folder of the runs' events/checkpoints")
+    ap.add_argument("--out", type=path_arg, default="docs",
+                    help="folder of comparison.csv and comparison.png")
+    ap.add_argument("--runs", type=path_arg, default="runs/compare",
+                    help="folder of the runs' events/checkpoints")
     ap.add_argument("--from-csv", action="store_true",
                     help="comparison_summary.csv and the profile from <out>/comparison_scores.csv "
                          "(no runs)")

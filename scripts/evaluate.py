@@ -31,10 +31,11 @@ import sys
 
 import torch
 
+from bilevel_torchrl._validate import MAX_EPISODES, MAX_GRID_AXIS
 from bilevel_torchrl.api import read_run
 from bilevel_torchrl.checkpoint import CheckpointError
 from bilevel_torchrl.config import ConfigError
-from bilevel_torchrl.console import quiet_libraries
+from bilevel_torchrl.console import count, path_arg, quiet_libraries
 from bilevel_torchrl.factory import make_trainer
 from bilevel_torchrl.outer import normalized_score
 from bilevel_torchrl.plotting import save_figure
@@ -163,12 +164,12 @@ def _sampling_report(trainer, cfg, used, ref, plot) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("path", help="a run folder or a checkpoint file")
-    ap.add_argument("--grid", type=int, default=None,
+    ap.add_argument("path", type=path_arg, help="a run folder or a checkpoint file")
+    ap.add_argument("--grid", type=count(2, MAX_GRID_AXIS), default=None,
                     help="grid points per axis (>= 2); default: the run's own grid")
-    ap.add_argument("--episodes", type=int, default=None,
+    ap.add_argument("--episodes", type=count(1, MAX_EPISODES), default=None,
                     help="evaluation episodes per grid point; default: the run's reference_episodes")
-    ap.add_argument("--phase-frames", "--inner-frames", dest="phase_frames", type=int, default=0,
+    ap.add_argument("--phase-frames", "--inner-frames", dest="phase_frames", type=count(), default=0,
                     help="N: inner frames per lane per outer step along the path "
                          "(--inner-frames: its former name)")
     ap.add_argument("--executor", choices=("serial", "ray"), default="serial",
@@ -185,12 +186,6 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     quiet_libraries()
     try:
-        if a.grid is not None and a.grid < 2:
-            raise ValueError(f"--grid: must be >= 2, got {a.grid}")
-        if a.episodes is not None and a.episodes < 1:
-            raise ValueError(f"--episodes: must be >= 1, got {a.episodes}")
-        if a.phase_frames < 0:
-            raise ValueError(f"--phase-frames: must be >= 0, got {a.phase_frames}")
         out = evaluate(a.path, a.grid, a.phase_frames, not a.no_plot, a.episodes, a.executor,
                        a.ray_address, a.device, tuple(a.plugin))
     except (ValueError, ConfigError, CheckpointError, FileNotFoundError, ConnectionError) as err:

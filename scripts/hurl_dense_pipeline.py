@@ -37,6 +37,7 @@ import sys
 import time
 
 from bilevel_torchrl.config import compose
+from bilevel_torchrl.console import count, path_arg
 from bilevel_torchrl.experiments import runner
 from bilevel_torchrl.experiments.curves import (
     final_summary,
@@ -104,15 +105,16 @@ def report(run_dir: str, out: str, budget: dict, elapsed: float | None) -> dict:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--run-dir", default="runs/hurl_dense_hopper")
-    ap.add_argument("--out", default="docs/hurl_dense_hopper", help="prefix of the CSV and PNG")
+    ap.add_argument("--out", type=path_arg, default="docs/hurl_dense_hopper",
+                    help="prefix of the CSV and PNG")
     ap.add_argument("--config-name", default="hurl_dense_hopper")
     ap.add_argument("--override", nargs="*", default=[], help="Hydra overrides of the config")
-    ap.add_argument("--behavior-seed", type=int, default=1000)
-    ap.add_argument("--behavior-iterations", type=int, default=40)
-    ap.add_argument("--policy-every", type=int, default=4)
-    ap.add_argument("--frames-per-policy", type=int, default=5000)
-    ap.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1")
-    ap.add_argument("--iterations", type=int, default=20, help="RL iterations per run")
+    ap.add_argument("--behavior-seed", type=count(), default=1000)
+    ap.add_argument("--behavior-iterations", type=count(1), default=40)
+    ap.add_argument("--policy-every", type=count(1), default=4)
+    ap.add_argument("--frames-per-policy", type=count(1), default=5000)
+    ap.add_argument("--seeds", type=count(1), default=5, help="seeds 0 .. N-1")
+    ap.add_argument("--iterations", type=count(1), default=20, help="RL iterations per run")
     ap.add_argument("--plot-only", action="store_true")
     runner.add_arguments(ap)
     a = ap.parse_args(argv)

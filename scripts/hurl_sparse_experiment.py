@@ -25,6 +25,7 @@ import sys
 import time
 
 from bilevel_torchrl.config import compose
+from bilevel_torchrl.console import count, path_arg
 from bilevel_torchrl.experiments import runner
 from bilevel_torchrl.experiments.curves import (
     final_summary,
@@ -81,9 +82,9 @@ def report(run_dir: str, out: str, iterations: int | None, elapsed: float | None
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--run-dir", default="runs/hurl_sparse")
-    ap.add_argument("--out", default="docs/hurl_sparse", help="prefix of the CSV and PNG")
-    ap.add_argument("--seeds", type=int, default=10, help="seeds 0 .. N-1")
-    ap.add_argument("--iterations", type=int, default=None,
+    ap.add_argument("--out", type=path_arg, default="docs/hurl_sparse", help="prefix of the CSV and PNG")
+    ap.add_argument("--seeds", type=count(1), default=10, help="seeds 0 .. N-1")
+    ap.add_argument("--iterations", type=count(1), default=None,
                     help="iterations per run (default: train.total_frames / frames_per_batch)")
     ap.add_argument("--config-name", default="hurl_sparse_reacher")
     ap.add_argument("--override", nargs="*", default=[], help="Hydra overrides of the config")

@@ -28,6 +28,7 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from bilevel_torchrl.console import count, path_arg  # noqa: E402
 from bilevel_torchrl.experiments import runner  # noqa: E402
 from bilevel_torchrl.experiments.intervals import ci_text, performance_profile, summarize  # noqa: E402
 from bilevel_torchrl.experiments.runner import Run, read_result  # noqa: E402
@@ -203,9 +204,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--settings", nargs="+", default=["default", "continuous", "former"],
                    choices=list(SETTINGS))
-    p.add_argument("--seeds", nargs="+", type=int, default=list(range(10)))
-    p.add_argument("--runs", default=os.path.join(ROOT, "runs", "main_job"))
-    p.add_argument("--out", default=os.path.join(ROOT, "docs", "main_job_seeds"))
+    p.add_argument("--seeds", nargs="+", type=count(), default=list(range(10)))
+    p.add_argument("--runs", type=path_arg, default=os.path.join(ROOT, "runs", "main_job"))
+    p.add_argument("--out", type=path_arg, default=os.path.join(ROOT, "docs", "main_job_seeds"))
     p.add_argument("--collect-only", action="store_true")
     runner.add_arguments(p)
     a = p.parse_args(argv)

@@ -25,6 +25,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from bilevel_torchrl.config import compose, load_config  # noqa: E402
+from bilevel_torchrl.console import count, path_arg, real  # noqa: E402
 from bilevel_torchrl.envs import TabularLane  # noqa: E402
 from bilevel_torchrl.envs.standins import reacher_episode_lane  # noqa: E402
 from bilevel_torchrl.experiments.intervals import ci_text, summarize_rows  # noqa: E402
@@ -67,9 +68,9 @@ def run(sigma: float, seed: int) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sigmas", type=float, nargs="+", default=[0.0, 0.3, 1.0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
-    ap.add_argument("--out", default=os.path.join(ROOT, "docs"))
+    ap.add_argument("--sigmas", type=real(0.0), nargs="+", default=[0.0, 0.3, 1.0])
+    ap.add_argument("--seeds", type=count(), nargs="+", default=list(range(10)))
+    ap.add_argument("--out", type=path_arg, default=os.path.join(ROOT, "docs"))
     a = ap.parse_args(argv)
     if any(s < 0 for s in a.sigmas):
         ap.error(f"--sigmas: must be >= 0, got {a.sigmas}")

@@ -34,6 +34,7 @@ if ROOT not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, ROOT)
 
 from bilevel_torchrl.config import compose, load_config, split_overrides  # noqa: E402
+from bilevel_torchrl.console import count, path_arg  # noqa: E402
 from bilevel_torchrl.experiments import runner  # noqa: E402
 from bilevel_torchrl.experiments.inner_init import resolve_inner_init  # noqa: E402
 from bilevel_torchrl.records import atomic_write_csv  # noqa: E402
@@ -130,14 +131,14 @@ def main(argv=None) -> int:
     argv, overrides = split_overrides(argv)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--config-name", default="hopper_flagship")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--seeds", type=count(), nargs="+", default=[0, 1, 2])
     ap.add_argument("--objectives", nargs="+", default=list(OBJECTIVES), choices=OBJECTIVES)
     ap.add_argument("--methods", nargs="+", default=["ppo", "grid_oracle"], choices=CONFIGURATORS)
-    ap.add_argument("--runs", default="runs/hopper_flagship")
-    ap.add_argument("--out", default="docs/hopper_physics")
+    ap.add_argument("--runs", type=path_arg, default="runs/hopper_flagship")
+    ap.add_argument("--out", type=path_arg, default="docs/hopper_physics")
     ap.add_argument("--inner-init", default="auto",
                     help="auto (pretrain once into <runs>/inner_init), none, or a checkpoint")
-    ap.add_argument("--pretrain-frames", type=int, default=30000)
+    ap.add_argument("--pretrain-frames", type=count(1), default=30000)
     ap.add_argument("--plot-only", action="store_true")
     runner.add_arguments(ap)
     a = ap.parse_args(argv)

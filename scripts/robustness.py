@@ -25,9 +25,11 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from bilevel_torchrl._validate import MAX_EPISODES, MAX_GRID_AXIS  # noqa: E402
 from bilevel_torchrl.api import read_run  # noqa: E402
 from bilevel_torchrl.checkpoint import CheckpointError  # noqa: E402
 from bilevel_torchrl.config import ConfigError  # noqa: E402
+from bilevel_torchrl.console import count, path_arg  # noqa: E402
 from bilevel_torchrl.envs.spaces import space_label  # noqa: E402
 from bilevel_torchrl.experiments import robustness as rob  # noqa: E402
 from bilevel_torchrl.factory import make_box, make_trainer  # noqa: E402
@@ -89,10 +91,10 @@ def evaluate(runs: list[str], out: str, points: int = 10, episodes: int = 10,
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("runs", nargs="+", help="run folders (or checkpoint files)")
-    ap.add_argument("--out", required=True, help="folder of the CSVs and the heatmap")
-    ap.add_argument("--points", type=int, default=10, help="grid points per dimension")
-    ap.add_argument("--episodes", type=int, default=10, help="episodes per grid point")
+    ap.add_argument("runs", type=path_arg, nargs="+", help="run folders (or checkpoint files)")
+    ap.add_argument("--out", type=path_arg, required=True, help="folder of the CSVs and the heatmap")
+    ap.add_argument("--points", type=count(1, MAX_GRID_AXIS), default=10, help="grid points per dimension")
+    ap.add_argument("--episodes", type=count(1, MAX_EPISODES), default=10, help="episodes per grid point")
     ap.add_argument("--executor", choices=("serial", "ray"), default="serial",
                     help="where the grid runs (default serial; never the checkpoint's)")
     ap.add_argument("--ray-address", default=None,
@@ -101,10 +103,6 @@ def main(argv=None) -> int:
                     help="a module of the runs' own code to import (their plugins and their "
                          "configurator's module; never imported from a checkpoint)")
     a = ap.parse_args(argv)
-    for name, val in (("--points", a.points), ("--episodes", a.episodes)):
-        if val < 1:
-            print(f"robustness.py: {name}: must be >= 1, got {val}", file=sys.stderr)
-            return 2
     missing = [r for r in a.runs if not os.path.exists(r)]
     if missing:
         print(f"robustness.py: no such run folder: {', '.join(missing)}", file=sys.stderr)

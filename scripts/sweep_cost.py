@@ -50,6 +50,7 @@ if ROOT not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, ROOT)
 
 from bilevel_torchrl.config import compose, split_overrides  # noqa: E402
+from bilevel_torchrl.console import count, path_arg, real  # noqa: E402
 from bilevel_torchrl.experiments import runner  # noqa: E402
 from bilevel_torchrl.experiments.inner_init import resolve_inner_init  # noqa: E402
 from bilevel_torchrl.experiments.intervals import (  # noqa: E402
@@ -216,15 +217,15 @@ def main(argv=None) -> int:
     argv, overrides = split_overrides(argv)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--config-name", default="sweep")
-    ap.add_argument("--lambdas", type=float, nargs="+", default=list(LAMBDAS))
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--lambdas", type=real(0.0), nargs="+", default=list(LAMBDAS))
+    ap.add_argument("--seeds", type=count(), nargs="+", default=[0, 1, 2])
     ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    ap.add_argument("--runs", default="runs/sweep_cost", help="folder of the runs and results")
-    ap.add_argument("--out", default="docs", help="folder of the figure and the CSVs")
+    ap.add_argument("--runs", type=path_arg, default="runs/sweep_cost", help="folder of the runs and results")
+    ap.add_argument("--out", type=path_arg, default="docs", help="folder of the figure and the CSVs")
     ap.add_argument("--inner-init", default="auto",
                     help="auto (pretrain once into <runs>/inner_init), none, or a checkpoint")
-    ap.add_argument("--pretrain-frames", type=int, default=20000)
+    ap.add_argument("--pretrain-frames", type=count(1), default=20000)
     ap.add_argument("--keep-checkpoints", action="store_true",
                     help="keep each finished run's checkpoints (tens of MB per run)")
     ap.add_argument("--plot-only", action="store_true", help="only the figure and the CSVs")

@@ -29,6 +29,8 @@ sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 from robustness import evaluate  # noqa: E402
 
+from bilevel_torchrl._validate import MAX_EPISODES, MAX_GRID_AXIS  # noqa: E402
+from bilevel_torchrl.console import count, path_arg  # noqa: E402
 from bilevel_torchrl.experiments import robustness as rob  # noqa: E402
 from bilevel_torchrl.experiments import runner  # noqa: E402
 from bilevel_torchrl.experiments.intervals import performance_profile  # noqa: E402
@@ -134,11 +136,12 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", choices=list(ENVS), default="reacher")
     p.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=list(METHODS))
-    p.add_argument("--seeds", nargs="+", type=int, default=list(range(10)))
-    p.add_argument("--runs", default=os.path.join(ROOT, "runs", "teachers"))
-    p.add_argument("--out", default=os.path.join(ROOT, "docs", "teachers"))
-    p.add_argument("--points", type=int, default=10, help="held-out grid points per dimension")
-    p.add_argument("--episodes", type=int, default=10, help="episodes per grid point")
+    p.add_argument("--seeds", nargs="+", type=count(), default=list(range(10)))
+    p.add_argument("--runs", type=path_arg, default=os.path.join(ROOT, "runs", "teachers"))
+    p.add_argument("--out", type=path_arg, default=os.path.join(ROOT, "docs", "teachers"))
+    p.add_argument("--points", type=count(1, MAX_GRID_AXIS), default=10,
+                   help="held-out grid points per dimension")
+    p.add_argument("--episodes", type=count(1, MAX_EPISODES), default=10, help="episodes per grid point")
     p.add_argument("--collect-only", action="store_true")
     p.add_argument("--figures-only", action="store_true",
                    help="the summaries and the figures again from <out>/<env>/robustness.csv "

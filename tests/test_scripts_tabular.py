@@ -38,5 +38,5 @@ def test_bilevel_vi_tables_and_bad_argument(tmp_path):
     assert "Random bi-level MDP" in text
     bad = _script.run([sys.executable, os.path.join(ROOT, "scripts", "bilevel_vi.py"),
                           "--lam", "1.5", "--out", str(tmp_path)], capture_output=True, text=True)
-    assert bad.returncode == 2 and "error: lam: must be in [0, 1), got 1.5" in bad.stderr
+    assert bad.returncode == 2 and "error: argument --lam: must be < 1.0, got 1.5" in bad.stderr
     assert "Traceback" not in bad.stderr

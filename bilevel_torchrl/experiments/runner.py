@@ -36,6 +36,8 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+from .._validate import MAX_THREADS
+from ..console import count, real
 from ..records import atomic_write_json, json_safe, read_json
 
 SPEC = "run_spec.json"      # what the run is: written by the runner before it starts
@@ -123,12 +125,12 @@ class Placement:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The placement options every experiment script takes."""
     g = parser.add_argument_group("placement (bilevel_torchrl.experiments.runner)")
-    g.add_argument("--jobs", type=int, default=1,
+    g.add_argument("--jobs", type=count(1, MAX_THREADS), default=1,
                    help="runs at a time as local processes (with --ray: the local Ray's CPUs)")
     g.add_argument("--ray", action="store_true", help="the runs as tasks of a local Ray")
     g.add_argument("--ray-address", default=None,
                    help="HOST:PORT or auto: the runs as tasks of that Ray cluster")
-    g.add_argument("--cpus-per-run", type=float, default=1.0, help="CPUs of each Ray task")
+    g.add_argument("--cpus-per-run", type=real(0.0, MAX_THREADS), default=1.0, help="CPUs of each Ray task")
 
 
 def placement_from(args: argparse.Namespace, parser: argparse.ArgumentParser | None = None
