@@ -18,8 +18,10 @@ process with a torch thread pool running could hang in its first parallel op).
 from __future__ import annotations
 
 import atexit
+import functools
 import multiprocessing.util
 import os
+import resource
 import runpy
 import signal
 import subprocess
@@ -30,12 +32,23 @@ import traceback
 
 import torch
 
+from bilevel_torchrl.inner.memory import mapped_bytes
+
 _FRESH_TORCH_SEED = 67280421310721  # torch.initial_seed() of a fresh interpreter
 
 
-def _child(argv: list[str], cwd: str | None, env: dict | None, out: int, err: int) -> None:
+def _limit(extra_bytes: int | None) -> None:
+    """Cap this process's address space at what it maps now plus ``extra_bytes``."""
+    if extra_bytes is not None:
+        cap = mapped_bytes() + int(extra_bytes)
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+
+
+def _child(argv: list[str], cwd: str | None, env: dict | None, out: int, err: int,
+           extra_bytes: int | None = None) -> None:
     """In the forked child: become ``python argv[1] argv[2:]`` and never return."""
     code = 1
+    sys.settrace(None)  # a tracer of the parent's (Hypothesis, coverage) is not the script's
     atexit._clear()  # the parent's exit handlers (Ray's, pytest's) are not this process's
     multiprocessing.process._children.clear()  # nor are its worker processes
     try:
@@ -55,6 +68,7 @@ def _child(argv: list[str], cwd: str | None, env: dict | None, out: int, err: in
 
         GlobalHydra.instance().clear()
         torch.manual_seed(_FRESH_TORCH_SEED)
+        _limit(extra_bytes)
         script = os.path.abspath(argv[1])
         sys.argv = [script, *argv[2:]]
         sys.path[0] = os.path.dirname(script)
@@ -91,14 +105,15 @@ class Forked:
     ``send_signal``, ``poll``, ``wait``, ``communicate`` (stdout and stderr as text, read
     when the process has ended) and ``returncode`` (``-N`` for a signal N, as Popen)."""
 
-    def __init__(self, argv: list[str], cwd: str | None = None, env: dict | None = None):
+    def __init__(self, argv: list[str], cwd: str | None = None, env: dict | None = None,
+                 extra_bytes: int | None = None):
         self.args = argv
         self._out, self._err = tempfile.TemporaryFile(), tempfile.TemporaryFile()
         sys.stdout.flush()
         sys.stderr.flush()
         self.pid = os.fork()
         if self.pid == 0:
-            _child(argv, cwd, env, self._out.fileno(), self._err.fileno())
+            _child(argv, cwd, env, self._out.fileno(), self._err.fileno(), extra_bytes)
         self.returncode: int | None = None
 
     def send_signal(self, sig: int) -> None:
@@ -163,13 +178,16 @@ def popen(argv: list[str], cwd: str | None = None, env: dict | None = None, fork
 
 def run(argv: list[str], cwd: str | None = None, env: dict | None = None,
         timeout: float | None = 600, check: bool = False, fork: bool = True,
-        **_ignored) -> subprocess.CompletedProcess:
+        extra_bytes: int | None = None, **_ignored) -> subprocess.CompletedProcess:
     """``subprocess.run(argv, capture_output=True, text=True, cwd=cwd, env=env, ...)`` of a
-    project script (``argv[0]`` is ``sys.executable``), run in a fork (see the module)."""
+    project script (``argv[0]`` is ``sys.executable``), run in a fork (see the module).
+    ``extra_bytes``: the child's address space is capped (``resource.setrlimit``) at what
+    it maps when it starts plus this."""
     if _must_spawn(argv, fork):
+        pre = None if extra_bytes is None else functools.partial(_limit, extra_bytes)
         return subprocess.run(argv, cwd=cwd, env=env, timeout=timeout, check=check,
-                              capture_output=True, text=True)
-    p = Forked(argv, cwd, env)
+                              capture_output=True, text=True, preexec_fn=pre)
+    p = Forked(argv, cwd, env, extra_bytes)
     try:
         out, err = p.communicate(timeout)
     except BaseException:  # a failed test (pytest-timeout, ...) leaves no child behind

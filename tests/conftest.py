@@ -33,7 +33,8 @@ RAY_IN_PROCESS = ("test_ray.py", "test_ray_cluster.py", "under_the_ray_executor"
 #: Files whose tests take the longest, started first so that short tests fill the workers'
 #: tails; the Ray ones still come last (after Ray in a worker, scripts run unforked).
 SLOW_FIRST = ("test_sweep_cost.py", "test_hurl_faithful.py", "test_example.py", "test_report.py",
-              "test_runner.py", "test_faults.py", "test_summaries.py", "test_gym_envs.py")
+              "test_runner.py", "test_faults.py", "test_summaries.py", "test_gym_envs.py",
+              "test_fuzz_scripts.py")
 
 
 def pytest_collection_modifyitems(items):

@@ -123,20 +123,17 @@ MUTATIONS = [("iteration", 10**18), ("iteration", -1), ("iteration", "x"), ("out
              ("trainer_gen", "x"), ("history", None), ("groups", [{"file": "groups/x.pt"}])]
 
 
-@pytest.mark.parametrize("entry, value", MUTATIONS, ids=[f"{e}-{i}" for i, (e, _) in
-                                                         enumerate(MUTATIONS)])
-def test_a_checkpoint_entry_that_does_not_fit_is_one_error_naming_it(analytic_run, tmp_path,
-                                                                     entry, value):
+def mutated_copy(run_folder, tmp_path, entry: str, value):
+    """A copy of ``run_folder`` whose newest checkpoint has ``entry`` set to ``value`` (a
+    function of the stored entry, "shape" for a tensor of another shape, or the value)."""
     import shutil
 
     import torch
 
-    from bilevel_torchrl.checkpoint import CheckpointError, load_latest, save_checkpoint
-    from bilevel_torchrl.config import compose
-    from bilevel_torchrl.factory import make_trainer
+    from bilevel_torchrl.checkpoint import load_latest, save_checkpoint
 
     run = tmp_path / "run"
-    shutil.copytree(analytic_run, run)
+    shutil.copytree(run_folder, run)
     state, path, _ = load_latest(str(run))
     if callable(value):
         value = value(state[entry])
@@ -144,6 +141,18 @@ def test_a_checkpoint_entry_that_does_not_fit_is_one_error_naming_it(analytic_ru
         value = torch.zeros(state[entry].numel() + 3)
     state[entry] = value
     save_checkpoint(state, path)
+    return run
+
+
+@pytest.mark.parametrize("entry, value", MUTATIONS, ids=[f"{e}-{i}" for i, (e, _) in
+                                                         enumerate(MUTATIONS)])
+def test_a_checkpoint_entry_that_does_not_fit_is_one_error_naming_it(analytic_run, tmp_path,
+                                                                     entry, value):
+    from bilevel_torchrl.checkpoint import CheckpointError
+    from bilevel_torchrl.config import compose
+    from bilevel_torchrl.factory import make_trainer
+
+    run = mutated_copy(analytic_run, tmp_path, entry, value)
     cfg = load_config(compose("smoke", [*ANALYTIC, f"run_dir={run}"]))
     with pytest.raises(CheckpointError, match=f"checkpoint entry {entry}|lane-group files"):
         make_trainer(cfg, resume=str(run), write=False).close()
@@ -154,21 +163,75 @@ def test_a_run_larger_than_the_machine_stops_naming_its_estimate():
 
     from bilevel_torchrl.config import compose
     from bilevel_torchrl.factory import check_memory, make_lanes, memory_estimate
+    from bilevel_torchrl.inner import memory
 
     # the estimate of a replay transition errs high, within 2x of what TorchRL allocates
     cfg = load_config(compose("smoke", ["trainer.lanes=1"]))
     lanes = make_lanes(cfg)
     lanes.configure(torch.zeros(1, 2))
     lanes.train(60)
-    st = lanes.learner.buffer.storage._storage
+    learner = lanes.learner
+    st = learner.buffer.storage._storage
     real = sum(v.numel() * v.element_size() for v in st.values(True, True)) / cfg.sac.buffer_size
-    need, _ = memory_estimate(cfg)
-    per = (need - cfg.trainer.lanes * 2**20) / cfg.sac.buffer_size
+    per = memory.transition_bytes(*memory.env_dims(cfg.env.id))
     assert real <= per <= 2 * real
+    # the networks' estimate holds at least the weights, gradients and Adam's moments of
+    # every parameter the learner has (counted from its modules, not from the config)
+    params = sum(p.numel() for opt in learner.backend.optimizers.values()
+                 for group in opt.param_groups for p in group["params"])
+    assert memory.network_bytes(cfg.sac, *memory.env_dims(cfg.env.id)) >= 4 * 4 * params > 0
+    need, _ = memory_estimate(cfg)
     check_memory(cfg, available=2 * need)  # fits: nothing said
     with pytest.raises(ConfigError, match=r"memory: the run needs about .* GiB \(1 x "
                                           r"sac.buffer_size=10000 transitions"):
         check_memory(cfg, available=need)
+
+
+def test_wide_networks_a_fine_grid_and_a_big_sac_run_are_refused_by_their_estimate():
+    from bilevel_torchrl.config import compose
+    from bilevel_torchrl.factory import check_memory
+    from bilevel_torchrl.inner import memory
+    from bilevel_torchrl.inner.run_config import load_sac_config
+
+    wide = load_config(compose("smoke", ["sac.actor_hidden=[8192,8192,8192]",
+                                         "sac.critic_hidden=[8192,8192,8192,8192]"]))
+    with pytest.raises(ConfigError, match=r"networks of about .* GiB \(sac.actor_hidden"):
+        check_memory(wide, available=8 * 2**30)
+    grid = load_config(compose("smoke", ["env=hopper_physics", "trainer.oracle_grid=1001"]))
+    with pytest.raises(ConfigError, match=r"an oracle grid of 1002001 points x 9 shifts "
+                                          r"\(trainer.oracle_grid"):
+        check_memory(grid, available=2**30)
+    run = load_sac_config(compose("sac_smoke", ["sac.buffer_size=900000000"]))
+    with pytest.raises(ConfigError, match=r"sac.buffer_size=900000000 transitions"):
+        memory.check_sac_run(run, available=24 * 2**30)
+    memory.check_sac_run(load_sac_config(compose("sac_smoke", [])), available=24 * 2**30)
+
+
+def test_every_numeric_field_has_a_finite_range():
+    """Every real field refuses +-1e300 and every width list a width of a million, naming
+    the field (the counts: test_a_huge_count_is_refused_naming_the_field and the harness)."""
+    cfg = load_config({})
+    loose = []
+    for name in FIELDS:
+        val = cfg
+        for part in name.split("."):
+            val = getattr(val, part)
+        if isinstance(val, bool):
+            continue
+        if isinstance(val, float):
+            bad = [1e300, -1e300]
+        elif isinstance(val, tuple) and val and all(isinstance(w, int) for w in val):
+            bad = [[10**6], [8] * 1000]
+        else:
+            continue
+        for x in bad:
+            try:
+                load_config(nested(name, x))
+            except ConfigError as err:
+                assert any(name.split(".")[-1] in e for e in err.errors), (name, err.errors)
+            else:
+                loose.append((name, x if not isinstance(x, list) else len(x)))
+    assert not loose, loose
 
 
 def test_csv_and_json_records_are_strict(tmp_path):
@@ -185,3 +248,53 @@ def test_csv_and_json_records_are_strict(tmp_path):
 
     assert json.loads((tmp_path / "r.json").read_text(), parse_constant=refuse) == \
         {"x": None, "y": [None]}
+
+
+def test_a_learner_with_non_finite_weights_is_never_saved_as_a_good_checkpoint(tmp_path):
+    """A NaN in the SAC learner's Adam moments, poked in after iteration 2's last update (it
+    would otherwise reach an action, which the env's guard stops first): iteration 2's
+    checkpoint and group file are not written, the message names the entry and the last
+    good checkpoint, and that one still loads, finite."""
+
+    from bilevel_torchrl import api
+    from bilevel_torchrl.checkpoint import load_checkpoint, load_latest
+    from bilevel_torchrl.guards import NonFiniteError, nonfinite_entries
+    from bilevel_torchrl.trainer import Callback
+
+    class Poison(Callback):
+        def on_outer_step(self, trainer, k, result, step):
+            last = trainer.resolved_config["upper"]["horizon"] - 1
+            if trainer.iteration == 1 and k == last:  # iteration 2's last outer step
+                learner = trainer.executor.groups[0].lower.learner
+                opt = next(iter(learner.backend.optimizers.values()))
+                moment = next(iter(opt.state.values()))["exp_avg"]
+                moment.view(-1)[0] = math.nan
+
+    run = tmp_path / "r"
+    with pytest.raises(NonFiniteError, match=r"outer iteration 2: group000_00000002.pt: the lower level's "
+                                             r".*exp_avg.* hold NaN or inf.*last good "
+                                             r"checkpoint is .*ckpt_00000001.pt"):
+        api.train(["trainer.outer_iterations=2", "trainer.lanes=2", "trainer.progress=false",
+                   "trainer.final_evaluation=false", "trainer.oracle_every=0",
+                   "trainer.figure_every=0", f"run_dir={run}"], config_name="smoke",
+                  callbacks=[Poison()])
+    state, path, _ = load_latest(str(run))
+    assert path.endswith("ckpt_00000001.pt")
+    assert sorted(p.name for p in (run / "groups").iterdir()) == \
+        [state["groups"][0]["file"].split("/")[-1]]
+    kept = load_checkpoint(str(run / state["groups"][0]["file"]))
+    assert not nonfinite_entries(kept, skip=("buffer",))  # its storage: allocated, unwritten
+
+
+def test_overrides_hydra_cannot_read_or_merge_are_named_before_hydra_starts():
+    from bilevel_torchrl._structured import override_errors
+
+    errs = override_errors(["upper.start_config={field:0,low:-2}", "trainer.lanes=[1,2",
+                            "trainer.configurator_args=[1]", "upper.start_config=[0.1,0.1]",
+                            "trainer.configurator_args={step:0.1}", "--config-name", "smoke",
+                            "+extra={a:1}"], BilevelConfig)
+    assert errs == [
+        "upper.start_config: must not be a mapping, got {field:0,low:-2}",
+        "trainer.lanes: cannot read the override 'trainer.lanes=[1,2': no viable alternative "
+        "at input '[1,2'",
+        "trainer.configurator_args: must be a mapping, got [1]"]
