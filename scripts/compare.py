@@ -183,7 +183,8 @@ def main(argv=None) -> int:
     argv, overrides = split_overrides(argv)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--config-name", default="compare")
-    ap.add_argument("--config-dir", default=None, help="folder of the config (default: configs/)")
+    ap.add_argument("--config-dir", type=path_arg, default=None,
+                    help="folder of the config (default: configs/)")
     ap.add_argument("--seeds", type=count(), nargs="+", default=list(range(10)))
     ap.add_argument("--methods", nargs="+", choices=METHODS,
                     default=[m for m in METHODS if m not in TEACHER_KINDS],

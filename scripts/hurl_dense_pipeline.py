@@ -104,7 +104,7 @@ def report(run_dir: str, out: str, budget: dict, elapsed: float | None) -> dict:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--run-dir", default="runs/hurl_dense_hopper")
+    ap.add_argument("--run-dir", type=path_arg, default="runs/hurl_dense_hopper")
     ap.add_argument("--out", type=path_arg, default="docs/hurl_dense_hopper",
                     help="prefix of the CSV and PNG")
     ap.add_argument("--config-name", default="hurl_dense_hopper")

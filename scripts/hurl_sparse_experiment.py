@@ -81,7 +81,7 @@ def report(run_dir: str, out: str, iterations: int | None, elapsed: float | None
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--run-dir", default="runs/hurl_sparse")
+    ap.add_argument("--run-dir", type=path_arg, default="runs/hurl_sparse")
     ap.add_argument("--out", type=path_arg, default="docs/hurl_sparse", help="prefix of the CSV and PNG")
     ap.add_argument("--seeds", type=count(1), default=10, help="seeds 0 .. N-1")
     ap.add_argument("--iterations", type=count(1), default=None,

@@ -141,27 +141,35 @@ def analytic_run(tmp_path_factory):
     return cwd / "run"
 
 
-def options(name: str) -> list[tuple[str, object]]:
-    """The script's optional arguments ``(flag, action)``, read from its parser: its
-    ``main`` parses ``--help``-free argv, so the parser is caught as it is built."""
+def parser_of(name: str):
+    """The script's argparse parser, caught as its ``main`` builds it (``parse_args`` is
+    stopped before any work)."""
     import argparse
 
     seen = []
-    real_init = argparse.ArgumentParser.parse_args
+    real_parse = argparse.ArgumentParser.parse_args
 
     def catch(self, *a, **k):
         seen.append(self)
         raise SystemExit(0)
 
     argparse.ArgumentParser.parse_args = catch
+    argv = sys.argv
     try:
+        sys.argv = [name]
         mod = runpy.run_path(os.path.join(ROOT, "scripts", name), run_name="fuzzed")
         with pytest.raises(SystemExit):
-            mod["main"]([])
+            mod["main"]()
     finally:
-        argparse.ArgumentParser.parse_args = real_init
+        argparse.ArgumentParser.parse_args = real_parse
+        sys.argv = argv
     (parser,) = seen
-    return [(a.option_strings[0], a) for a in parser._actions
+    return parser
+
+
+def options(name: str) -> list[tuple[str, object]]:
+    """The script's optional arguments ``(flag, action)``, read from its parser."""
+    return [(a.option_strings[0], a) for a in parser_of(name)._actions
             if a.option_strings and a.option_strings[0] not in ("-h", "--help")]
 
 
@@ -208,3 +216,47 @@ def test_a_checkpoint_entry_that_does_not_fit_stops_the_script_naming_it(analyti
     assert "Traceback" not in res.stderr, res.stderr[-3000:]
     assert res.returncode == 2 and (f"checkpoint entry {entry}" in res.stderr or
                                     "lane-group files" in res.stderr), res.stderr[-2000:]
+
+
+# ------------------------------------------------------------------ every script's parser
+ARGPARSE_SCRIPTS = sorted(
+    f for f in os.listdir(os.path.join(ROOT, "scripts")) if f.endswith(".py") and
+    "argparse" in (text := open(os.path.join(ROOT, "scripts", f)).read()) and
+    "hydra.main" not in text)
+NASTY_ARGS = ["-1", "0", "1e308", "nan", "inf", "-inf", "1000000000000", "x", ""]
+
+
+@pytest.mark.parametrize("name", ARGPARSE_SCRIPTS)
+def test_every_argument_of_every_script_is_bounded_or_refused_naming_it(name, capsys):
+    """Each argument of each argparse script, given each nasty value: refused by argparse
+    with exit 2 naming the argument, or parsed into a bounded value (a finite number within
+    the config's ranges, a non-empty path)."""
+    from bilevel_torchrl._validate import MAX_COUNT, MAX_REAL
+
+    parser = parser_of(name)
+    required = [x for a in parser._actions if a.required or (not a.option_strings and
+                                                           a.nargs not in ("?", "*"))
+                for x in ((a.option_strings[0], "x") if a.option_strings else ("x",))]
+    loose = []
+    for action in parser._actions:
+        if not action.option_strings or action.nargs == 0 or action.type is None:
+            continue
+        flag = action.option_strings[0]
+        for value in NASTY_ARGS:
+            try:
+                ns = parser.parse_args([*required, flag, value])
+            except SystemExit as err:
+                said = capsys.readouterr().err
+                assert err.code == 2 and flag in said, (name, flag, value, said)
+                continue
+            got = getattr(ns, action.dest)
+            for x in got if isinstance(got, list) else [got]:
+                if isinstance(x, int) and not isinstance(x, bool):
+                    ok = abs(x) <= MAX_COUNT
+                elif isinstance(x, float):
+                    ok = math.isfinite(x) and abs(x) <= MAX_REAL
+                else:
+                    ok = not isinstance(x, str) or x.strip() != ""
+                if not ok:
+                    loose.append((flag, value, x))
+    assert not loose, (name, loose)
