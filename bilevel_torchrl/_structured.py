@@ -262,8 +262,8 @@ def override_errors(overrides: list[str], cls: type) -> list[str]:
     from hydra.core.override_parser.overrides_parser import OverridesParser
     from hydra.errors import HydraException
 
-    mapping = {n for n, t in _field_types(cls).items() if "dict" in t or "Mapping" in t}
-    names = set(_field_types(cls))
+    types = _field_types(cls)
+    mapping = {n for n, t in types.items() if "dict" in t or "Mapping" in t}
     parser = OverridesParser.create()
     out = []
     for o in overrides:
@@ -277,7 +277,7 @@ def override_errors(overrides: list[str], cls: type) -> list[str]:
             first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
             out.append(f"{key}: cannot read the override {o!r}: {first}")
             continue
-        if key not in names:
+        if key not in types:
             continue
         if isinstance(value, dict) and key not in mapping:
             out.append(f"{key}: must not be a mapping, got {o.split('=', 1)[1]}")

@@ -48,8 +48,8 @@ def quiet_libraries(level: str | None = None) -> None:
 
 
 def path_arg(text: str) -> str:
-    """An argparse ``type``: a non-empty path (``''`` would name the working directory's
-    parent of nothing, and ``os.makedirs('')`` fails)."""
+    """An argparse ``type``: a non-empty path (an empty one names no folder: ``os.makedirs('')``
+    fails)."""
     if not text.strip():
         raise argparse.ArgumentTypeError(f"must be a non-empty path, got {text!r}")
     return text

@@ -213,8 +213,8 @@ def _grid_bytes(cfg: BilevelConfig) -> tuple[int, str] | None:
 
 
 def check_memory(cfg: BilevelConfig, available: int | None = None) -> None:
-    """A ConfigError, before any work, when the run would need more memory than the machine
-    has (``available``: its bytes; default: this machine's)."""
+    """A ConfigError, before any work, when the run would need more memory than this process
+    may use (``available``: its bytes; default: ``inner.memory.machine_bytes``)."""
     need, what = memory_estimate(cfg)
     memory.check(need, what, "sac.buffer_size, trainer.lanes or inner.envs_per_lane, or the "
                  "fields the estimate names", available)

@@ -9,6 +9,7 @@ import os
 import sys
 from dataclasses import dataclass
 
+from .._validate import MAX_COUNT
 from ..checkpoint import (
     CheckpointError,
     CheckpointWriteError,
@@ -94,10 +95,10 @@ def load_entry(name: str, load, *args) -> None:
 
 
 def counter(state: dict, name: str) -> int:
-    """A counter of a checkpoint: an int in [0, 10^9], else a :class:`CheckpointError`."""
+    """A counter of a checkpoint: an int in [0, MAX_COUNT], else a :class:`CheckpointError`."""
     val = state.get(name)
-    if isinstance(val, bool) or not isinstance(val, int) or not 0 <= val <= 10**9:
-        raise CheckpointError(f"checkpoint entry {name}: must be a count in [0, 1000000000], "
+    if isinstance(val, bool) or not isinstance(val, int) or not 0 <= val <= MAX_COUNT:
+        raise CheckpointError(f"checkpoint entry {name}: must be a count in [0, {MAX_COUNT}], "
                               f"got {val!r}")
     return val
 

@@ -35,7 +35,8 @@ SAC_FILES = ("ckpt.pt", "final_eval.json", "evals.jsonl", "tb/events.out.tfevent
 #: and unfinished atomic writes (``.tmp_*``, removed).
 KEPT = (LOCK, "run_spec.json", "run_result.json", "stdout.log", "process_wall.json",
         "final_evaluation*.json", "curve.json")
-_TMP = ".tmp_*"
+#: Unfinished atomic writes (``.tmp_*``) in the folder and in its sub-folders.
+_TMP = (".tmp_*", "*/.tmp_*", "*/*/.tmp_*")
 
 
 class RunFolderError(RuntimeError):
@@ -141,7 +142,7 @@ def claim(run_dir: str, *, resumed: bool = False, overwrite: bool = False,
         # Nothing is removed that a run did not write: a folder that also holds other
         # files stops the run instead, naming them.
         _refuse_others(run_dir, lock, own, None)
-        for f in own + _matching(run_dir, (_TMP, f"*/{_TMP}", f"*/*/{_TMP}")):
+        for f in own + _matching(run_dir, _TMP):
             os.unlink(f)
         for d in sorted({os.path.dirname(f) for f in own}, key=len, reverse=True):
             while d != run_dir and os.path.isdir(d) and not os.listdir(d):
@@ -156,8 +157,7 @@ def _refuse_others(run_dir: str, lock: RunLock, own: list[str], folders) -> None
     found = _matching(run_dir, ("**/*",), files=True)
     if folders is not None:
         found = [f for f in found if os.path.relpath(f, run_dir).split(os.sep)[0] in folders]
-    other = sorted(set(found) - set(own) - set(_matching(run_dir, (*KEPT, _TMP, f"*/{_TMP}",
-                                                                      f"*/*/{_TMP}"))))
+    other = sorted(set(found) - set(own) - set(_matching(run_dir, (*KEPT, *_TMP))))
     if other:
         lock.release()
         shown = ", ".join(os.path.relpath(f, run_dir) for f in other[:3])
