@@ -140,3 +140,30 @@ def test_a_run_stopped_before_its_first_checkpoint_starts_again(tmp_path):
         json.dump({"iterations": 0, "stopped_early": True, "partial": None}, f)
     (rec,) = run_grid([run], Placement()).values()
     assert rec["result"]["iterations"] == 2 and rec["result"]["resumed_from"] is None
+
+
+def test_a_run_finished_under_an_edited_config_file_is_refused_not_reused(tmp_path):
+    # the same arguments name a config file; once that file changes they are another run
+    import shutil
+
+    configs = tmp_path / "configs"
+    shutil.copytree(os.path.join(ROOT, "configs"), configs)
+    run = Run(str(tmp_path / "a"), "bilevel", {"config_name": "smoke", "overrides": [
+        *FAST, "trainer.seed=0"], "config_dir": str(configs)}, {"seed": 0})
+    (rec,) = run_grid([run], Placement()).values()
+    first = runner.read_result(run.folder)
+    assert rec["digest"] == first["digest"] and len(first["digest"]) == 16
+    (again,) = run_grid([run], Placement()).values()  # unchanged: read back, not run again
+    assert again == first
+    text = (configs / "smoke.yaml").read_text()
+    (configs / "smoke.yaml").write_text(text.replace("\nppo:\n", "\nppo:\n  lr: 1.0e-4\n", 1))
+    for placement in (Placement(), Placement(jobs=2)):
+        with pytest.raises(runner.GridConfigError) as e:
+            run_grid([run], placement)
+        assert e.value.failed[0][0] == run.folder and "another config" in e.value.failed[0][1]
+    assert runner.read_result(run.folder) == first  # the finished run is left as it was
+    # a spec run by hand is refused the same way, before any work
+    spec = run.spec("local")
+    spec["digest"] = "0" * 16
+    with pytest.raises(runner.StaleResult, match="another config"):
+        runner.execute(spec)

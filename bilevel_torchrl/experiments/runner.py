@@ -14,7 +14,10 @@ hands it to :func:`run_grid` with a :class:`Placement`:
 Either way a run is :func:`execute` of the same spec: its task's result goes to
 ``<folder>/run_result.json`` (atomic) when the task returns, and a run that has one is skipped
 by the next call (unless it is asked again with other arguments); a run cut before that is
-started again, and its task resumes it from its own checkpoints. Both placements give a run
+started again, and its task resumes it from its own checkpoints. A ``bilevel`` run's result
+keeps the digest of its composed config: one finished under a config file since edited is
+refused with the grid (:class:`GridConfigError`), never taken for the new config's run nor
+resumed into it. Both placements give a run
 the same number of torch threads, so a grid gives the same numbers either way (the tests
 show it on a small grid). A failed run does not stop
 the others; :func:`run_grid` raises :class:`GridError` naming each failed folder and its log
@@ -26,7 +29,6 @@ A spec names its task by name only: nothing in a spec file is imported.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import os
@@ -36,9 +38,11 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from .._validate import MAX_THREADS
-from ..console import count, real
 from ..records import atomic_write_json, json_safe, read_json
+from .placement import Placement, add_arguments, arguments_of, placement_from
+
+__all__ = ["Placement", "Run", "GridError", "GridConfigError", "StaleResult", "add_arguments",
+           "arguments_of", "placement_from", "execute", "read_result", "run_grid"]
 
 SPEC = "run_spec.json"      # what the run is: written by the runner before it starts
 RESULT = "run_result.json"  # what it gave: written when its task returns
@@ -88,6 +92,8 @@ class Run:
     kwargs: dict = field(default_factory=dict)
     labels: dict = field(default_factory=dict)
     threads: int = 1
+    #: the digest of a ``bilevel`` run's composed config, set by :func:`run_grid`
+    digest: str | None = None
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -96,65 +102,8 @@ class Run:
 
     def spec(self, placement: str) -> dict:
         return {"folder": self.folder, "task": self.task, "kwargs": self.kwargs,
-                "labels": self.labels, "threads": self.threads, "placement": placement}
-
-
-@dataclass
-class Placement:
-    """Where the runs go: ``jobs`` local processes at a time, or (``ray``) Ray tasks of
-    ``cpus_per_run`` CPUs on a local Ray of ``jobs`` CPUs or the cluster at ``ray_address``."""
-
-    jobs: int = 1
-    ray: bool = False
-    ray_address: str | None = None
-    cpus_per_run: float = 1.0
-
-    def __post_init__(self):
-        if not isinstance(self.jobs, int) or self.jobs < 1:
-            raise ValueError(f"--jobs: must be an integer >= 1, got {self.jobs!r}")
-        if not self.cpus_per_run > 0:
-            raise ValueError(f"--cpus-per-run: must be > 0, got {self.cpus_per_run!r}")
-        if self.ray_address is not None:
-            self.ray = True
-
-    @property
-    def kind(self) -> str:
-        return "ray" if self.ray else "local"
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The placement options every experiment script takes."""
-    g = parser.add_argument_group("placement (bilevel_torchrl.experiments.runner)")
-    g.add_argument("--jobs", type=count(1, MAX_THREADS), default=1,
-                   help="runs at a time as local processes (with --ray: the local Ray's CPUs)")
-    g.add_argument("--ray", action="store_true", help="the runs as tasks of a local Ray")
-    g.add_argument("--ray-address", default=None,
-                   help="HOST:PORT or auto: the runs as tasks of that Ray cluster")
-    g.add_argument("--cpus-per-run", type=real(0.0, MAX_THREADS), default=1.0, help="CPUs of each Ray task")
-
-
-def placement_from(args: argparse.Namespace, parser: argparse.ArgumentParser | None = None
-                   ) -> Placement:
-    """The :class:`Placement` of parsed :func:`add_arguments` options (a bad value: the
-    parser's error, exit 2)."""
-    try:
-        return Placement(jobs=args.jobs, ray=args.ray, ray_address=args.ray_address,
-                         cpus_per_run=args.cpus_per_run)
-    except ValueError as err:
-        if parser is None:
-            raise
-        parser.error(str(err))
-
-
-def arguments_of(args: argparse.Namespace) -> list[str]:
-    """The :func:`add_arguments` options of ``args`` as a command line (for a script that
-    hands its grid's placement on to another)."""
-    out = ["--jobs", str(args.jobs), "--cpus-per-run", f"{args.cpus_per_run:g}"]
-    if args.ray:
-        out.append("--ray")
-    if args.ray_address:
-        out += ["--ray-address", args.ray_address]
-    return out
+                "labels": self.labels, "threads": self.threads, "placement": placement,
+                "digest": self.digest}
 
 
 # ------------------------------------------------------------------------------ results
@@ -163,10 +112,21 @@ def read_result(folder: str) -> dict | None:
     return read_json(os.path.join(folder, RESULT))
 
 
-def _current(rec: dict | None, kwargs: dict) -> dict | None:
+class StaleResult(RuntimeError):
+    """A run finished with these arguments under another config (its file edited since)."""
+
+
+def _current(rec: dict | None, kwargs: dict, digest: str | None = None) -> dict | None:
     """``rec`` when it is the result of a run of ``kwargs`` (a run asked again with other
-    arguments, more iterations say, is not done: its task goes on from its folder)."""
-    return rec if rec is not None and rec.get("kwargs") == json_safe(kwargs) else None
+    arguments, more iterations say, is not done: its task goes on from its folder). Raises
+    :class:`StaleResult` when both carry a config digest and they differ."""
+    if rec is None or rec.get("kwargs") != json_safe(kwargs):
+        return None
+    if digest is not None and rec.get("digest") not in (None, digest):
+        raise StaleResult("finished with these arguments under another config (a config "
+                          "file changed since); move that folder away or give another "
+                          "--runs, so that the two runs stay apart")
+    return rec
 
 
 # ---------------------------------------------------------------------------- one run
@@ -176,7 +136,7 @@ def execute(spec: dict) -> dict:
     import torch
 
     folder = spec["folder"]
-    found = _current(read_result(folder), spec["kwargs"])
+    found = _current(read_result(folder), spec["kwargs"], spec.get("digest"))
     if found is not None:
         return found
     os.makedirs(folder, exist_ok=True)
@@ -197,6 +157,8 @@ def execute(spec: dict) -> dict:
     out = {"result": result, "labels": spec["labels"], "task": spec["task"],
            "kwargs": spec["kwargs"],
            "wall_s": time.perf_counter() - t0, "placement": spec["placement"]}
+    if spec.get("digest") is not None:
+        out["digest"] = spec["digest"]
     atomic_write_json(out, os.path.join(folder, RESULT))
     return out
 
@@ -212,48 +174,45 @@ def run_grid(runs: Sequence[Run], placement: Placement, *,
         dup = sorted({f for f in folders if folders.count(f) > 1})
         raise ValueError(f"runs: two runs share a folder: {dup[0]}")
     records: dict[str, dict] = {}
-    todo = []
+    todo, stale, refused = [], [], _check_configs(runs)
     for r in runs:
-        rec = _current(read_result(r.folder), r.kwargs)
+        try:
+            rec = _current(read_result(r.folder), r.kwargs, r.digest)
+        except StaleResult as err:
+            stale.append((r.folder, str(err)))
+            continue
         if rec is None:
             todo.append(r)
         else:
             records[r.folder] = rec
             if on_result:
                 on_result(r, rec)
-    bad = _bad_configs(todo)
+    bad = stale + [(r.folder, refused[r.folder]) for r in todo if r.folder in refused]
     if bad:
         raise GridConfigError(bad, len(runs))
     print(f"{len(runs)} runs: {len(runs) - len(todo)} done before, {len(todo)} to run "
-          f"({_describe(placement)})", flush=True)
+          f"({placement.describe()})", flush=True)
     failed = (_run_ray if placement.ray else _run_local)(todo, placement, records, on_result)
     if failed:
         raise GridError(failed, len(runs))
     return records
 
 
-def _bad_configs(runs: Sequence[Run]) -> list[tuple[str, str]]:
-    """The runs whose config is refused (a ``bilevel`` task's, composed and checked as the
-    run will be), with the first lines of why: a grid starts no run until all are good."""
+def _check_configs(runs: Sequence[Run]) -> dict[str, str]:
+    """Each ``bilevel`` run's config composed and checked as the run will be, its digest set
+    on the run; returns the folders of the runs whose config is refused, with the first lines
+    of why (a grid starts no run until all that are to run are good)."""
     from . import tasks
 
-    bad = []
+    bad = {}
     for r in runs:
         if r.task != "bilevel":
             continue
         try:
-            tasks.check_bilevel(r.folder, **r.kwargs)
+            r.digest = tasks.check_bilevel(r.folder, **r.kwargs)
         except ValueError as err:  # ConfigError is one
-            bad.append((r.folder, " / ".join(str(err).splitlines()[1:4]).strip(" -") or str(err)))
+            bad[r.folder] = " / ".join(str(err).splitlines()[1:4]).strip(" -") or str(err)
     return bad
-
-
-def _describe(p: Placement) -> str:
-    if not p.ray:
-        return "one at a time in this process" if p.jobs == 1 else \
-            f"{p.jobs} local processes at a time"
-    where = p.ray_address or f"a local Ray of {p.jobs} CPUs"
-    return f"Ray tasks of {p.cpus_per_run:g} CPUs on {where}"
 
 
 def _finish(run: Run, records: dict, on_result) -> None:
@@ -305,7 +264,8 @@ def _poll(queue, running, failed, p: Placement, records: dict, on_result) -> Non
         for i, (run, proc) in enumerate(running):
             if proc.poll() is not None:
                 running.pop(i)
-                if proc.returncode == 0 and _current(read_result(run.folder), run.kwargs):
+                if proc.returncode == 0 and _current(read_result(run.folder), run.kwargs,
+                                                     run.digest):
                     _finish(run, records, on_result)
                 elif proc.returncode == STOPPED:  # no new run starts; the others end theirs
                     failed.append((run.folder, "stopped by a signal; rerun to resume it"))

@@ -9,6 +9,7 @@ JSON data that resumes from its own folder.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 
@@ -54,12 +55,16 @@ def read_history(folder: str) -> list[dict]:
 
 
 def check_bilevel(folder: str, config_name: str, overrides: list[str],
-                  config_dir: str | None = None, placement: str = "local") -> None:
+                  config_dir: str | None = None, placement: str = "local") -> str:
     """The config of a :func:`bilevel` run, composed and checked (its plugins imported) as the
-    run will be: raises ``ConfigError`` (a ValueError) before any work."""
+    run will be: raises ``ConfigError`` (a ValueError) before any work. Returns its digest,
+    which changes with any field of the composed config: the run's arguments name a config
+    file, and an edit of that file makes another run of the same arguments."""
     raw = compose(config_name, [*overrides, f"run_dir={folder}"], config_dir or CONFIG_DIR)
+    digest = hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()
     plugins.load(plugins.requested(raw))
     load_config(raw)
+    return digest[:16]
 
 
 def bilevel(folder: str, config_name: str, overrides: list[str], config_dir: str | None = None,
