@@ -8,7 +8,12 @@ import torch
 
 
 class NonFiniteError(RuntimeError):
-    """A NaN or inf in a loss, an observation, a reward or J."""
+    """A NaN or inf in a loss, an observation, a reward or J. ``names_last_good``: the message
+    already names the run's last good checkpoint (raised where a checkpoint was refused)."""
+
+    def __init__(self, *args, names_last_good: bool = False):
+        super().__init__(*args)
+        self.names_last_good = names_last_good
 
 
 def check_finite(where: str, **values) -> None:

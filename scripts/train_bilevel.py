@@ -55,7 +55,7 @@ def main(cfg: DictConfig) -> None:
         sys.exit(2)
     except NonFiniteError as err:  # the last checkpoint on disk is the last good state
         print(f"train_bilevel.py: stopped: {err}", file=sys.stderr)
-        if "the last good checkpoint is" not in str(err):
+        if not err.names_last_good:
             print(f"train_bilevel.py: the last good checkpoint is {last_checkpoint()}",
                   file=sys.stderr)
         sys.exit(3)

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import sys
 import time
 
@@ -35,6 +34,7 @@ from bilevel_torchrl.inner import SACLearner, behavior_clone, sac_from_env_confi
 from bilevel_torchrl.inner.hurl import load_offline
 from bilevel_torchrl.inner.memory import check_sac_run
 from bilevel_torchrl.inner.run_config import SACRunConfig, load_sac_config
+from bilevel_torchrl.signals import StopHandlers
 from bilevel_torchrl.trainer import TRAINER_KIND
 from bilevel_torchrl.trainer.run_folder import SAC_FILES, SAC_PATTERNS, RunFolderError, claim
 
@@ -225,20 +225,13 @@ class _StopOnSignal:
 
     def __init__(self):
         self.signum = None
-        self._old = {}
-        try:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._old[sig] = signal.signal(sig, self._handle)
-        except ValueError:  # not the main thread
-            self._old = {}
+        self._hook = StopHandlers(self._handle).install()
 
-    def _handle(self, signum, frame) -> None:
-        self.signum = self.signum or int(signum)
+    def _handle(self, signum: int) -> None:
+        self.signum = self.signum or signum
 
     def restore(self) -> None:
-        for sig, h in self._old.items():
-            signal.signal(sig, h)
-        self._old = {}
+        self._hook.restore()
 
 
 def _log_eval(writer, path: str, learner: SACLearner, ev: dict, elapsed: float) -> None:

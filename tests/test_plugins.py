@@ -296,7 +296,8 @@ def test_a_non_finite_configurator_is_never_saved_as_a_good_checkpoint(tmp_path)
     over = ["inner=analytic", "trainer.outer_iterations=3", "trainer.lanes=2",
             "trainer.progress=false", f"run_dir={tmp_path / 'r'}", "trainer.final_evaluation=false"]
     with pytest.raises(NonFiniteError, match=r"outer iteration 2: the configurator's w hold NaN "
-                                             r"or inf.*last good checkpoint is .*ckpt_00000001.pt"):
+                                             r"or inf.*last good checkpoint is .*ckpt_00000001.pt") as e:
         api.train(over, configurator=Broken())
+    assert e.value.names_last_good  # so train_bilevel.py names it once, not twice
     state, path, _ = load_latest(str(tmp_path / "r"))
     assert path.endswith("ckpt_00000001.pt") and bool(torch.isfinite(state["configurator"]["w"]).all())

@@ -17,12 +17,10 @@ override what you need), passed as ``NestedTrainer(..., callbacks=[...])``.
 
 from __future__ import annotations
 
-import os
-import signal
-
 import torch
 
 from ..dashboard import Dashboard
+from ..signals import StopHandlers
 from .persistence import write_checkpoint
 
 
@@ -53,22 +51,15 @@ class StopSignals(Callback):
     current update (in this process or in the executor's actors), then a checkpoint."""
 
     def __init__(self):
-        self._old = None
+        self._hook = None
 
     def on_run_start(self, trainer) -> None:
-        if os.name != "posix":
-            return
-        try:
-            self._old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-            for s in self._old:
-                signal.signal(s, lambda signum, frame: trainer.request_stop(signum))
-        except ValueError:  # not the main thread
-            self._old = None
+        self._hook = StopHandlers(trainer.request_stop).install()
 
     def on_run_end(self, trainer) -> None:
-        for s, h in (self._old or {}).items():
-            signal.signal(s, h)
-        self._old = None
+        if self._hook is not None:
+            self._hook.restore()
+        self._hook = None
 
 
 class MujocoWarnings(Callback):

@@ -57,19 +57,22 @@ def write_checkpoint(trainer, partial: bool = False) -> str | None:
         return None
     run_dir, it = trainer.run_dir, trainer.iteration
     tag = f"{it:08d}" + ("p" if partial else "")
+    last = f"the last good checkpoint is {trainer.last_checkpoint or 'none (no iteration saved)'}"
     bad = nonfinite_entries(trainer.configurator.state_dict())
     if bad:  # never saved as a good checkpoint: the last one stands
         raise NonFiniteError(f"outer iteration {it}: the configurator's {', '.join(bad[:4])} hold "
-                             f"NaN or inf, so they are not saved; the last good checkpoint is "
-                             f"{trainer.last_checkpoint or 'none (no iteration saved)'}")
+                             f"NaN or inf, so they are not saved; {last}", names_last_good=True)
     try:
         files = trainer.executor.save(run_dir, tag)
         path = save_run_checkpoint(trainer.state_dict(files), run_dir, it,
                                    trainer.cfg.keep_checkpoints, partial=partial)
-    except (CheckpointWriteError, NonFiniteError) as err:  # the last good checkpoint stands
+    except CheckpointWriteError as err:  # the last good checkpoint stands
         _prune_group_files(run_dir)  # no group file without its checkpoint
-        raise type(err)(f"outer iteration {it}: {err}; the last good checkpoint is "
-                        f"{trainer.last_checkpoint or 'none (no iteration saved)'}") from None
+        raise CheckpointWriteError(f"outer iteration {it}: {err}; {last}") from None
+    except NonFiniteError as err:
+        _prune_group_files(run_dir)
+        raise NonFiniteError(f"outer iteration {it}: {err}; {last}",
+                             names_last_good=True) from None
     trainer.group_files = files
     _prune_group_files(run_dir)
     trainer.last_checkpoint = path
