@@ -4,6 +4,7 @@
 # `-- upper.lambda_cost=0.5` to scripts/compare.py to repeat them.
 defaults:
   - default
+  - former_learners         # the learners these results were measured with
   - _self_
 
 run_dir: runs/compare

@@ -1,11 +1,13 @@
 # The main job (`make train`): PPO configurator over a shared SAC inner learner on
 # configurable Reacher, the target starting in an unreachable corner; at lambda_cost = 25 the
 # grid oracle moves it into the arm's reach and stops there. PPO picks each shift from the
-# oracle's 9 grid moves; 8 lanes, N = 100, 31 outer iterations after a warm-up of the learner
-# on uniform targets; the run ends with the final evaluation (S of PPO's most probable moves
-# against the grid oracle on the final learner). Measured S and wall times over seeds 0-9:
+# oracle's 9 grid moves at lr 1e-3; 8 lanes, N = 100, 31 outer iterations after a warm-up of the
+# learner on uniform targets; the learner is configs/sac_fast.yaml's SAC, (64, 64) nets on
+# batches of 256 at 0.125 updates per frame; the run ends with the final evaluation (S of PPO's
+# most probable moves against the grid oracle on the final learner). Measured S and wall times over seeds 0-9:
 # docs/benchmarks.md, "The bi-level main job" (scripts/main_job_seeds.py). The configs that inherit this one (compare, paper, sweep,
-# hopper_flagship, smoke, teachers) pin the former values they were measured with.
+# hopper_flagship, smoke, teachers) pin the former values they were measured with, and take
+# the learners of before the fast one from configs/former_learners.yaml.
 # Every field is documented where its dataclass defines it (docs/config.md).
 # Time units: inner frames (env steps of one sub-env), outer steps, outer iterations.
 
@@ -78,7 +80,7 @@ upper:
 
 ppo:
   hidden: [64, 64]
-  lr: 3.0e-3
+  lr: 1.0e-3                # 3e-3 collapsed the grid head's moves within ~10 updates
   gae_lambda: 0.95
   clip_epsilon: 0.2
   epochs: 5
@@ -107,13 +109,13 @@ teacher:                    # trainer.configurator: domain_randomization | plr |
   dr_high: null             #   dr_high]; null: the box
 
 sac:
-  actor_hidden: [128, 128]
-  critic_hidden: [128, 128]
-  gamma: 0.99
-  batch_size: 128
+  actor_hidden: [64, 64]    # configs/sac_fast.yaml's learner: an update's cost on this CPU is
+  critic_hidden: [64, 64]   #   mostly fixed overhead, so half the updates on batches twice as
+  gamma: 0.9                #   large (utd 0.125 x 256 against 0.25 x 128) take half the time
+  batch_size: 256
   init_random_frames: 1000
   frames_per_batch: 100
-  utd_ratio: 0.25           # SAC updates per inner frame (0.5: half the frames per second)
+  utd_ratio: 0.125          # SAC updates per inner frame (0.5: a quarter of the frames per second)
   backend: fused
   num_threads: 1
   buffer_size: 200000
@@ -121,10 +123,10 @@ sac:
   device: cpu  # set by the factory in a bi-level run
   num_envs: 1  # set by the factory in a bi-level run
   activation: relu
-  tau: 0.005
-  actor_lr: 0.0003
-  critic_lr: 0.0003
-  alpha_lr: 0.0003
+  tau: 0.02
+  actor_lr: 0.001
+  critic_lr: 0.001
+  alpha_lr: 0.001
   alpha_init: 1.0
   fixed_alpha: false
   target_entropy: auto

@@ -11,6 +11,7 @@
 # bilevel_torchrl/experiments/report.py).
 defaults:
   - default
+  - former_learners         # the learners these results were measured with
   - override env: hopper_physics
   - _self_
 

@@ -9,6 +9,7 @@
 # time against upper.phase_frames=250: table `levers` of docs/benchmarks.md).
 defaults:
   - default
+  - former_learners         # the learners these results were measured with
   - _self_
 
 run_dir: runs/paper

@@ -2,6 +2,7 @@
 #   python scripts/train_bilevel.py --config-name smoke run_dir=/tmp/smoke
 defaults:
   - default
+  - former_learners         # the learners these results were measured with
   - _self_
 
 run_dir: runs/smoke

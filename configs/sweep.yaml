@@ -6,6 +6,7 @@
 # which both variants start from).
 defaults:
   - default
+  - former_learners         # the learners these results were measured with
   - _self_
 
 run_dir: runs/sweep_cost

@@ -5,6 +5,7 @@
 # scripts/robustness.py on a held-out 10 x 10 grid of targets. docs/teachers.md.
 defaults:
   - default
+  - former_learners         # the learners these results were measured with
   - _self_
   - optional teacher_start: ${env}   # the env's own start unless teacher_start/<env>.yaml
 

@@ -5,6 +5,7 @@
 # 10 x 10 grid of physics (RRLS's grid size). docs/teachers.md.
 defaults:
   - default
+  - former_learners         # the learners these results were measured with
   - override env: hopper_physics
   - _self_
 

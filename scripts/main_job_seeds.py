@@ -35,36 +35,44 @@ from bilevel_torchrl.experiments.runner import Run, read_result  # noqa: E402
 from bilevel_torchrl.experiments.tasks import finished, read_history, read_summary  # noqa: E402
 from bilevel_torchrl.records import atomic_write_csv, read_json  # noqa: E402
 
-#: The settings: "default" is configs/default.yaml as it is, "former" the default before it;
-#: the others are the levers measured on the way (docs/benchmarks.md), each as overrides of
-#: configs/default.yaml.
-C = ["ppo.action=continuous"]  # every setting measured before the grid action was the default
-FORMER = ["trainer.lanes=4", "upper.phase_frames=250", "sac.utd_ratio=0.5",
+#: The settings: "default" is configs/default.yaml as it is, "former_learners" the default
+#: before its fast learner; the others are the levers measured on the way (docs/benchmarks.md),
+#: each as overrides of configs/default.yaml, so that each stays what it was measured as.
+FL = ["sac.actor_hidden=[128,128]", "sac.critic_hidden=[128,128]", "sac.actor_lr=3e-4",
+      "sac.critic_lr=3e-4", "sac.alpha_lr=3e-4", "sac.gamma=0.99", "sac.tau=0.005",
+      "sac.batch_size=128", "sac.utd_ratio=0.25", "ppo.lr=3e-3"]  # configs/former_learners.yaml
+C = [*FL, "ppo.action=continuous"]  # every setting measured before the grid action
+FORMER = ["trainer.lanes=4", *C, "upper.phase_frames=250", "sac.utd_ratio=0.5",
           "trainer.warmup_frames=0", "trainer.outer_iterations=30", "trainer.oracle_every=3",
-          "ppo.init_log_std=-0.5", *C]
-RAY2 = ["executor=ray", "inner.lane_groups=2"]
+          "ppo.init_log_std=-0.5"]
+RAY2 = [*FL, "executor=ray", "inner.lane_groups=2"]  # measured with the former learners
 SETTINGS = {
     "default": ("configs/default.yaml", []),
+    "former_learners": ("the default with configs/former_learners.yaml's learners: SAC of "
+                        "(128, 128) nets at lr 3e-4, gamma 0.99, tau 0.005, batches of 128 at "
+                        "utd 0.25, and PPO's lr 3e-3 (the default before the fast learner)", FL),
+    "fast": ("the default with PPO's lr 3e-3 (the fast learner with the former PPO step)",
+             ["ppo.lr=3e-3"]),
     "former": ("4 lanes, N = 250, utd 0.5, no warm-up, 30 iterations, PPO log std -0.5", FORMER),
-    "continuous": ("the default with PPO's TanhNormal head (the default before the grid "
+    "continuous": ("former_learners with PPO's TanhNormal head (the default before the grid "
                    "action)", C),
     "lanes4_n100": ("the former with N = 100, 50 iterations, PPO log std -1.0",
-                    FORMER[:1] + ["sac.utd_ratio=0.5", "trainer.warmup_frames=0",
-                                  "trainer.outer_iterations=50", "trainer.oracle_every=7", *C]),
+                    FORMER[:1] + [*C, "sac.utd_ratio=0.5", "trainer.warmup_frames=0",
+                                  "trainer.outer_iterations=50", "trainer.oracle_every=7"]),
     "lanes4_warmup": ("4 lanes, utd 0.5, warm-up 2500 frames per lane, 46 iterations",
-                      ["trainer.lanes=4", "sac.utd_ratio=0.5", "trainer.warmup_frames=2500",
-                       "trainer.outer_iterations=46", *C]),
+                      ["trainer.lanes=4", *C, "sac.utd_ratio=0.5", "trainer.warmup_frames=2500",
+                       "trainer.outer_iterations=46"]),
     "lanes8_utd05": ("continuous with utd 0.5, 25 iterations (references every 4)",
-                     ["sac.utd_ratio=0.5", "trainer.outer_iterations=25",
-                      "trainer.oracle_every=4", *C]),
+                     [*C, "sac.utd_ratio=0.5", "trainer.outer_iterations=25",
+                      "trainer.oracle_every=4"]),
     "logstd15": ("continuous with PPO's initial log std -1.5", ["ppo.init_log_std=-1.5", *C]),
     "anneal25": ("continuous with PPO's log std capped from -1.0 down to -2.5 over 30 updates",
                  ["ppo.final_log_std=-2.5", "ppo.anneal_updates=30", *C]),
     "statestd": ("continuous with PPO's log std a head of its MLP (per outer step)",
                  ["ppo.state_std=true", *C]),
-    "grid_stay05": ("the default with the grid head starting at staying put with probability 0.5",
-                    ["ppo.grid_stay_prob=0.5"]),
-    "ray2": ("the default on both cores: two lane groups of 4 lanes, each a Ray actor",
+    "grid_stay05": ("former_learners with the grid head starting at staying put with "
+                    "probability 0.5", [*FL, "ppo.grid_stay_prob=0.5"]),
+    "ray2": ("former_learners on both cores: two lane groups of 4 lanes, each a Ray actor",
              RAY2),
     "ray2_ref6": ("ray2 with 6 episodes behind each grid point's J, references at iterations 1 "
                   "and 31 only", [*RAY2, "trainer.oracle_every=30", "trainer.reference_episodes=6"]),

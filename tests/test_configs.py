@@ -59,3 +59,32 @@ def test_the_budget_docs_derive_from_paper_yaml():
            f"per learner" in doc
     # two groups, one per core of the 2-core machine it was sized for
     assert cfg.executor == "ray" and cfg.inner.lane_groups == 2 == cfg.ray.num_cpus
+
+
+MEASURED_WITH_FORMER = ["compare", "hopper_flagship", "paper", "smoke", "sweep", "teachers",
+                        "teachers_hopper"]
+
+
+@pytest.mark.parametrize("name", MEASURED_WITH_FORMER)
+def test_the_configs_measured_with_the_former_learners_keep_them(name):
+    # configs/default.yaml's learner changed; the results of these configs were measured
+    # with the former one, so each takes configs/former_learners.yaml's fields unless it
+    # sets a field itself
+    import yaml
+
+    def read(n):
+        with open(os.path.join(ROOT, "configs", f"{n}.yaml")) as f:
+            return yaml.safe_load(f)
+
+    former, own, default = read("former_learners"), read(name), read("default")
+    raw = compose(name)
+    checked = 0
+    for section, fields in former.items():
+        for key, value in fields.items():
+            if key in (own.get(section) or {}):
+                continue
+            assert _norm(raw[section][key]) == _norm(value), f"{name}: {section}.{key}"
+            checked += 1
+    assert checked >= 5
+    # and the default's own learner is another one (else this file would say nothing)
+    assert any(_norm(default[s][k]) != _norm(v) for s, f in former.items() for k, v in f.items())
