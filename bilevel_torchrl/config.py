@@ -47,7 +47,7 @@ from .inner import SACConfig
 from .lower import RayConfig
 from .outer import PPOConfig, TeacherConfig
 from .trainer import TrainerConfig
-from .trainer.config import MAX_LANES, teacher_errors
+from .trainer.config import MAX_LANES, paired_errors, teacher_errors
 from .upper import UpperConfig
 
 INNER_KINDS = ("sac", "analytic", "tabular")
@@ -165,6 +165,11 @@ def load_config(d: Mapping | None = None, warn_renamed: bool = True) -> BilevelC
         errors.append(f"trainer.oracle_shifts: must be odd for the grid oracle (so that 0 is a "
                       f"shift), got {tr.oracle_shifts}")
     inn = parts["inner"]
+    if inn is not None and tr is not None and tr.configurator == "paired" \
+            and inn.lane_groups == 1:
+        # trainer.lanes is each learner's: the protagonist's lanes and as many for the
+        # antagonist, one lane group each (equal inner frames per student across teachers)
+        inn.lane_groups, tr.lanes = 2, 2 * tr.lanes
     if inn is not None and tr is not None and tr.lanes % inn.lane_groups:
         errors.append(f"inner.lane_groups: must divide trainer.lanes ({tr.lanes}), "
                       f"got {inn.lane_groups}")
@@ -175,6 +180,8 @@ def load_config(d: Mapping | None = None, warn_renamed: bool = True) -> BilevelC
         errors += teacher_errors(tr, inn.kind, env.id, parts["teacher"],
                                  up.inner_reset if up is not None else "none",
                                  bool(parts["sac"] is not None and parts["sac"].hurl.enabled))
+    if tr is not None and inn is not None and up is not None:
+        errors += paired_errors(tr, inn.lane_groups, up.reset_mode, up.objective)
     rc = parts["reacher"]
     if up is not None and rc is not None and up.bounds != rc.bounds:
         errors.append(f"upper.bounds: must equal reacher.bounds ({rc.bounds}), got {up.bounds}")

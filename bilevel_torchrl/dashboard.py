@@ -51,6 +51,9 @@ TAGS = (
      "kl_approx, clip_fraction, grad_norm, log_std, advantage_mean, value_target_mean"),
     ("outer", "outer/teacher/*", "a teacher's statistics (train_steps, eval_only_steps, "
      "buffer_size, score_*, ...) and its buffer's histograms (buffer_scores, buffer_<param>)"),
+    ("outer", "outer/paired/*", "PAIRED: regret (max_e J_antagonist - mean_e J_protagonist per "
+     "outer step, mean over pairs), J_protagonist, J_antagonist, J_antagonist_max, and its "
+     "adversary's PPO update (as outer/ppo/*)"),
     ("outer", "outer/<log_prefix>/*", "a user's configurator: what its update returns, under its "
      "log_prefix (docs/extending.md)"),
     ("outer", "outer/targets_over_J", "an image: each lane's path over J's heatmap"),
@@ -71,7 +74,8 @@ TAGS = (
     ("inner", "inner/collect_s", "seconds of the phase spent collecting"),
     ("inner", "inner/update_s", "seconds of the phase spent in updates"),
     ("inner", "inner/scores/*", "the teachers' scores of each lane's configuration "
-     "(positive_value_loss, value_mean, return_max, success_rate where the task has one)"),
+     "(positive_value_loss, value_mean, return_max, success_rate where the task has one) "
+     "and J_max, the best of J's evaluation episodes"),
 )
 
 

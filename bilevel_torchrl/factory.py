@@ -23,7 +23,7 @@ from .envs import set_env_config as _set_env_config
 from .envs.spaces import build_space
 from .inner import memory, sac_from_env_config
 from .lower import PerLane, RayExecutor, SACLanes, SerialExecutor, connect_ray
-from .outer import TEACHERS, FixedConfigurator, PPOConfigurator, RandomConfigurator, make_teacher
+from .outer import PAIRED, TEACHERS, FixedConfigurator, PPOConfigurator, RandomConfigurator, make_teacher
 from .seeding import seed_everything
 from .trainer import NestedTrainer, read_checkpoint
 from .trainer.run_folder import claim
@@ -137,6 +137,11 @@ def make_configurator(cfg: BilevelConfig, obs_dim: int, box=None):
         return PPOConfigurator(obs_dim, box.max_shift, cfg.ppo,
                                upper_discount=cfg.upper.upper_discount,
                                device=str(resolve_device(cfg.device)), act_dim=box.dim)
+    if kind == "paired":  # the main job's PPO as the adversary of two learners
+        adversary = PPOConfigurator(obs_dim, box.max_shift, cfg.ppo,
+                                    upper_discount=cfg.upper.upper_discount,
+                                    device=str(resolve_device(cfg.device)), act_dim=box.dim)
+        return PAIRED(adversary, cfg.trainer.lanes, cfg.trainer.reward_scale)
     if kind == "fixed":
         return FixedConfigurator()
     if kind == "random":

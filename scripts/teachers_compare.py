@@ -1,5 +1,5 @@
-"""The teachers' comparison: fixed, DR, PLR, robust PLR, ACCEL and the adversarial PPO
-configurator, at equal inner frames over seeds, judged on a held-out grid.
+"""The teachers' comparison: fixed, DR, PLR, robust PLR, ACCEL, the adversarial PPO
+configurator and PAIRED, at equal inner frames per student over seeds, judged on a held-out grid.
 
     python scripts/teachers_compare.py --env reacher              # seeds 0-9, one run at a time
     python scripts/teachers_compare.py --env hopper --jobs 2      # two runs at a time
@@ -46,6 +46,9 @@ METHODS = {
     "robust_plr": ["trainer.configurator=robust_plr"],
     "accel": ["trainer.configurator=accel"],
     "ppo_adversarial": ["trainer.configurator=ppo", "upper.objective=adversarial"],
+    # a protagonist of the config's lanes and an antagonist of as many: equal frames per
+    # student, the antagonist's reported beside them (robustness_runs.csv, learner_frames)
+    "paired": ["trainer.configurator=paired"],
     # the buffer teachers at a softer rank temperature (beta = 1; the default 0.1 puts almost
     # all of P_S on the best-scored entry): not in the default list, --methods names them
     "plr_beta1": ["trainer.configurator=plr", "teacher.temperature=1.0"],
@@ -53,7 +56,7 @@ METHODS = {
     "accel_beta1": ["trainer.configurator=accel", "teacher.temperature=1.0"],
 }
 DEFAULT_METHODS = ["fixed", "domain_randomization", "plr", "robust_plr", "accel",
-                   "ppo_adversarial"]
+                   "ppo_adversarial", "paired"]
 
 
 def grid(env: str, methods, seeds, runs: str) -> list[Run]:

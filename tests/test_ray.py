@@ -105,6 +105,21 @@ def test_serial_and_ray_give_the_same_numbers(tmp_path, groups, configurator):
         assert "inner/scores/positive_value_loss" in tags["inner"]
 
 
+def test_paired_under_ray_gives_the_serial_numbers_with_its_learners_side_by_side(tmp_path):
+    """PAIRED's protagonist and antagonist as two lane groups, one Ray actor each."""
+    over = ["trainer.configurator=paired", "trainer.outer_iterations=2", "trainer.oracle_every=0",
+            "trainer.final_evaluation=false"]
+    _, h_s = run(smoke(tmp_path / "serial", *over))
+    tr_r, h_r = run(smoke(tmp_path / "ray", *over, "executor=ray"))
+    assert isinstance(tr_r.executor, RayExecutor) and len(set(tr_r.executor.pids)) == 2
+    same_history(h_s, h_r)
+    for key in ("paired/regret", "paired/J_protagonist", "paired/J_antagonist"):
+        assert [h[key] for h in h_s] == [h[key] for h in h_r], key
+    for ws, wr in zip(learner_weights(tmp_path / "serial"), learner_weights(tmp_path / "ray"),
+                      strict=True):
+        assert all(torch.equal(ws[k], wr[k]) for k in ws)
+
+
 def test_per_episode_under_the_ray_executor(tmp_path):
     """upper.inner_reset: per_episode under Ray: the actors' learners restart from their built
     state at every reset (tests/test_inner_reset.py holds the serial cases)."""

@@ -71,6 +71,26 @@ def check_disjoint(points: torch.Tensor, train: torch.Tensor, tol: float = 1e-9,
                          f"the run's training grid; choose another number of points{ok}")
 
 
+#: The learners a run may be judged by: PAIRED's two (``outer.paired.ROLES``), or a run's one.
+LEARNERS = ("protagonist", "antagonist")
+
+
+def learner_groups(cfg, learner: str = "protagonist") -> tuple[list[int] | None, str]:
+    """The lane groups whose learner is judged and its name: a PAIRED run's protagonist
+    (group 0) or antagonist (group 1); any other run's every group (``"all"``), which has no
+    antagonist."""
+    from ..outer.paired import ROLES
+
+    if learner not in LEARNERS:
+        raise ValueError(f"--learner: must be one of {list(LEARNERS)}, got {learner!r}")
+    if cfg.trainer.configurator == "paired":
+        return [ROLES[learner]], learner
+    if learner == "antagonist":
+        raise ValueError(f"--learner: antagonist: the run's configurator "
+                         f"{cfg.trainer.configurator!r} trains one learner, not PAIRED's two")
+    return None, "all"
+
+
 def method_name(cfg) -> str:
     """The run's method: its configurator or teacher, "ppo_adversarial" for the PPO
     configurator under the adversarial objective, "<teacher>_beta<b>" for a buffer teacher
@@ -129,8 +149,9 @@ def summarize(rows: list[dict], methods: list[str] | None = None) -> tuple[list[
     per_run = []
     for name, rs in runs.items():
         first = rs[0]
+        frames = {k: first[k] for k in ("learner", "learner_frames") if k in first}
         per_run.append({"run": name, "method": first["method"], "seed": first["seed"],
-                        "env": first["env"], "points": len(rs), **run_metrics(rs)})
+                        "env": first["env"], "points": len(rs), **frames, **run_metrics(rs)})
     order = methods or sorted({r["method"] for r in per_run})
     ordered = [r for m in order for r in per_run if r["method"] == m]
     metrics = [k for k in METRICS if all(k in r for r in per_run)]
@@ -185,7 +206,8 @@ def heatmap(rows: list[dict], names: list[str], path: str, methods: list[str] | 
 LABELS = {"fixed": "fixed (the nominal configuration)", "domain_randomization": "DR",
           "plr": "PLR", "robust_plr": "robust PLR", "accel": "ACCEL",
           "ppo_adversarial": "PPO, adversarial objective", "plr_beta1": "PLR, beta = 1",
-          "robust_plr_beta1": "robust PLR, beta = 1", "accel_beta1": "ACCEL, beta = 1"}
+          "robust_plr_beta1": "robust PLR, beta = 1", "accel_beta1": "ACCEL, beta = 1",
+          "paired": "PAIRED (its protagonist)", "paired_antagonist": "PAIRED's antagonist"}
 
 
 def robustness_table(data) -> list[list[str]]:

@@ -11,7 +11,15 @@ from torch import Tensor
 
 from ..upper import InnerResult
 from .group import GroupFailure, LaneGroup
-from .serial import combine_scores, combine_stats, group_file, group_paths, reference_episodes, split_targets
+from .serial import (
+    check_groups,
+    combine_scores,
+    combine_stats,
+    group_file,
+    group_paths,
+    reference_episodes,
+    split_targets,
+)
 
 
 class _GroupActor:
@@ -207,10 +215,12 @@ class RayExecutor:
         return combine_stats(self._get([a.evaluate_at_stats.remote(points, e)
                                         for a in self.actors]))
 
-    def evaluate_at_scores(self, points: Tensor, episodes: int) -> dict[str, Tensor]:
-        e = reference_episodes(episodes, len(self.actors))
+    def evaluate_at_scores(self, points: Tensor, episodes: int,
+                           groups: list[int] | None = None) -> dict[str, Tensor]:
+        chosen = [self.actors[i] for i in check_groups(groups, len(self.actors))]
+        e = reference_episodes(episodes, len(chosen))
         return combine_scores(self._get([a.evaluate_at_scores.remote(points, e)
-                                         for a in self.actors]))
+                                         for a in chosen]))
 
     def evaluate_after_phase_stats(self, points: Tensor, frames: int, episodes: int
                                    ) -> tuple[Tensor, Tensor]:

@@ -187,7 +187,8 @@ class SACLanes:
         J = per.pop("J")
         stderr = J.std(-1) / episodes ** 0.5 if episodes > 1 else torch.full(
             (J.shape[0],), float("nan"), dtype=J.dtype)
-        out = {"J": J.mean(-1).float(), "J_stderr": stderr.float()}
+        out = {"J": J.mean(-1).float(), "J_stderr": stderr.float(),
+               "J_max": J.amax(-1).float()}  # the best episode of the same estimator (PAIRED)
         if "return_max" in per:
             out["return_max"] = per.pop("return_max").amax(-1).float()
         out.update({k: val.mean(-1).float() for k, val in per.items()})

@@ -35,14 +35,24 @@ def combine_stats(parts: list[tuple[Tensor, Tensor]]) -> tuple[Tensor, Tensor]:
 
 def combine_scores(parts: list[dict]) -> dict[str, Tensor]:
     """The groups' :meth:`LaneGroup.evaluate_at_scores`: J and its standard error as
-    :func:`combine_stats`, ``return_max`` the highest, the other scores the mean over the
+    :func:`combine_stats`, ``return_max`` and ``J_max`` the highest, the other scores the mean over the
     groups (the keys all groups report)."""
     J, se = combine_stats([(p["J"], p["J_stderr"]) for p in parts])
     out = {"J": J, "J_stderr": se}
     for k in sorted(set(parts[0]).intersection(*parts[1:]) - {"J", "J_stderr"}):
         vals = torch.stack([p[k] for p in parts])
-        out[k] = vals.amax(0) if k == "return_max" else vals.mean(0)
+        out[k] = vals.amax(0) if k in ("return_max", "J_max") else vals.mean(0)
     return out
+
+
+def check_groups(groups: list[int] | None, count: int) -> list[int]:
+    """The lane groups ``groups`` names (None: all ``count``), each checked."""
+    if groups is None:
+        return list(range(count))
+    bad = [g for g in groups if not 0 <= int(g) < count]
+    if not groups or bad:
+        raise ValueError(f"groups: must name lane groups in [0, {count}), got {list(groups)}")
+    return [int(g) for g in groups]
 
 
 def group_file(run_dir: str, index: int, tag: str) -> str:
@@ -93,10 +103,13 @@ class SerialExecutor:
         e = reference_episodes(episodes, len(self.groups))
         return combine_stats([g.evaluate_at_stats(points, e) for g in self.groups])
 
-    def evaluate_at_scores(self, points: Tensor, episodes: int) -> dict[str, Tensor]:
-        """J, its standard error and the scores at ``points`` (:func:`combine_scores`)."""
-        e = reference_episodes(episodes, len(self.groups))
-        return combine_scores([g.evaluate_at_scores(points, e) for g in self.groups])
+    def evaluate_at_scores(self, points: Tensor, episodes: int,
+                           groups: list[int] | None = None) -> dict[str, Tensor]:
+        """J, its standard error and the scores at ``points`` (:func:`combine_scores`) from
+        the learners of ``groups`` (default: all; PAIRED's protagonist is group 0)."""
+        chosen = [self.groups[i] for i in check_groups(groups, len(self.groups))]
+        e = reference_episodes(episodes, len(chosen))
+        return combine_scores([g.evaluate_at_scores(points, e) for g in chosen])
 
     def evaluate_after_phase_stats(self, points: Tensor, frames: int, episodes: int
                                    ) -> tuple[Tensor, Tensor]:

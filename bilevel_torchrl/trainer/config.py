@@ -9,7 +9,7 @@ from .. import _validate as v
 from .. import plugins
 
 TEACHER_KINDS = ("domain_randomization", "plr", "robust_plr", "accel")
-CONFIGURATORS = ("ppo", "fixed", "random", "grid_oracle", *TEACHER_KINDS)
+CONFIGURATORS = ("ppo", "fixed", "random", "grid_oracle", "paired", *TEACHER_KINDS)
 #: The most lanes a run takes: each holds its own envs and J evaluations.
 MAX_LANES = 4096
 
@@ -30,7 +30,10 @@ class TrainerConfig:
     configurator: str = "ppo"
     """"ppo" (learned), or a baseline: "fixed" (delta = 0), "random", "grid_oracle"; or a
     teacher that places configurations itself (``teacher``, docs/teachers.md):
-    "domain_randomization", "plr", "robust_plr", "accel". Or a user's own (docs/extending.md):
+    "domain_randomization", "plr", "robust_plr", "accel"; or "paired" (``outer.paired``: a PPO
+    adversary rewarded by the regret of a protagonist against an antagonist, one lane group
+    each; with ``inner.lane_groups: 1`` the run has 2 x ``lanes`` lanes, ``lanes`` per
+    learner). Or a user's own (docs/extending.md):
     a name a plugin registered (``plugins.register_configurator``), or ``"module:Class"`` of a
     module named in ``plugins``; the run is recorded and labelled by this string."""
 
@@ -142,6 +145,40 @@ class TrainerConfig:
                                             self.max_group_restarts, 0, v.MAX_EPOCHS)
         self.warmup_frames = v.integer(f"{o}.warmup_frames", self.warmup_frames, 0)
         self.final_evaluation = v.boolean(f"{o}.final_evaluation", self.final_evaluation)
+
+
+def paired_errors(tr: TrainerConfig, lane_groups: int, reset_mode: str,
+                  objective: str) -> list[str]:
+    """What PAIRED needs (``trainer.configurator=paired``): two lane groups (the protagonist's
+    and the antagonist's, half the lanes each) that start on one configuration, its regret
+    as the adversary's only objective, and no judge of a shift policy against the grid
+    oracle (which would average both learners): robustness.py judges the protagonist."""
+    if tr.configurator != "paired":
+        return []
+    errors = []
+    if lane_groups != 2:
+        errors.append(f"inner.lane_groups: PAIRED trains a protagonist and an antagonist, one "
+                      f"lane group each, so it must be 2, got {lane_groups}")
+    if tr.lanes > MAX_LANES:
+        errors.append(f"trainer.lanes: PAIRED's two learners have {tr.lanes} lanes in all, "
+                      f"more than {MAX_LANES}")
+    if tr.lanes % 2:
+        errors.append(f"trainer.lanes: PAIRED pairs a protagonist's lane with an antagonist's, "
+                      f"so it must be even, got {tr.lanes}")
+    if reset_mode != "fixed":
+        errors.append(f"upper.reset_mode: both learners of a pair must start on one "
+                      f"configuration, so it must be 'fixed' for PAIRED, got {reset_mode!r}")
+    if objective != "cooperative":
+        errors.append(f"upper.objective: PAIRED's adversary is rewarded by the regret, not by "
+                      f"the upper MDP's objective; leave it 'cooperative', got {objective!r}")
+    if tr.final_evaluation:
+        errors.append("trainer.final_evaluation: PAIRED's student is judged by "
+                      "scripts/robustness.py (the grid oracle's J would average both "
+                      "learners); set it false")
+    if tr.oracle_every:
+        errors.append(f"trainer.oracle_every: a grid reference would average both learners' "
+                      f"J; set it 0 for PAIRED, got {tr.oracle_every}")
+    return errors
 
 
 def teacher_errors(tr: TrainerConfig, inner_kind: str, env_id: str | None, teacher,

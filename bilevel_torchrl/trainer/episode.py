@@ -76,6 +76,8 @@ def collect(trainer, deterministic: bool = False) -> TensorDict:
             "reward": (R * trainer.cfg.reward_scale).reshape(L, 1),
             "raw_reward": R.reshape(L, 1),
             "J": out.state.J.reshape(L, 1),
+            # the lane's best evaluation episode (PAIRED's regret); J where none is reported
+            "J_max": res.scores.get("J_max", out.state.J).float().reshape(L, 1),
             "J_stderr": se.float().reshape(L, 1),
             "cost": out.cost.reshape(L, 1),
             "shift": out.shift,
