@@ -68,9 +68,9 @@ def test_a_hand_written_measurement_is_caught():
 
 
 def test_a_csv_that_changes_under_an_inline_value_is_caught(tmp_path):
-    # the README and the CSV of its values: nothing else to render
-    src = os.path.dirname(VALUES["main_job.wall"].csv)
-    shutil.copytree(os.path.join(ROOT, src), tmp_path / src)
+    # the README and the CSVs of its values: nothing else to render
+    for src in {os.path.dirname(v.csv) for v in VALUES.values()}:
+        shutil.copytree(os.path.join(ROOT, src), tmp_path / src)
     shutil.copy(os.path.join(ROOT, "README.md"), tmp_path / "README.md")
     assert update_docs(str(tmp_path), check=True)["changed"] == []
     path = tmp_path / VALUES["main_job.wall"].csv

@@ -153,6 +153,7 @@ def _wall(rows):
 
 
 MAIN = "docs/main_job_seeds/main_job.csv"
+HELDOUT = "docs/main_job_heldout/main_job.csv"
 VALUES: dict[str, Value] = {
     "main_job.final_S": Value(MAIN, _interval("final_S")),
     "main_job.final_S.worst": Value(MAIN, _worst("final_S")),
@@ -161,6 +162,11 @@ VALUES: dict[str, Value] = {
     "main_job.final_S_paired": Value(MAIN, _interval("final_S_paired")),
     "main_job.final_S_paired.worst": Value(MAIN, _worst("final_S_paired")),
     "main_job.wall": Value(MAIN, _wall),
+    # seeds 10-19: no part in choosing the default's settings, which seeds 0-9 measured
+    "main_job_heldout.final_S_paired": Value(HELDOUT, _interval("final_S_paired")),
+    "main_job_heldout.final_S_paired.worst": Value(HELDOUT, _worst("final_S_paired")),
+    "main_job_heldout.final_S": Value(HELDOUT, _interval("final_S")),
+    "main_job_heldout.wall": Value(HELDOUT, _wall),
 }
 
 
