@@ -66,6 +66,9 @@ def evaluate(path: str, grid: int | None = None, phase_frames: int = 0, plot: bo
         raise ValueError(f"{path}: a teacher's run (trainer.configurator="
                          f"{cfg.trainer.configurator}) has no configurator path; evaluate its "
                          f"learner with scripts/robustness.py {path} --out DIR")
+    if cfg.trainer.configurator == "paired":  # the grid's J would average both learners
+        raise ValueError(f"{path}: a PAIRED run has two learners; evaluate its protagonist "
+                         f"(or --learner antagonist) with scripts/robustness.py {path} --out DIR")
     trainer = make_trainer(dataclasses.replace(cfg, run_dir=run_dir), write=False)
     # The grid is re-evaluated below, so its J (and the grid oracle configurator's, which
     # is the same grid) is not loaded: with --grid it may have another size.

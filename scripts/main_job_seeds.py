@@ -53,6 +53,8 @@ SETTINGS = {
                         "utd 0.25, and PPO's lr 3e-3 (the default before the fast learner)", FL),
     "fast": ("the default with PPO's lr 3e-3 (the fast learner with the former PPO step)",
              ["ppo.lr=3e-3"]),
+    "warmup5000": ("the default with a warm-up of 5000 frames per lane instead of 1250",
+                   ["trainer.warmup_frames=5000"]),
     "former": ("4 lanes, N = 250, utd 0.5, no warm-up, 30 iterations, PPO log std -0.5", FORMER),
     "continuous": ("former_learners with PPO's TanhNormal head (the default before the grid "
                    "action)", C),
