@@ -133,15 +133,11 @@ def make_configurator(cfg: BilevelConfig, obs_dim: int, box=None):
         return build(box=box, lanes=cfg.trainer.lanes, seed=cfg.trainer.seed, obs_dim=obs_dim,
                      upper=cfg.upper, device=str(resolve_device(cfg.device)),
                      **cfg.trainer.configurator_args)
-    if kind == "ppo":
-        return PPOConfigurator(obs_dim, box.max_shift, cfg.ppo,
-                               upper_discount=cfg.upper.upper_discount,
-                               device=str(resolve_device(cfg.device)), act_dim=box.dim)
-    if kind == "paired":  # the main job's PPO as the adversary of two learners
-        adversary = PPOConfigurator(obs_dim, box.max_shift, cfg.ppo,
-                                    upper_discount=cfg.upper.upper_discount,
-                                    device=str(resolve_device(cfg.device)), act_dim=box.dim)
-        return PAIRED(adversary, cfg.trainer.lanes, cfg.trainer.reward_scale)
+    if kind in ("ppo", "paired"):  # PAIRED: the main job's PPO as the adversary of two learners
+        ppo = PPOConfigurator(obs_dim, box.max_shift, cfg.ppo,
+                              upper_discount=cfg.upper.upper_discount,
+                              device=str(resolve_device(cfg.device)), act_dim=box.dim)
+        return ppo if kind == "ppo" else PAIRED(ppo, cfg.trainer.lanes, cfg.trainer.reward_scale)
     if kind == "fixed":
         return FixedConfigurator()
     if kind == "random":

@@ -35,12 +35,21 @@ from bilevel_torchrl.experiments.runner import Run, read_result  # noqa: E402
 from bilevel_torchrl.experiments.tasks import finished, read_history, read_summary  # noqa: E402
 from bilevel_torchrl.records import atomic_write_csv, read_json  # noqa: E402
 
+
+def file_overrides(name: str) -> list[str]:
+    """configs/<name>.yaml's fields as overrides (``section.key=value``), in its order."""
+    import yaml
+
+    with open(os.path.join(ROOT, "configs", f"{name}.yaml")) as f:
+        data = yaml.safe_load(f)
+    return [f"{section}.{key}={json.dumps(value).replace(' ', '')}"
+            for section, fields in data.items() for key, value in fields.items()]
+
+
 #: The settings: "default" is configs/default.yaml as it is, "former_learners" the default
 #: before its fast learner; the others are the levers measured on the way (docs/benchmarks.md),
 #: each as overrides of configs/default.yaml, so that each stays what it was measured as.
-FL = ["sac.actor_hidden=[128,128]", "sac.critic_hidden=[128,128]", "sac.actor_lr=3e-4",
-      "sac.critic_lr=3e-4", "sac.alpha_lr=3e-4", "sac.gamma=0.99", "sac.tau=0.005",
-      "sac.batch_size=128", "sac.utd_ratio=0.25", "ppo.lr=3e-3"]  # configs/former_learners.yaml
+FL = file_overrides("former_learners")  # the learners the settings below were measured with
 C = [*FL, "ppo.action=continuous"]  # every setting measured before the grid action
 FORMER = ["trainer.lanes=4", *C, "upper.phase_frames=250", "sac.utd_ratio=0.5",
           "trainer.warmup_frames=0", "trainer.outer_iterations=30", "trainer.oracle_every=3",

@@ -19,6 +19,7 @@ import torch
 
 from ..box import ConfigBox
 from ..outer import TeacherConfig
+from ..outer.paired import ROLES
 
 METRICS = ("mean_J", "worst_J", "cvar10_J", "success_rate")
 
@@ -71,16 +72,14 @@ def check_disjoint(points: torch.Tensor, train: torch.Tensor, tol: float = 1e-9,
                          f"the run's training grid; choose another number of points{ok}")
 
 
-#: The learners a run may be judged by: PAIRED's two (``outer.paired.ROLES``), or a run's one.
-LEARNERS = ("protagonist", "antagonist")
+#: The learners a run may be judged by: PAIRED's two, or a run's one (its "protagonist").
+LEARNERS = tuple(ROLES)
 
 
 def learner_groups(cfg, learner: str = "protagonist") -> tuple[list[int] | None, str]:
     """The lane groups whose learner is judged and its name: a PAIRED run's protagonist
     (group 0) or antagonist (group 1); any other run's every group (``"all"``), which has no
     antagonist."""
-    from ..outer.paired import ROLES
-
     if learner not in LEARNERS:
         raise ValueError(f"--learner: must be one of {list(LEARNERS)}, got {learner!r}")
     if cfg.trainer.configurator == "paired":
