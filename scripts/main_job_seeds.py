@@ -9,7 +9,9 @@ Each run is ``bilevel_torchrl.api.train`` (what `make train` runs) with configs/
 the setting's overrides, in <runs>/<setting>/seed<s>, placed by the experiment runner
 (``bilevel_torchrl.experiments.runner``): ``--jobs N`` local processes at a time (N = 2 halves
 the cores each one has, so its wall time is not the job's own), or Ray tasks (``--ray``,
-``--ray-address``). A finished run is skipped, a cut one resumed. Writes to <out>:
+``--ray-address``). A finished run is skipped, a cut one resumed, and so is a run whose row
+<out>/main_job.csv holds under the same config digest (measured before, here or on another
+machine): the CSV keeps the rows of the runs whose folders are not here. Writes to <out>:
 main_job.csv (per run: every reference's S against the run's wall time, and one ``final`` row
 with the last reference, the final evaluation and the run's wall time), main_job_summary.csv
 (per setting and score: n, IQM, median and mean [95% CI], P(better than the default) [95% CI],
@@ -30,6 +32,7 @@ sys.path.insert(0, ROOT)
 
 from bilevel_torchrl.console import count, path_arg  # noqa: E402
 from bilevel_torchrl.experiments import runner  # noqa: E402
+from bilevel_torchrl.experiments.cells import earlier_rows, kept_rows  # noqa: E402
 from bilevel_torchrl.experiments.intervals import ci_text, performance_profile, summarize  # noqa: E402
 from bilevel_torchrl.experiments.runner import Run, read_result  # noqa: E402
 from bilevel_torchrl.experiments.tasks import finished, read_history, read_summary  # noqa: E402
@@ -64,6 +67,8 @@ SETTINGS = {
              ["ppo.lr=3e-3"]),
     "warmup5000": ("the default with a warm-up of 5000 frames per lane instead of 1250",
                    ["trainer.warmup_frames=5000"]),
+    "it41": ("the default with 41 outer iterations instead of 31, references every 10",
+             ["trainer.outer_iterations=41", "trainer.oracle_every=10"]),
     "former": ("4 lanes, N = 250, utd 0.5, no warm-up, 30 iterations, PPO log std -0.5", FORMER),
     "continuous": ("former_learners with PPO's TanhNormal head (the default before the grid "
                    "action)", C),
@@ -174,7 +179,8 @@ def collect(runs: str, settings, seeds) -> list[dict]:
                          "final_S": fe.get("normalized_score"),
                          "final_S_fresh": fe.get("normalized_score_fresh"),
                          "final_S_paired": fe.get("normalized_score_paired"),
-                         "process_wall_s": wall, "process_note": note})
+                         "process_wall_s": wall, "process_note": note,
+                         "config_digest": (read_result(folder) or {}).get("digest")})
     return rows
 
 
@@ -230,6 +236,9 @@ def main(argv=None) -> int:
     runner.add_arguments(p)
     a = p.parse_args(argv)
     placement = runner.placement_from(a, p)
+    csv_path = os.path.join(a.out, "main_job.csv")
+    earlier = earlier_rows(csv_path, text=("setting", "kind", "description", "process_note"),
+                           ints=("seed", "iteration"))
     if not a.collect_only:
         def done(run, rec):
             r = rec["result"].get("final_evaluation") or {}
@@ -237,16 +246,21 @@ def main(argv=None) -> int:
                   f"{r.get('normalized_score')}", flush=True)
 
         try:
-            runner.run_grid(grid(a.settings, a.seeds, a.runs), placement, on_result=done)
+            runner.run_grid(grid(a.settings, a.seeds, a.runs), placement, on_result=done,
+                            recorded=runner.recorded_in([r for r in earlier if r["kind"] == "final"],
+                                                        ("setting", "seed")))
         except runner.GridError as err:
             print(f"main_job_seeds.py: {err}", file=sys.stderr)
             return err.status
     rows = collect(a.runs, list(SETTINGS), a.seeds)  # every setting that has runs
+    rows = kept_rows(earlier, rows, ("setting", "seed")) + rows
     if not rows:
         print(f"main_job_seeds.py: no finished runs under {a.runs}", file=sys.stderr)
         return 1
+    order = {s: i for i, s in enumerate(SETTINGS)}  # settings in their order, then seeds
+    rows.sort(key=lambda r: (order.get(r["setting"], len(order)), r["seed"]))
     os.makedirs(a.out, exist_ok=True)
-    atomic_write_csv(rows, os.path.join(a.out, "main_job.csv"))
+    atomic_write_csv(rows, csv_path)
     summary = summary_rows(rows)
     atomic_write_csv(summary, os.path.join(a.out, "main_job_summary.csv"))
     plot(rows, os.path.join(a.out, "main_job.png"))

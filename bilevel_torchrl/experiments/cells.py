@@ -38,6 +38,29 @@ def read_typed(path: str, text=(), ints=(), drop_empty: bool = False) -> list[di
     return out
 
 
+def earlier_rows(path: str, text=(), ints=()) -> list[dict]:
+    """An experiment's per-run CSV as :func:`read_typed` gives it (``text`` columns empty as
+    ""), or no rows when there is none yet."""
+    import os
+
+    if not os.path.exists(path):
+        return []
+    rows = read_typed(path, text=(*text, "measured_on", "config_digest"), ints=ints)
+    for r in rows:
+        r.update({k: r.get(k) or "" for k in text if k in r})
+    return rows
+
+
+def kept_rows(earlier: list[dict], collected: list[dict], labels) -> list[dict]:
+    """The rows of ``earlier`` (an experiment's CSV as written before) whose run, named by
+    its ``labels`` columns, has no row in ``collected`` (the runs whose folders are here): a
+    rerun replaces its own runs' rows and keeps the others, measured elsewhere or before
+    their folders went."""
+    key = lambda r: tuple(str(r[k]) for k in labels)  # noqa: E731
+    here = {key(r) for r in collected}
+    return [r for r in earlier if key(r) not in here]
+
+
 def num(x) -> float:
     """A CSV field as a float; an empty field as NaN."""
     return math.nan if x in ("", None) else float(x)

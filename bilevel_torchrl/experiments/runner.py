@@ -42,7 +42,8 @@ from ..records import atomic_write_json, json_safe, read_json
 from .placement import Placement, add_arguments, arguments_of, placement_from
 
 __all__ = ["Placement", "Run", "GridError", "GridConfigError", "StaleResult", "add_arguments",
-           "arguments_of", "placement_from", "execute", "read_result", "run_grid"]
+           "arguments_of", "placement_from", "execute", "read_result", "recorded_in", "recorded_key",
+           "run_grid"]
 
 SPEC = "run_spec.json"      # what the run is: written by the runner before it starts
 RESULT = "run_result.json"  # what it gave: written when its task returns
@@ -164,18 +165,39 @@ def execute(spec: dict) -> dict:
 
 
 # --------------------------------------------------------------------------- the grid
+def recorded_key(labels: dict, digest: str | None) -> tuple:
+    """A run's key in an experiment's record: its labels (as text, as a CSV holds them) and
+    its config digest."""
+    return tuple(sorted((k, str(v)) for k, v in labels.items())), digest
+
+
+def recorded_in(rows: list[dict], labels: Sequence[str]) -> set:
+    """The :func:`recorded_key` of each row of an experiment's CSV that has a
+    ``config_digest`` (rows without one are not taken as done)."""
+    return {recorded_key({k: r[k] for k in labels}, r["config_digest"])
+            for r in rows if r.get("config_digest")}
+
+
 def run_grid(runs: Sequence[Run], placement: Placement, *,
-             on_result: Callable[[Run, dict], None] | None = None) -> dict[str, dict]:
+             on_result: Callable[[Run, dict], None] | None = None,
+             recorded: set | frozenset = frozenset()) -> dict[str, dict]:
     """Every run of ``runs`` not done before, placed as ``placement`` says; returns each
     run's result record by folder (the ones done before included). ``on_result(run, record)``
-    is called as each run finishes (and for the ones done before)."""
+    is called as each run finishes (and for the ones done before). ``recorded``: the
+    :func:`recorded_key` of runs whose results the experiment keeps already (its CSV, which
+    travels with the project where run folders do not): such a run is not run again, whether
+    or not its folder is here; one recorded under another config digest is."""
     folders = [r.folder for r in runs]
     if len(set(folders)) != len(folders):
         dup = sorted({f for f in folders if folders.count(f) > 1})
         raise ValueError(f"runs: two runs share a folder: {dup[0]}")
     records: dict[str, dict] = {}
     todo, stale, refused = [], [], _check_configs(runs)
+    kept = 0
     for r in runs:
+        if recorded and recorded_key(r.labels, r.digest) in recorded:
+            kept += 1
+            continue
         try:
             rec = _current(read_result(r.folder), r.kwargs, r.digest)
         except StaleResult as err:
@@ -190,8 +212,9 @@ def run_grid(runs: Sequence[Run], placement: Placement, *,
     bad = stale + [(r.folder, refused[r.folder]) for r in todo if r.folder in refused]
     if bad:
         raise GridConfigError(bad, len(runs))
-    print(f"{len(runs)} runs: {len(runs) - len(todo)} done before, {len(todo)} to run "
-          f"({placement.describe()})", flush=True)
+    print(f"{len(runs)} runs: {len(runs) - len(todo) - kept} done before"
+          + (f", {kept} recorded" if kept else "")
+          + f", {len(todo)} to run ({placement.describe()})", flush=True)
     failed = (_run_ray if placement.ray else _run_local)(todo, placement, records, on_result)
     if failed:
         raise GridError(failed, len(runs))

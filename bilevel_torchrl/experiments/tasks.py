@@ -61,10 +61,24 @@ def check_bilevel(folder: str, config_name: str, overrides: list[str],
     which changes with any field of the composed config: the run's arguments name a config
     file, and an edit of that file makes another run of the same arguments."""
     raw = compose(config_name, [*overrides, f"run_dir={folder}"], config_dir or CONFIG_DIR)
-    digest = hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()
     plugins.load(plugins.requested(raw))
     load_config(raw)
-    return digest[:16]
+    return config_digest(raw)
+
+
+#: Where a run keeps its files, not what it computes: left out of its digest, so that the same
+#: run in another folder or on another machine (a CSV's row, :func:`.runner.run_grid`'s
+#: ``recorded``) has the same digest.
+PLACE_KEYS = ("run_dir", "resume", "overwrite")
+
+
+def config_digest(raw: dict) -> str:
+    """16 hex digits of the sha256 of a composed config, less :data:`PLACE_KEYS`; a warm
+    start (``inner_init``) counts by its file name (its folder is the machine's)."""
+    data = {k: v for k, v in raw.items() if k not in PLACE_KEYS}
+    if data.get("inner_init"):
+        data["inner_init"] = os.path.basename(str(data["inner_init"]))
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def bilevel(folder: str, config_name: str, overrides: list[str], config_dir: str | None = None,
