@@ -22,7 +22,9 @@ The runs are placed by the experiment runner (``bilevel_torchrl.experiments.runn
 ``--jobs N`` local processes, ``--ray``/``--ray-address`` Ray tasks), each in
 <runs>/<variant>/lambda<value>/<method>_seed<s>, whose run_result.json is written atomically
 when it is done; a rerun skips the runs that have one (a run cut short resumes from its
-checkpoint); the figure and the CSVs are drawn from whatever results exist.
+checkpoint), and so does a run whose row <out>/sweep_cost.csv holds under the same config
+digest (measured before, here or on another machine); the figure and the CSVs are drawn from
+whatever results exist, the CSV's rows of runs whose folders are not here kept.
 
     python scripts/sweep_cost.py --jobs 2                       # configs/sweep.yaml
     python scripts/sweep_cost.py --plot-only                    # figure and CSVs only
@@ -52,6 +54,7 @@ if ROOT not in sys.path:  # run as a script from anywhere
 from bilevel_torchrl.config import compose, split_overrides  # noqa: E402
 from bilevel_torchrl.console import count, path_arg, real  # noqa: E402
 from bilevel_torchrl.experiments import runner  # noqa: E402
+from bilevel_torchrl.experiments.cells import kept_rows  # noqa: E402
 from bilevel_torchrl.experiments.inner_init import resolve_inner_init  # noqa: E402
 from bilevel_torchrl.experiments.intervals import (  # noqa: E402
     ci_text,
@@ -104,7 +107,8 @@ def result_of(folder: str) -> dict | None:
     row.update({**rec["labels"], "outer_iterations": summary["iterations"],
                 "inner_frames": summary["inner_frames"],
                 "train_episode_return": summary["final"].get("episode_return"),
-                "wall_s": rec["wall_s"], "resumed_from": summary.get("resumed_from")})
+                "wall_s": rec["wall_s"], "resumed_from": summary.get("resumed_from"),
+                "config_digest": rec.get("digest")})
     return row
 
 
@@ -151,7 +155,18 @@ def read_rows(path: str) -> list[dict]:
     """sweep_cost.csv's rows as :func:`result_of` gives them."""
     from bilevel_torchrl.experiments.cells import read_typed
 
-    return read_typed(path, text=("variant", "method", "measured_on"), ints=("seed",))
+    return read_typed(path, text=("variant", "method", "measured_on", "config_digest",
+                                  "resumed_from"), ints=("seed",))
+
+
+#: A run's coordinates in sweep_cost.csv (its run_result.json's labels).
+KEYS = ("variant", "lambda_cost", "method", "seed")
+
+
+def earlier(out: str) -> list[dict]:
+    """The rows of <out>/sweep_cost.csv as written before (none when there is none)."""
+    path = os.path.join(out, "sweep_cost.csv")
+    return read_rows(path) if os.path.exists(path) else []
 
 
 def plot(summary: list[dict], path: str, title: str) -> None:
@@ -265,12 +280,14 @@ def main(argv=None) -> int:
                   f"({rec['wall_s']:.0f} s)", flush=True)
 
         try:
-            runner.run_grid([to_run(s) for s in specs], placement, on_result=done)
+            runner.run_grid([to_run(s) for s in specs], placement, on_result=done,
+                            recorded=runner.recorded_in(earlier(a.out), KEYS))
         except runner.GridError as err:
             print(f"sweep_cost.py: {err}", file=sys.stderr)
             if isinstance(err, runner.GridConfigError):  # nothing ran: nothing to report
                 return err.status
     rows = read_results(a.runs)
+    rows = kept_rows(earlier(a.out), rows, KEYS) + rows  # runs whose folders are not here
     if not rows:
         print(f"no finished runs under {a.runs}", file=sys.stderr)
         return 1

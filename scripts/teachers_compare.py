@@ -5,21 +5,27 @@ configurator and PAIRED, at equal inner frames per student over seeds, judged on
     python scripts/teachers_compare.py --env hopper --jobs 2      # two runs at a time
     python scripts/teachers_compare.py --env reacher --ray-address HOST:PORT   # on a cluster
     python scripts/teachers_compare.py --env reacher --collect-only
+    python scripts/teachers_compare.py --env reacher -- trainer.outer_iterations=8  # overrides
 
 Each run is ``bilevel_torchrl.api.train`` (what `scripts/train_bilevel.py` runs) with
 configs/teachers.yaml (Reacher's targets) or configs/teachers_hopper.yaml (Hopper's mass and
 friction) and the method's overrides, in <runs>/<env>/<method>/seed<s>, placed by the
 experiment runner (``bilevel_torchrl.experiments.runner``): a finished run is skipped, a cut
-one resumed. Then every finished run is evaluated by scripts/robustness.py on the held-out grid
-(``--points`` per dimension), written to <out>/<env>/ (robustness*.csv, robustness.png,
-robustness_bars.png); docs/teachers.md renders its tables from robustness_summary.csv
-(``python scripts/report.py``). Runs that have not finished are left out, so the figures
-hold whatever seeds have finished.
+one resumed. As each run finishes, its final learner is judged as scripts/robustness.py judges
+it, on the held-out grid (``--points`` per dimension), and its rows go into
+<out>/<env>/robustness.csv at once, with its config digest: a run that the CSV holds under the
+same digest is not run again, whether or not its folder is here (the CSV travels with the
+project; run folders need not), and a rerun keeps the rows of the others. Then
+robustness_runs.csv, robustness_summary.csv and the figures (robustness.png,
+robustness_bars.png, robustness_profile.png) are drawn from the CSV; docs/teachers.md renders
+its tables from robustness_summary.csv (``python scripts/report.py``). Runs that have not
+finished are left out, so the figures hold whatever seeds have finished.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 
@@ -27,15 +33,17 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
-from robustness import evaluate  # noqa: E402
+from robustness import evaluate_run  # noqa: E402
 
 from bilevel_torchrl._validate import MAX_EPISODES, MAX_GRID_AXIS  # noqa: E402
+from bilevel_torchrl.config import split_overrides  # noqa: E402
 from bilevel_torchrl.console import count, path_arg  # noqa: E402
 from bilevel_torchrl.experiments import robustness as rob  # noqa: E402
 from bilevel_torchrl.experiments import runner  # noqa: E402
+from bilevel_torchrl.experiments.cells import earlier_rows, read_csv  # noqa: E402
 from bilevel_torchrl.experiments.intervals import performance_profile  # noqa: E402
 from bilevel_torchrl.experiments.runner import Run  # noqa: E402
-from bilevel_torchrl.experiments.tasks import finished  # noqa: E402
+from bilevel_torchrl.records import atomic_update_csv  # noqa: E402
 
 ENVS = {"reacher": "teachers", "hopper": "teachers_hopper"}
 #: Each method's overrides of the env's config (the same inner frames for all).
@@ -55,15 +63,20 @@ METHODS = {
     "robust_plr_beta1": ["trainer.configurator=robust_plr", "teacher.temperature=1.0"],
     "accel_beta1": ["trainer.configurator=accel", "teacher.temperature=1.0"],
 }
+#: robustness.csv's text columns, and the ones that name a run within an env's folder.
+TEXT = ("run", "method", "env", "learner")
+INTS = ("seed", "iteration", "inner_frames", "learner_frames")
+KEYS = ("method", "seed")
 DEFAULT_METHODS = ["fixed", "domain_randomization", "plr", "robust_plr", "accel",
                    "ppo_adversarial", "paired"]
 
 
-def grid(env: str, methods, seeds, runs: str) -> list[Run]:
+def grid(env: str, methods, seeds, runs: str, overrides=()) -> list[Run]:
     """The runs: every seed x method (seed-major: a stop leaves whole seeds), in
-    <runs>/<env>/<method>/seed<s>."""
+    <runs>/<env>/<method>/seed<s>, each with ``overrides`` after the method's."""
     return [Run(os.path.join(runs, env, m, f"seed{s}"), "bilevel",
-                {"config_name": ENVS[env], "overrides": [*METHODS[m], f"trainer.seed={s}"]},
+                {"config_name": ENVS[env],
+                 "overrides": [*METHODS[m], *overrides, f"trainer.seed={s}"]},
                 {"env": env, "method": m, "seed": s})
             for s in seeds for m in methods]
 
@@ -150,6 +163,7 @@ def main(argv=None) -> int:
                    help="the summaries and the figures again from <out>/<env>/robustness.csv "
                         "(no training, no evaluation)")
     runner.add_arguments(p)
+    argv, overrides = split_overrides(sys.argv[1:] if argv is None else list(argv))
     a = p.parse_args(argv)
     placement = runner.placement_from(a, p)
     out = os.path.join(a.out, a.env)
@@ -158,27 +172,42 @@ def main(argv=None) -> int:
         resummarize(out)
         redraw(out, title)
         return 0
-    if not a.collect_only:
-        def done(run, rec):
-            print(f"{run.folder}: done ({rec['wall_s']:.0f} s)", flush=True)
+    csv_path = os.path.join(out, "robustness.csv")
+    runs = grid(a.env, a.methods, a.seeds, a.runs, overrides)
 
+    def judge(run, rec):
+        """A finished run on the held-out grid, its rows into robustness.csv at once (a grid
+        cut later keeps them), unless the CSV has them under the run's config digest."""
+        if rec is None or runner.recorded_in(earlier_rows(csv_path, TEXT, INTS), KEYS).holds(
+                dataclasses.replace(run, digest=rec.get("digest"))):
+            return
+        label = os.path.relpath(run.folder, a.runs)
+        rows, _ = evaluate_run(run.folder, a.points, a.episodes, label=label)
+        for r in rows:
+            r["config_digest"] = rec.get("digest")
+        os.makedirs(out, exist_ok=True)
+        atomic_update_csv(rows, csv_path, lambda r: r["run"] == label)
+        m = rob.run_metrics(rows)
+        print(f"{run.folder}: done ({rec['wall_s']:.0f} s), mean J on the grid "
+              f"{m['mean_J']:.3f}, worst {m['worst_J']:.3f}", flush=True)
+
+    if a.collect_only:  # the finished runs not judged yet
+        for run in runs:
+            judge(run, runner.read_result(run.folder))
+    else:
         try:
-            runner.run_grid(grid(a.env, a.methods, a.seeds, a.runs), placement, on_result=done)
-        except runner.GridError as err:  # the finished runs are still evaluated below
+            runner.run_grid(runs, placement, on_result=judge,
+                            recorded=runner.recorded_in(earlier_rows(csv_path, TEXT, INTS), KEYS))
+        except runner.GridError as err:  # the finished runs are judged already
             print(f"teachers_compare.py: {err}", file=sys.stderr)
             if isinstance(err, runner.GridConfigError):  # nothing ran: nothing to report
                 return err.status
-    # every method that has finished runs, the ones run now or before
-    shown = [m for m in METHODS if m in a.methods or any(
-        finished(os.path.join(a.runs, a.env, m, f"seed{s}")) for s in a.seeds)]
-    done = [os.path.join(a.runs, a.env, m, f"seed{s}") for m in shown for s in a.seeds
-            if finished(os.path.join(a.runs, a.env, m, f"seed{s}"))]
-    if not done:
+    if not os.path.exists(csv_path):
         print("teachers_compare.py: no finished runs to evaluate", file=sys.stderr)
         return 1
-    summary = evaluate(done, out, a.points, a.episodes, methods=shown, title=title,
-                       labels=[os.path.relpath(d, a.runs) for d in done])
+    resummarize(out)
     redraw(out, title)
+    summary = read_csv(os.path.join(out, "robustness_summary.csv"))
     from bilevel_torchrl.experiments.intervals import ci_text
 
     for m in summary:

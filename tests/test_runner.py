@@ -167,3 +167,28 @@ def test_a_run_finished_under_an_edited_config_file_is_refused_not_reused(tmp_pa
     spec["digest"] = "0" * 16
     with pytest.raises(runner.StaleResult, match="another config"):
         runner.execute(spec)
+
+
+def test_a_run_an_experiments_csv_records_is_not_run_again_and_its_row_is_kept(tmp_path,
+                                                                              capsys):
+    # the same run in another folder (another machine) has the same digest: the folder is
+    # where a run keeps its files, not what it computes
+    from bilevel_torchrl.experiments.cells import kept_rows
+
+    here = [bilevel_run(tmp_path / "here" / f"s{s}", s) for s in (0, 1)]
+    digests = {r["labels"]["seed"]: r["digest"] for r in run_grid(here, Placement()).values()}
+    assert len(set(digests.values())) == 2  # the seed is part of the config
+    rows = [{"seed": "0", "config_digest": digests[0], "J": "1.5"},
+            {"seed": "1", "config_digest": "", "J": "2.5"}]  # no digest: records no run
+    there = [bilevel_run(tmp_path / "there" / f"s{s}", s) for s in (0, 1)]
+    capsys.readouterr()
+    got = run_grid(there, Placement(), recorded=runner.recorded_in(rows, ["seed"]))
+    assert "2 runs: 0 done before, 1 recorded, 1 to run" in capsys.readouterr().out
+    assert list(got) == [there[1].folder] and not os.path.exists(there[0].folder)
+    assert got[there[1].folder]["digest"] == digests[1]
+    # a row recorded under another config is no record of this one: the run runs
+    stale = [{"seed": "0", "config_digest": "0" * 16}]
+    got = run_grid(there, Placement(), recorded=runner.recorded_in(stale, ["seed"]))
+    assert got[there[0].folder]["digest"] == digests[0]
+    # a rerun's rows replace its own runs' rows and keep the others
+    assert kept_rows(rows, [{"seed": 1, "J": 9.0}], ["seed"]) == rows[:1]

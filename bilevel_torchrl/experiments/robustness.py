@@ -148,7 +148,8 @@ def summarize(rows: list[dict], methods: list[str] | None = None) -> tuple[list[
     per_run = []
     for name, rs in runs.items():
         first = rs[0]
-        frames = {k: first[k] for k in ("learner", "learner_frames") if k in first}
+        # which learner, its frames, and where its rows were measured
+        frames = {k: first[k] for k in ("learner", "learner_frames", "measured_on") if k in first}
         per_run.append({"run": name, "method": first["method"], "seed": first["seed"],
                         "env": first["env"], "points": len(rs), **frames, **run_metrics(rs)})
     order = methods or sorted({r["method"] for r in per_run})

@@ -42,7 +42,7 @@ from ..records import atomic_write_json, json_safe, read_json
 from .placement import Placement, add_arguments, arguments_of, placement_from
 
 __all__ = ["Placement", "Run", "GridError", "GridConfigError", "StaleResult", "add_arguments",
-           "arguments_of", "placement_from", "execute", "read_result", "recorded_in", "recorded_key",
+           "arguments_of", "placement_from", "execute", "read_result", "Recorded", "recorded_in",
            "run_grid"]
 
 SPEC = "run_spec.json"      # what the run is: written by the runner before it starts
@@ -165,28 +165,34 @@ def execute(spec: dict) -> dict:
 
 
 # --------------------------------------------------------------------------- the grid
-def recorded_key(labels: dict, digest: str | None) -> tuple:
-    """A run's key in an experiment's record: its labels (as text, as a CSV holds them) and
-    its config digest."""
-    return tuple(sorted((k, str(v)) for k, v in labels.items())), digest
+@dataclass(frozen=True)
+class Recorded:
+    """The runs an experiment's CSV records (:func:`recorded_in`): by their ``keys`` labels,
+    as text, and their config digest."""
+
+    keys: tuple[str, ...]
+    found: frozenset
+
+    def holds(self, run: Run) -> bool:
+        return (tuple(str(run.labels[k]) for k in self.keys), run.digest) in self.found
 
 
-def recorded_in(rows: list[dict], labels: Sequence[str]) -> set:
-    """The :func:`recorded_key` of each row of an experiment's CSV that has a
-    ``config_digest`` (rows without one are not taken as done)."""
-    return {recorded_key({k: r[k] for k in labels}, r["config_digest"])
-            for r in rows if r.get("config_digest")}
+def recorded_in(rows: list[dict], keys: Sequence[str]) -> Recorded:
+    """The runs of an experiment's CSV rows, each named by its ``keys`` columns and its
+    ``config_digest`` (a row without one records no run)."""
+    return Recorded(tuple(keys), frozenset((tuple(str(r[k]) for k in keys), r["config_digest"])
+                                           for r in rows if r.get("config_digest")))
 
 
 def run_grid(runs: Sequence[Run], placement: Placement, *,
              on_result: Callable[[Run, dict], None] | None = None,
-             recorded: set | frozenset = frozenset()) -> dict[str, dict]:
+             recorded: Recorded | None = None) -> dict[str, dict]:
     """Every run of ``runs`` not done before, placed as ``placement`` says; returns each
     run's result record by folder (the ones done before included). ``on_result(run, record)``
-    is called as each run finishes (and for the ones done before). ``recorded``: the
-    :func:`recorded_key` of runs whose results the experiment keeps already (its CSV, which
-    travels with the project where run folders do not): such a run is not run again, whether
-    or not its folder is here; one recorded under another config digest is."""
+    is called as each run finishes (and for the ones done before). ``recorded``: the runs whose
+    results the experiment keeps already (:func:`recorded_in` its CSV, which travels with the
+    project where run folders do not): such a run is not run again, whether or not its folder
+    is here; one recorded under another config digest is."""
     folders = [r.folder for r in runs]
     if len(set(folders)) != len(folders):
         dup = sorted({f for f in folders if folders.count(f) > 1})
@@ -195,7 +201,7 @@ def run_grid(runs: Sequence[Run], placement: Placement, *,
     todo, stale, refused = [], [], _check_configs(runs)
     kept = 0
     for r in runs:
-        if recorded and recorded_key(r.labels, r.digest) in recorded:
+        if recorded is not None and recorded.holds(r):
             kept += 1
             continue
         try:
