@@ -1,7 +1,7 @@
 # The main job (`make train`): PPO configurator over a shared SAC inner learner on
 # configurable Reacher, the target starting in an unreachable corner; at lambda_cost = 25 the
 # grid oracle moves it into the arm's reach and stops there. PPO picks each shift from the
-# oracle's 9 grid moves at lr 1e-3; 8 lanes, N = 100, 31 outer iterations after a warm-up of the
+# oracle's 9 grid moves at lr 1e-3; 8 lanes, N = 100, 41 outer iterations after a warm-up of the
 # learner on uniform targets; the learner is configs/sac_fast.yaml's SAC, (64, 64) nets on
 # batches of 256 at 0.125 updates per frame; the run ends with the final evaluation (S of PPO's
 # most probable moves against the grid oracle on the final learner). Measured S and wall times over seeds 0-9:
@@ -153,7 +153,7 @@ sac:
     mc_batch_size: 128
 
 trainer:
-  outer_iterations: 31
+  outer_iterations: 41      # 31 before: S still rose over the last ten (docs/benchmarks.md, levers)
   lanes: 8
   eval_episodes: 2
   configurator: ppo         # ppo | fixed | random | grid_oracle
@@ -161,7 +161,7 @@ trainer:
   reward_scale: 0.1
   oracle_grid: 0           # 0: spacing = upper.max_shift
   oracle_shifts: 3
-  oracle_every: 5           # references before iterations 1, 6, ..., 31 (the last)
+  oracle_every: 10          # references before iterations 1, 11, ..., 41 (the last)
   reference_episodes: 0     # episodes behind each grid point's J (0: eval_episodes)
   reference_phase_frames: 0 # > 0: J after an inner phase of this many frames (adapting episodes)
   figure_every: 3

@@ -49,10 +49,12 @@ def file_overrides(name: str) -> list[str]:
             for section, fields in data.items() for key, value in fields.items()]
 
 
-#: The settings: "default" is configs/default.yaml as it is, "former_learners" the default
-#: before its fast learner; the others are the levers measured on the way (docs/benchmarks.md),
-#: each as overrides of configs/default.yaml, so that each stays what it was measured as.
-FL = file_overrides("former_learners")  # the learners the settings below were measured with
+#: The settings: "default" is configs/default.yaml as it is, "it31" the default before its 41
+#: iterations, "former_learners" the one before its fast learner; the others are the levers
+#: measured on the way (docs/benchmarks.md), each as overrides of configs/default.yaml, so that
+#: each stays what it was measured as.
+IT31 = ["trainer.outer_iterations=31", "trainer.oracle_every=5"]  # the default before 41
+FL = [*IT31, *file_overrides("former_learners")]  # the learners the settings below had
 C = [*FL, "ppo.action=continuous"]  # every setting measured before the grid action
 FORMER = ["trainer.lanes=4", *C, "upper.phase_frames=250", "sac.utd_ratio=0.5",
           "trainer.warmup_frames=0", "trainer.outer_iterations=30", "trainer.oracle_every=3",
@@ -60,15 +62,15 @@ FORMER = ["trainer.lanes=4", *C, "upper.phase_frames=250", "sac.utd_ratio=0.5",
 RAY2 = [*FL, "executor=ray", "inner.lane_groups=2"]  # measured with the former learners
 SETTINGS = {
     "default": ("configs/default.yaml", []),
-    "former_learners": ("the default with configs/former_learners.yaml's learners: SAC of "
+    "it31": ("the default at 31 outer iterations, references every 5 (the default before 41)",
+             IT31),
+    "former_learners": ("it31 with configs/former_learners.yaml's learners: SAC of "
                         "(128, 128) nets at lr 3e-4, gamma 0.99, tau 0.005, batches of 128 at "
                         "utd 0.25, and PPO's lr 3e-3 (the default before the fast learner)", FL),
-    "fast": ("the default with PPO's lr 3e-3 (the fast learner with the former PPO step)",
-             ["ppo.lr=3e-3"]),
-    "warmup5000": ("the default with a warm-up of 5000 frames per lane instead of 1250",
-                   ["trainer.warmup_frames=5000"]),
-    "it41": ("the default with 41 outer iterations instead of 31, references every 10",
-             ["trainer.outer_iterations=41", "trainer.oracle_every=10"]),
+    "fast": ("it31 with PPO's lr 3e-3 (the fast learner with the former PPO step)",
+             [*IT31, "ppo.lr=3e-3"]),
+    "warmup5000": ("it31 with a warm-up of 5000 frames per lane instead of 1250",
+                   [*IT31, "trainer.warmup_frames=5000"]),
     "former": ("4 lanes, N = 250, utd 0.5, no warm-up, 30 iterations, PPO log std -0.5", FORMER),
     "continuous": ("former_learners with PPO's TanhNormal head (the default before the grid "
                    "action)", C),

@@ -3,9 +3,9 @@ writes, and the renderers' ratios against the rows (an independent computation).
 
 import csv
 import os
-import subprocess
 import sys
 
+import _script  # tests/_script.py: scripts as forked processes
 import pytest
 
 from bilevel_torchrl.experiments import bench_tables as bt
@@ -20,9 +20,9 @@ def _read(path):
 
 def test_bench_tabular_writes_every_row_and_the_table_quotes_them(tmp_path):
     out = tmp_path / "t.csv"
-    subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "bench_tabular.py"),
-                    "--m", "8", "--S", "8", "--iters", "3", "--csv", str(out)],
-                   check=True, capture_output=True)
+    r = _script.run([sys.executable, os.path.join(ROOT, "scripts", "bench_tabular.py"),
+                     "--m", "8", "--S", "8", "--iters", "3", "--csv", str(out)], cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-2000:]
     rows = _read(out)
     assert [r["level"] for r in rows].count("lower") == 5 and len(rows) == 11
     assert all(r["m"] == "8" and r["iters"] == "3" for r in rows)

@@ -222,3 +222,14 @@ def test_config_reference_is_up_to_date():
     with open(os.path.join(ROOT, "docs", "config.md")) as f:
         assert f.read() == config_reference(), \
             "regenerate: python -m bilevel_torchrl.config_docs > docs/config.md"
+
+
+def test_an_unreachable_ray_address_fails_before_any_work(tmp_path):
+    # a forked script where this process has run no Ray (tests/_script.py); the probe fails
+    # before the script would start one
+    run_dir = tmp_path / "run"
+    out = script("train_bilevel.py", "--config-name", "smoke", f"run_dir={run_dir}",
+                 "executor=ray", "ray.address=127.0.0.1:9", check=False)
+    assert out.returncode == 2, out.stderr
+    assert "ray.address: no Ray cluster answers at '127.0.0.1:9'" in out.stderr
+    assert not run_dir.exists()

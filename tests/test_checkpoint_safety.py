@@ -272,6 +272,6 @@ def test_evaluate_ignores_the_executor_and_ray_address_a_checkpoint_names(tmp_pa
     # asked for on the command line, an unreachable head is one clear line, exit 2
     out = _script.run([sys.executable, os.path.join(ROOT, "scripts", "evaluate.py"), str(run),
                        "--no-plot", "--executor", "ray", "--ray-address", "127.0.0.1:9"],
-                      cwd=ROOT, fork=False)  # Ray: a fresh interpreter
+                      cwd=ROOT)  # a fork: the probe fails before any Ray would start
     assert out.returncode == 2 and "no Ray cluster answers at '127.0.0.1:9'" in out.stderr
     assert "Traceback" not in out.stderr

@@ -3,7 +3,6 @@ and the experiment helpers (resumable runs, percentiles)."""
 
 import csv
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -189,8 +188,8 @@ def test_sparse_experiment_script_runs_its_seeds_and_writes_figure_and_csv(tmp_p
             "--override", "sac.frames_per_batch=200", "sac.updates_per_batch=4",
             "sac.num_envs=4", "env.max_episode_steps=50", "sac.actor_hidden=[16]",
             "sac.critic_hidden=[16]", "train.eval_episodes=2"]  # in one process: the runner's
-    # local processes are tests/test_runner.py's
-    proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=240)
+    # local processes are tests/test_runner.py's; a fork of this one (tests/_script.py)
+    proc = _script.run(args, cwd=ROOT, timeout=240)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "2 runs (2 methods x 1 seeds) of 1 iterations x 200 frames" in proc.stdout
     rows = (tmp_path / "fig.csv").read_text().splitlines()

@@ -160,10 +160,10 @@ def test_a_stopped_paired_run_resumes_to_an_uninterrupted_ones_numbers_and_is_ju
         assert info["learner"] == learner and {r["learner"] for r in rows[learner]} == {learner}
     assert info["method"] == "paired_antagonist"
     assert [r["J"] for r in rows["protagonist"]] != [r["J"] for r in rows["antagonist"]]
-    import subprocess
+    import _script  # tests/_script.py: a script as a fork of this process
 
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "evaluate.py"),
-                        str(tmp_path / "cut"), "--no-plot"], capture_output=True, text=True)
+    r = _script.run([sys.executable, os.path.join(ROOT, "scripts", "evaluate.py"),
+                     str(tmp_path / "cut"), "--no-plot"], cwd=ROOT)
     assert r.returncode == 2 and "a PAIRED run has two learners" in r.stderr
     # a run of one learner has no antagonist
     with pytest.raises(ValueError, match="--learner: antagonist: the run's configurator 'ppo'"):

@@ -225,36 +225,3 @@ def test_sigint_reaches_the_actors_and_the_iteration_in_progress_is_checkpointed
     assert 0 < done < 100000
     (group,) = read_group_states(str(run_dir), state)
     assert group["lanes"]["learner"]["counters"]["frames"] == 2 * done
-
-
-def test_the_extending_example_runs_on_ray_with_its_plugin_in_every_actor(tmp_path):
-    """docs/extending.md's example under ``executor=ray inner.lane_groups=2``, run as
-    scripts/train_bilevel.py runs it (``bilevel_torchrl.train``) on this module's Ray: the actors
-    check the config too, so without the plugin (imported there from the folder the driver
-    found it in) they would not know its configurator's name. Then resumed serially."""
-    from test_example import SMALL
-
-    import bilevel_torchrl
-
-    run_dir = tmp_path / "ray"
-    dirs = [os.path.join(ROOT, "examples", "pendulum", "configs")]
-    quick = ["trainer.oracle_every=0", "trainer.final_evaluation=false"]  # the groups' work only
-    first = bilevel_torchrl.train(
-        [*SMALL, *quick, "trainer.outer_iterations=1", "executor=ray", "inner.lane_groups=2",
-         f"run_dir={run_dir}"], config_name="pendulum", config_dirs=dirs)
-    assert first["iterations"] == 1
-    summary = bilevel_torchrl.train(
-        [*SMALL, *quick, "trainer.outer_iterations=2", "inner.lane_groups=2", f"resume={run_dir}"],
-        config_name="pendulum", config_dirs=dirs)
-    assert summary["iterations"] == 2 and summary["resumed_from"].endswith("ckpt_00000001.pt")
-
-
-def test_an_unreachable_ray_address_fails_before_any_work(tmp_path):
-    run_dir = tmp_path / "run"
-    t0 = time.time()
-    out = subprocess.run([sys.executable, TRAIN, "--config-name", "smoke", f"run_dir={run_dir}",
-                          "executor=ray", "ray.address=127.0.0.1:9"], capture_output=True,
-                         text=True, cwd=ROOT, timeout=120)
-    assert out.returncode == 2, out.stderr
-    assert "ray.address: no Ray cluster answers at '127.0.0.1:9'" in out.stderr
-    assert not run_dir.exists() and time.time() - t0 < 60

@@ -2,7 +2,9 @@
 CPUs and two one-CPU nodes, joined through ``ray.address``. Each lane group's actor lands on
 its own node, and the run gives the serial executor's numbers; a grid of runs placed on it by
 the experiment runner gives the CSVs of the same grid run in one process; a user's plugin reaches
-the actors on the nodes."""
+the actors on the nodes (they check the config too, so without the plugin, imported there from
+the folder the driver found it in, they would not know its configurator's name), and the run it
+made resumes serially."""
 
 import os
 
@@ -16,6 +18,8 @@ from bilevel_torchrl.factory import make_trainer
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
+PENDULUM = [os.path.join(ROOT, "examples", "pendulum", "configs")]
+QUICK = ["trainer.oracle_every=0", "trainer.final_evaluation=false"]  # the groups' work only
 OVER = ["trainer.progress=false", "trainer.figure_every=0", "inner.lane_groups=2",
         "trainer.outer_iterations=2"]
 
@@ -43,14 +47,17 @@ def test_groups_and_grids_spread_over_the_nodes_of_a_cluster_and_match_serial(tm
         # a user's plugin reaches the actors on the nodes too (docs/extending.md's example):
         # they check the config, whose configurator only the plugin registers
         plug = bilevel_torchrl.train(
-            [*SMALL, "trainer.oracle_every=0", "trainer.final_evaluation=false",
-             "trainer.outer_iterations=1", "executor=ray", "inner.lane_groups=2",
+            [*SMALL, *QUICK, "trainer.outer_iterations=1", "executor=ray", "inner.lane_groups=2",
              f"ray.address={cluster.address}", f"run_dir={tmp_path / 'plugin'}"],
-            config_name="pendulum", config_dirs=[os.path.join(ROOT, "examples", "pendulum",
-                                                              "configs")])
+            config_name="pendulum", config_dirs=PENDULUM)
     finally:
         ray.shutdown()
         cluster.shutdown()
+    # ... and the run it made goes on serially, here (docs/extending.md's example)
+    resumed = bilevel_torchrl.train(
+        [*SMALL, *QUICK, "trainer.outer_iterations=2", "inner.lane_groups=2",
+         f"resume={tmp_path / 'plugin'}"], config_name="pendulum", config_dirs=PENDULUM)
+    assert resumed["iterations"] == 2 and resumed["resumed_from"].endswith("ckpt_00000001.pt")
     assert sorted(p["node"] for p in placement) == sorted(n.node_id for n in nodes)
     assert [h["episode_return"] for h in h_ray] == [h["episode_return"] for h in h_serial]
     assert [h["J_mean"] for h in h_ray] == [h["J_mean"] for h in h_serial]
