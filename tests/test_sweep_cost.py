@@ -5,6 +5,7 @@ import csv
 import importlib.util
 import json
 import os
+import shutil
 
 import pytest
 
@@ -62,16 +63,17 @@ def test_the_sweep_is_resumable_and_reports_whatever_finished(tmp_path, capsys):
     one = sweep.task_folder(str(runs), "stationary", 3.1, "ppo", 0)
     assert os.path.exists(os.path.join(one, "run_result.json"))
     assert not os.path.exists(os.path.join(one, "checkpoints"))
-    # a rerun runs nothing; a wider one runs only what is new, and reports all of it
+    # a rerun runs nothing (sweep_cost.csv records both runs under their config digests); a
+    # wider one runs only what is new, and reports all of it
     mtime = os.path.getmtime(os.path.join(one, "run_result.json"))
     assert sweep.main(args) == 0
-    assert "2 runs: 2 done before, 0 to run" in capsys.readouterr().out
+    assert "2 runs: 0 done before, 2 recorded, 0 to run" in capsys.readouterr().out
     assert os.path.getmtime(os.path.join(one, "run_result.json")) == mtime
     wider = list(args)
     wider.insert(wider.index("--seeds") + 2, "1")  # seeds 0 1
     wider[:0] = ["--jobs", "2"]  # the new runs as two local processes at a time
     assert sweep.main(wider) == 0
-    assert "4 runs: 2 done before, 2 to run (2 local processes at a time)" \
+    assert "4 runs: 0 done before, 2 recorded, 2 to run (2 local processes at a time)" \
         in capsys.readouterr().out
     with open(out / "sweep_cost.csv") as f:
         assert len(list(csv.DictReader(f))) == 4
@@ -79,6 +81,12 @@ def test_the_sweep_is_resumable_and_reports_whatever_finished(tmp_path, capsys):
     os.remove(out / "sweep_cost.csv")
     assert sweep.main(["--plot-only", "--runs", str(runs), "--out", str(out)]) == 0
     assert os.path.exists(out / "sweep_cost.csv")
+    # the CSV travels where the run folders do not: with them gone nothing runs, no row is lost
+    shutil.rmtree(runs)
+    assert sweep.main(wider) == 0
+    assert "4 runs: 0 done before, 4 recorded, 0 to run" in capsys.readouterr().out
+    with open(out / "sweep_cost.csv") as f:
+        assert len(list(csv.DictReader(f))) == 4
 
 
 def test_a_run_cut_short_resumes_from_its_checkpoint(tmp_path):
