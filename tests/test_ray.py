@@ -62,19 +62,57 @@ def learner_weights(run_dir):
     return [g["lanes"]["learner"]["actor"] for g in read_group_states(str(run_dir), state)]
 
 
+def learner_is_initial(state):
+    """Whether a group's saved learner is the built one it restarts from (per_episode)."""
+    return all(torch.equal(state["lanes"]["learner"]["actor"][k], state["initial"]["actor"][k])
+               for k in state["initial"]["actor"])
+
+
+def per_episode_checks(tr, tmp_path):
+    """``upper.inner_reset: per_episode`` under Ray: the actors' learners restart from their
+    built state at every reset (tests/test_inner_reset.py holds the serial cases)."""
+
+    def actors(tag):
+        files = tr.executor.save(str(tmp_path), tag)
+        return [load_checkpoint(os.path.join(tmp_path, f["file"])) for f in files]
+
+    after = actors("after")
+    assert len(after) == 2 and not any(learner_is_initial(s) for s in after)
+    tr.executor.restart()
+    assert all(learner_is_initial(s) for s in actors("restart"))
+    tr.run_iteration()
+    assert not any(learner_is_initial(s) for s in actors("again"))
+    tr.mdp.reset()
+    assert all(learner_is_initial(s) for s in actors("reset"))
+
+
 @pytest.mark.parametrize("groups, configurator", [(1, "accel"), (2, "ppo")])
 def test_serial_and_ray_give_the_same_numbers(tmp_path, groups, configurator):
-    """PPO on two groups with the warm-up and the adapting reference; a teacher (ACCEL:
-    replays, probes of new configurations and edits, scores from the actor) on one."""
+    """PPO on two groups with the warm-up, the adapting reference and every outer episode
+    from the built learners (``upper.inner_reset: per_episode``); a teacher (ACCEL: replays,
+    probes of new configurations and edits, scores from the actor) on one."""
     over = [f"inner.lane_groups={groups}", "trainer.outer_iterations=2",
             f"trainer.configurator={configurator}"]
-    if groups == 2:  # the warm-up and the adapting reference through the actors too
+    if groups == 2:  # the warm-up, the adapting reference and the resets through the actors
         over += ["trainer.warmup_frames=50", "trainer.reference_phase_frames=20",
-                 "trainer.oracle_every=2"]  # one (adapting) reference: the test's cost
+                 "trainer.oracle_every=2",  # one (adapting) reference: the test's cost
+                 "upper.inner_reset=per_episode"]
     else:
         over += ["trainer.oracle_every=0", "teacher.capacity=4"]
     tr_s, h_s = run(smoke(tmp_path / "serial", *over))
-    tr_r, h_r = run(smoke(tmp_path / "ray", *over, "executor=ray"))
+    tr_r = make_trainer(smoke(tmp_path / "ray", *over, "executor=ray"))
+    try:
+        h_r = list(tr_r.run())
+        compare_runs(tmp_path, configurator, groups, tr_s, h_s, tr_r, h_r)
+        if groups == 2:  # then the resets, on the same actors
+            os.makedirs(tmp_path / "states")
+            per_episode_checks(tr_r, tmp_path / "states")
+    finally:
+        tr_r.close()
+    tensorboard_tags(tmp_path / "ray", configurator)
+
+
+def compare_runs(tmp_path, configurator, groups, tr_s, h_s, tr_r, h_r):
     assert isinstance(tr_r.executor, RayExecutor) and len(set(tr_r.executor.pids)) == groups
     assert os.getpid() not in tr_r.executor.pids  # the learners ran in the actors
     same_history(h_s, h_r)
@@ -90,12 +128,15 @@ def test_serial_and_ray_give_the_same_numbers(tmp_path, groups, configurator):
     for ws, wr in zip(learner_weights(tmp_path / "serial"), learner_weights(tmp_path / "ray"),
                       strict=True):
         assert all(torch.equal(ws[k], wr[k]) for k in ws)
-    # both levels' TensorBoard tags, the inner ones reported from the actors
+
+
+def tensorboard_tags(run_dir, configurator):
+    """Both levels' TensorBoard tags of a closed run, the inner ones reported from the actors."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     tags = {}
     for level in ("outer", "inner"):
-        acc = EventAccumulator(str(tmp_path / "ray" / "tb" / level))
+        acc = EventAccumulator(str(run_dir / "tb" / level))
         acc.Reload()
         tags[level] = acc.Tags()["scalars"]
     assert {"outer/episode_return", "outer/ppo/loss_objective" if configurator == "ppo" else
@@ -118,36 +159,6 @@ def test_paired_under_ray_gives_the_serial_numbers_with_its_learners_side_by_sid
     for ws, wr in zip(learner_weights(tmp_path / "serial"), learner_weights(tmp_path / "ray"),
                       strict=True):
         assert all(torch.equal(ws[k], wr[k]) for k in ws)
-
-
-def test_per_episode_under_the_ray_executor(tmp_path):
-    """upper.inner_reset: per_episode under Ray: the actors' learners restart from their built
-    state at every reset (tests/test_inner_reset.py holds the serial cases)."""
-    cfg = smoke(tmp_path, "upper.inner_reset=per_episode", "executor=ray", "inner.lane_groups=2",
-                "trainer.outer_iterations=1", "ray.num_cpus=2", "ray.cpus_per_actor=0.5",
-                "trainer.tensorboard=false")
-    tr = make_trainer(cfg)
-    try:
-        tr.run()
-
-        def actors(tag):
-            files = tr.executor.save(str(tmp_path), tag)
-            return [load_checkpoint(os.path.join(tmp_path, f["file"])) for f in files]
-
-        def learner_is_initial(s):
-            return all(torch.equal(s["lanes"]["learner"]["actor"][k], s["initial"]["actor"][k])
-                       for k in s["initial"]["actor"])
-
-        after = actors("after")
-        assert len(after) == 2 and not any(learner_is_initial(s) for s in after)
-        tr.executor.restart()
-        assert all(learner_is_initial(s) for s in actors("restart"))
-        tr.run_iteration()
-        assert not any(learner_is_initial(s) for s in actors("again"))
-        tr.mdp.reset()
-        assert all(learner_is_initial(s) for s in actors("reset"))
-    finally:
-        tr.close()
 
 
 class KillGroup(Callback):

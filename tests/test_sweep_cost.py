@@ -71,9 +71,8 @@ def test_the_sweep_is_resumable_and_reports_whatever_finished(tmp_path, capsys):
     assert os.path.getmtime(os.path.join(one, "run_result.json")) == mtime
     wider = list(args)
     wider.insert(wider.index("--seeds") + 2, "1")  # seeds 0 1
-    wider[:0] = ["--jobs", "2"]  # the new runs as two local processes at a time
-    assert sweep.main(wider) == 0
-    assert "4 runs: 0 done before, 2 recorded, 2 to run (2 local processes at a time)" \
+    assert sweep.main(wider) == 0  # (local processes: tests/test_runner.py)
+    assert "4 runs: 0 done before, 2 recorded, 2 to run (one at a time in this process)" \
         in capsys.readouterr().out
     with open(out / "sweep_cost.csv") as f:
         assert len(list(csv.DictReader(f))) == 4
