@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import statistics
 
 
@@ -41,8 +42,6 @@ def read_typed(path: str, text=(), ints=(), drop_empty: bool = False) -> list[di
 def earlier_rows(path: str, text=(), ints=()) -> list[dict]:
     """An experiment's per-run CSV as :func:`read_typed` gives it (``text`` columns empty as
     ""), or no rows when there is none yet."""
-    import os
-
     if not os.path.exists(path):
         return []
     rows = read_typed(path, text=(*text, "measured_on", "config_digest"), ints=ints)
