@@ -152,7 +152,9 @@ def main_job_seeds_table(data):
     for r in rs:
         out.append([r["seed"], fmt(r["normalized_score"], ".3f"), fmt(r["final_S"], ".3f"),
                     fmt(r.get("final_S_paired", ""), ".3f"),
-                    f"{fmt(r['process_wall_s'], '.0f')} ({r['process_note']})", f"`{r['measured_on']}`"])
+                    fmt(r["process_wall_s"], ".0f")
+                    + (f" ({r['process_note']})" if r.get("process_note") else ""),
+                    f"`{r['measured_on']}`"])
 
     def interval(col):
         vals = [r.get(col, "") for r in rs]
