@@ -174,12 +174,13 @@ def main(argv=None) -> int:
         return 0
     csv_path = os.path.join(out, "robustness.csv")
     runs = grid(a.env, a.methods, a.seeds, a.runs, overrides)
+    # read once: each run is judged at most once below (on_result is called once per run)
+    recorded = runner.recorded_in(earlier_rows(csv_path, TEXT, INTS), KEYS)
 
     def judge(run, rec):
         """A finished run on the held-out grid, its rows into robustness.csv at once (a grid
         cut later keeps them), unless the CSV has them under the run's config digest."""
-        if rec is None or runner.recorded_in(earlier_rows(csv_path, TEXT, INTS), KEYS).holds(
-                dataclasses.replace(run, digest=rec.get("digest"))):
+        if rec is None or recorded.holds(dataclasses.replace(run, digest=rec.get("digest"))):
             return
         label = os.path.relpath(run.folder, a.runs)
         rows, _ = evaluate_run(run.folder, a.points, a.episodes, label=label)
@@ -196,8 +197,7 @@ def main(argv=None) -> int:
             judge(run, runner.read_result(run.folder))
     else:
         try:
-            runner.run_grid(runs, placement, on_result=judge,
-                            recorded=runner.recorded_in(earlier_rows(csv_path, TEXT, INTS), KEYS))
+            runner.run_grid(runs, placement, on_result=judge, recorded=recorded)
         except runner.GridError as err:  # the finished runs are judged already
             print(f"teachers_compare.py: {err}", file=sys.stderr)
             if isinstance(err, runner.GridConfigError):  # nothing ran: nothing to report
