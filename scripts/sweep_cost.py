@@ -23,8 +23,10 @@ The runs are placed by the experiment runner (``bilevel_torchrl.experiments.runn
 <runs>/<variant>/lambda<value>/<method>_seed<s>, whose run_result.json is written atomically
 when it is done; a rerun skips the runs that have one (a run cut short resumes from its
 checkpoint), and so does a run whose row <out>/sweep_cost.csv holds under the same config
-digest (measured before, here or on another machine); the figure and the CSVs are drawn from
-whatever results exist, the CSV's rows of runs whose folders are not here kept.
+digest (measured before, here or on another machine). Each finished run's row goes into
+<out>/sweep_cost.csv at once, so a grid cut short keeps it; the figure and the summary are
+drawn from whatever results exist, the CSV's rows of runs whose folders are not here kept. The
+pretrained inner SAC is made only when some run is to run.
 
     python scripts/sweep_cost.py --jobs 2                       # configs/sweep.yaml
     python scripts/sweep_cost.py --plot-only                    # figure and CSVs only
@@ -54,15 +56,15 @@ if ROOT not in sys.path:  # run as a script from anywhere
 from bilevel_torchrl.config import compose, split_overrides  # noqa: E402
 from bilevel_torchrl.console import count, path_arg, real  # noqa: E402
 from bilevel_torchrl.experiments import runner  # noqa: E402
-from bilevel_torchrl.experiments.cells import kept_rows  # noqa: E402
-from bilevel_torchrl.experiments.inner_init import resolve_inner_init  # noqa: E402
+from bilevel_torchrl.experiments.cells import earlier_rows, kept_rows  # noqa: E402
+from bilevel_torchrl.experiments.inner_init import inner_init_path, resolve_inner_init  # noqa: E402
 from bilevel_torchrl.experiments.intervals import (  # noqa: E402
     ci_text,
     performance_profile,
     summarize_rows,
 )
 from bilevel_torchrl.experiments.runner import RESULT, Run, execute, read_result  # noqa: E402
-from bilevel_torchrl.records import atomic_write_csv  # noqa: E402
+from bilevel_torchrl.records import atomic_update_csv, atomic_write_csv  # noqa: E402
 
 METHODS = ("ppo", "grid_oracle")
 LABELS = {"ppo": "PPO configurator", "grid_oracle": "grid oracle (bi-level VI)"}
@@ -151,22 +153,20 @@ def write_csv(rows: list[dict], path: str, record_environment: bool = True) -> N
     atomic_write_csv(rows, path, record_environment=record_environment)
 
 
-def read_rows(path: str) -> list[dict]:
-    """sweep_cost.csv's rows as :func:`result_of` gives them."""
-    from bilevel_torchrl.experiments.cells import read_typed
-
-    return read_typed(path, text=("variant", "method", "measured_on", "config_digest",
-                                  "resumed_from"), ints=("seed",))
-
-
-#: A run's coordinates in sweep_cost.csv (its run_result.json's labels).
+#: A run's coordinates in sweep_cost.csv (its run_result.json's labels), and its text and
+#: integer columns.
 KEYS = ("variant", "lambda_cost", "method", "seed")
+TEXT, INTS = ("variant", "method", "resumed_from"), ("seed",)
+
+
+def coordinates(row: dict) -> tuple:
+    """A row's run (:data:`KEYS`), whether read from the CSV (text) or from its folder."""
+    return row["variant"], float(row["lambda_cost"]), row["method"], int(row["seed"])
 
 
 def earlier(out: str) -> list[dict]:
     """The rows of <out>/sweep_cost.csv as written before (none when there is none)."""
-    path = os.path.join(out, "sweep_cost.csv")
-    return read_rows(path) if os.path.exists(path) else []
+    return earlier_rows(os.path.join(out, "sweep_cost.csv"), TEXT, INTS)
 
 
 def plot(summary: list[dict], path: str, title: str) -> None:
@@ -250,7 +250,11 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     placement = runner.placement_from(a, ap)
     if a.from_csv:
-        report(read_rows(os.path.join(a.out, "sweep_cost.csv")), a.out, rows_csv=False)
+        path = os.path.join(a.out, "sweep_cost.csv")
+        if not os.path.exists(path):
+            print(f"sweep_cost.py: --from-csv: no such file {path}", file=sys.stderr)
+            return 2
+        report(earlier(a.out), a.out, rows_csv=False)
         return 0
     if not a.plot_only:
         from bilevel_torchrl.config import ConfigError, load_config
@@ -260,28 +264,35 @@ def main(argv=None) -> int:
         except ConfigError as err:
             print(f"sweep_cost.py: {err}", file=sys.stderr)
             return 2
-        try:
-            inner_init = resolve_inner_init(a.inner_init, cfg, a.runs, a.pretrain_frames, ROOT)
-        except subprocess.CalledProcessError as err:
-            print(f"sweep_cost.py: pretraining the inner SAC failed (exit status "
-                  f"{err.returncode})", file=sys.stderr)
-            return 2
+        # the warm start's path now, for the runs' configs; it is trained only if a run needs it
+        inner_init = inner_init_path(a.inner_init, cfg, a.runs)
         specs = [{"folder": task_folder(a.runs, v, lam, m, s), "variant": v, "lambda_cost": lam,
                   "method": m, "seed": s, "config_name": a.config_name, "overrides": overrides,
                   "inner_init": inner_init and os.path.abspath(inner_init)}
                  for v in a.variants for lam in a.lambdas for m in a.methods for s in a.seeds]
         keep = (lambda run, rec: None) if a.keep_checkpoints else drop_checkpoints
+        csv_path = os.path.join(a.out, "sweep_cost.csv")
 
         def done(run, rec):
+            """A finished run's row into sweep_cost.csv at once (a grid cut later keeps it)."""
             keep(run, rec)
             r = result_of(run.folder)
+            os.makedirs(a.out, exist_ok=True)
+            atomic_update_csv([r], csv_path, lambda old: coordinates(old) == coordinates(r))
             print(f"{run.folder}: upper return {r['upper_return']:.3f}, shift "
                   f"{r['shift_distance']:.3f}, S {r['normalized_score_fresh']} "
                   f"({rec['wall_s']:.0f} s)", flush=True)
 
+        def pretrain():
+            resolve_inner_init(a.inner_init, cfg, a.runs, a.pretrain_frames, ROOT)
+
         try:
             runner.run_grid([to_run(s) for s in specs], placement, on_result=done,
-                            recorded=runner.recorded_in(earlier(a.out), KEYS))
+                            recorded=runner.recorded_in(earlier(a.out), KEYS), prepare=pretrain)
+        except subprocess.CalledProcessError as err:
+            print(f"sweep_cost.py: pretraining the inner SAC failed (exit status "
+                  f"{err.returncode})", file=sys.stderr)
+            return 2
         except runner.GridError as err:
             print(f"sweep_cost.py: {err}", file=sys.stderr)
             if isinstance(err, runner.GridConfigError):  # nothing ran: nothing to report

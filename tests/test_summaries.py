@@ -179,7 +179,7 @@ SWEEPS = folders_with("sweep_cost_summary.csv")
 def check_sweep(folder: str, tmp_path) -> None:
     # result.json's fields as read back from sweep_cost.csv; report() sorts them before
     # summarize (which sorts its keys again)
-    rows = sweep_cost.read_rows(os.path.join(folder, "sweep_cost.csv"))
+    rows = sweep_cost.earlier(folder)
     rows.sort(key=lambda r: (r["variant"], r["method"], r["lambda_cost"], r["seed"]))
     assert_same_csv(sweep_cost.summarize(rows), os.path.join(folder, "sweep_cost_summary.csv"),
                     tmp_path)

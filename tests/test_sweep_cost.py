@@ -44,13 +44,16 @@ def test_ppo_ends_within_one_grid_cell_of_the_exact_optimum_at_every_lambda(tmp_
     assert round(best[0], 3) == end_x
 
 
-def test_the_sweep_is_resumable_and_reports_whatever_finished(tmp_path, capsys):
+def test_the_sweep_is_resumable_and_reports_whatever_finished(tmp_path, capsys, monkeypatch):
     runs, out = tmp_path / "runs", tmp_path / "out"
     args = ["--config-name", "default", "--lambdas", "3.1", "--seeds", "0",
             "--variants", "stationary", "--inner-init", "none", "--runs", str(runs),
             "--out", str(out), "--", *ANALYTIC, "trainer.outer_iterations=2", "trainer.lanes=2"]
+    warm_starts = []  # the shared warm start is made only when some run is to run
+    monkeypatch.setattr(sweep, "resolve_inner_init", lambda *a: warm_starts.append(a))
     assert sweep.main(args) == 0
     assert "2 runs: 0 done before, 2 to run" in capsys.readouterr().out
+    assert len(warm_starts) == 1
     with open(out / "sweep_cost.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 2 and {r["method"] for r in rows} == {"ppo", "grid_oracle"}
@@ -69,6 +72,7 @@ def test_the_sweep_is_resumable_and_reports_whatever_finished(tmp_path, capsys):
     assert sweep.main(args) == 0
     assert "2 runs: 0 done before, 2 recorded, 0 to run" in capsys.readouterr().out
     assert os.path.getmtime(os.path.join(one, "run_result.json")) == mtime
+    assert len(warm_starts) == 1
     wider = list(args)
     wider.insert(wider.index("--seeds") + 2, "1")  # seeds 0 1
     assert sweep.main(wider) == 0  # (local processes: tests/test_runner.py)
@@ -86,6 +90,34 @@ def test_the_sweep_is_resumable_and_reports_whatever_finished(tmp_path, capsys):
     assert "4 runs: 0 done before, 4 recorded, 0 to run" in capsys.readouterr().out
     with open(out / "sweep_cost.csv") as f:
         assert len(list(csv.DictReader(f))) == 4
+
+
+def test_a_grid_cut_after_its_first_run_keeps_that_runs_row(tmp_path, capsys, monkeypatch):
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    args = ["--config-name", "default", "--lambdas", "3.1", "--seeds", "0", "--variants",
+            "stationary", "--methods", "grid_oracle", "ppo", "--inner-init", "none", "--runs",
+            str(runs), "--out", str(out), "--", *ANALYTIC, "trainer.outer_iterations=1",
+            "trainer.lanes=2"]
+    finished = []
+
+    def cut(run, rec):  # the process stopped as the second run finishes
+        finished.append(run.folder)
+        if len(finished) == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep, "drop_checkpoints", cut)
+    with pytest.raises(KeyboardInterrupt):
+        sweep.main(args)
+    with open(out / "sweep_cost.csv") as f:
+        (row,) = list(csv.DictReader(f))
+    assert (row["method"], row["seed"], float(row["lambda_cost"])) == ("grid_oracle", "0", 3.1)
+    assert row["config_digest"] and not os.path.exists(out / "sweep_cost_summary.csv")
+    # run again, the first run is recorded and the second found done in its folder
+    monkeypatch.setattr(sweep, "drop_checkpoints", lambda run, rec: None)
+    assert sweep.main(args) == 0
+    assert "2 runs: 1 done before, 1 recorded, 0 to run" in capsys.readouterr().out
+    with open(out / "sweep_cost.csv") as f:
+        assert sorted(r["method"] for r in csv.DictReader(f)) == ["grid_oracle", "ppo"]
 
 
 def test_a_run_cut_short_resumes_from_its_checkpoint(tmp_path):

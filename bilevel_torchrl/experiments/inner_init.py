@@ -86,12 +86,18 @@ def pretrain_inner(cfg, folder: str, frames: int, root: str, config=None) -> str
     return ckpt
 
 
+def inner_init_path(choice: str, cfg, runs: str) -> str | None:
+    """The checkpoint :func:`resolve_inner_init` gives for ``choice``, without training it."""
+    if choice == "auto":
+        return os.path.join(os.path.abspath(runs), "inner_init", "ckpt.pt") \
+            if cfg.inner.kind == "sac" else None
+    return None if choice == "none" else choice
+
+
 def resolve_inner_init(choice: str, cfg, runs: str, frames: int, root: str, config=None) -> str | None:
     """The ``--inner-init`` of the experiment scripts: "auto" pretrains once into
     ``<runs>/inner_init`` (:func:`pretrain_inner`; a SAC lower level only, closed-form ones
     have no weights), "none" is None, anything else the checkpoint path given."""
-    if choice == "auto":
-        if cfg.inner.kind != "sac":
-            return None
+    if choice == "auto" and cfg.inner.kind == "sac":
         return pretrain_inner(cfg, os.path.join(runs, "inner_init"), frames, root, config=config)
-    return None if choice == "none" else choice
+    return inner_init_path(choice, cfg, runs)

@@ -186,13 +186,16 @@ def recorded_in(rows: list[dict], keys: Sequence[str]) -> Recorded:
 
 def run_grid(runs: Sequence[Run], placement: Placement, *,
              on_result: Callable[[Run, dict], None] | None = None,
-             recorded: Recorded | None = None) -> dict[str, dict]:
+             recorded: Recorded | None = None,
+             prepare: Callable[[], None] | None = None) -> dict[str, dict]:
     """Every run of ``runs`` not done before, placed as ``placement`` says; returns each
     run's result record by folder (the ones done before included). ``on_result(run, record)``
     is called as each run finishes (and for the ones done before). ``recorded``: the runs whose
     results the experiment keeps already (:func:`recorded_in` its CSV, which travels with the
     project where run folders do not): such a run is not run again, whether or not its folder
-    is here; one recorded under another config digest is."""
+    is here; one recorded under another config digest is. ``prepare()`` is called once, after
+    every config is checked and before the first run starts, and only when some run is to run
+    (a warm start the runs share, say, is made only when one needs it)."""
     folders = [r.folder for r in runs]
     if len(set(folders)) != len(folders):
         dup = sorted({f for f in folders if folders.count(f) > 1})
@@ -221,6 +224,8 @@ def run_grid(runs: Sequence[Run], placement: Placement, *,
     print(f"{len(runs)} runs: {len(runs) - len(todo) - kept} done before"
           + (f", {kept} recorded" if kept else "")
           + f", {len(todo)} to run ({placement.describe()})", flush=True)
+    if todo and prepare is not None:
+        prepare()
     failed = (_run_ray if placement.ray else _run_local)(todo, placement, records, on_result)
     if failed:
         raise GridError(failed, len(runs))
