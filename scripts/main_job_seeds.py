@@ -121,12 +121,12 @@ def grid(settings, seeds, runs: str) -> list[Run]:
             for setting in settings for seed in seeds]
 
 
-def process_wall(folder: str) -> tuple[float | None, str]:
-    """The run's wall time and how it ran (alone, or beside others)."""
+def process_wall(folder: str, rec: dict | None) -> tuple[float | None, str]:
+    """The run's wall time and how it ran (alone, or beside others); ``rec`` its
+    run_result.json."""
     t = read_json(os.path.join(folder, TIMES))
     if t is not None:
         return t["process_wall_s"], t.get("note", "alone")
-    rec = read_result(folder)
     if rec is None or rec["wall_s"] < 1.0:  # done before the runner saw it: no wall of its own
         return None, ""
     return rec["wall_s"], rec.get("note", "")
@@ -162,7 +162,8 @@ def collect(runs: str, settings, seeds) -> list[dict]:
             if not finished(folder):  # cut runs are resumed by the next run, not reported
                 continue
             summary = read_summary(folder)
-            wall, note = process_wall(folder)
+            rec = read_result(folder)
+            wall, note = process_wall(folder, rec)
             refs = [h for h in read_history(folder) if "normalized_score" in h]
             for h in refs:
                 rows.append({"setting": setting, "seed": seed, "kind": "curve",
@@ -182,7 +183,7 @@ def collect(runs: str, settings, seeds) -> list[dict]:
                          "final_S_fresh": fe.get("normalized_score_fresh"),
                          "final_S_paired": fe.get("normalized_score_paired"),
                          "process_wall_s": wall, "process_note": note,
-                         "config_digest": (read_result(folder) or {}).get("digest")})
+                         "config_digest": (rec or {}).get("digest")})
     return rows
 
 

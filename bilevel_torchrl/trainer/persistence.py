@@ -66,13 +66,10 @@ def write_checkpoint(trainer, partial: bool = False) -> str | None:
         files = trainer.executor.save(run_dir, tag)
         path = save_run_checkpoint(trainer.state_dict(files), run_dir, it,
                                    trainer.cfg.keep_checkpoints, partial=partial)
-    except CheckpointWriteError as err:  # the last good checkpoint stands
+    except (CheckpointWriteError, NonFiniteError) as err:  # the last good checkpoint stands
         _prune_group_files(run_dir)  # no group file without its checkpoint
-        raise CheckpointWriteError(f"outer iteration {it}: {err}; {last}") from None
-    except NonFiniteError as err:
-        _prune_group_files(run_dir)
-        raise NonFiniteError(f"outer iteration {it}: {err}; {last}",
-                             names_last_good=True) from None
+        kw = {"names_last_good": True} if isinstance(err, NonFiniteError) else {}
+        raise type(err)(f"outer iteration {it}: {err}; {last}", **kw) from None
     trainer.group_files = files
     _prune_group_files(run_dir)
     trainer.last_checkpoint = path
