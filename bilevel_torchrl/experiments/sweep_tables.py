@@ -57,7 +57,6 @@ def sweep_columns(*headers: str):
     return render
 
 
-sweep_levers_table = sweep_columns("PPO, levers", "PPO, former setting")
 sweep_long_table = sweep_columns("PPO, levers, 80 iterations", "PPO, levers, 40 iterations",
                                   "PPO, former setting, 40 iterations")
 
@@ -92,18 +91,16 @@ GRID = ("python scripts/sweep_cost.py --jobs 2 --lambdas 100 --methods ppo --var
 SWEEPS = {
     "sweep_continual": (("docs/sweep_cost.csv",), SWEEP, sweep_table("continual")),
     "sweep_stationary": (("docs/sweep_cost.csv",), SWEEP, sweep_table("stationary")),
-    "sweep_levers": (
-        ("docs/sweep_levers/sweep_cost.csv", "docs/sweep_cost.csv"),
-        "python scripts/sweep_cost.py --jobs 2 --lambdas 50 100 --methods ppo --variants "
-        "continual --runs runs/sweep_levers --out docs/sweep_levers -- trainer.lanes=8 "
-        "sac.utd_ratio=0.25 ppo.init_log_std=-1.0", sweep_levers_table),
     "sweep_long": (
         ("docs/sweep_long/sweep_cost.csv", "docs/sweep_levers/sweep_cost.csv",
          "docs/sweep_cost.csv"),
         "python scripts/sweep_cost.py --jobs 2 --lambdas 0 10 25 50 100 --methods ppo --variants "
         "continual --runs runs/sweep_long --out docs/sweep_long --inner-init "
         "runs/sweep_levers/inner_init/ckpt.pt -- trainer.lanes=8 sac.utd_ratio=0.25 "
-        "ppo.init_log_std=-1.0 trainer.outer_iterations=80", sweep_long_table),
+        "ppo.init_log_std=-1.0 trainer.outer_iterations=80; its 40-iteration column by "
+        "python scripts/sweep_cost.py --jobs 2 --lambdas 50 100 --methods ppo --variants "
+        "continual --runs runs/sweep_levers --out docs/sweep_levers -- trainer.lanes=8 "
+        "sac.utd_ratio=0.25 ppo.init_log_std=-1.0", sweep_long_table),
     "sweep_grid": (
         ("docs/sweep_grid/ent0.001/sweep_cost.csv", "docs/sweep_grid/ent0.01/sweep_cost.csv",
          "docs/sweep_grid/ent0.03/sweep_cost.csv", "docs/sweep_grid/lr1e-3/sweep_cost.csv",
