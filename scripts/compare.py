@@ -21,9 +21,11 @@ seeds, and the probability of improvement over ``--baseline`` [95% CI], from rli
 
 Each run keeps its own folder <runs>/<method>_seed<seed> (checkpoints, summary.json,
 history.json). A rerun skips the finished runs and resumes the ones that stopped part-way,
-so a long grid can be stopped and continued. Under Ray (``--ray``, ``--ray-address``) each run
-is a task of ``--cpus-per-run`` CPUs whose lane groups run in the task's process
-(``executor=serial``, the same numbers), since the grid itself is what fills the CPUs.
+so a long grid can be stopped and continued; a run that <out>/comparison.csv records under its
+config digest is read from the CSV, folder or not, so the grid goes on from a clone. Under
+Ray (``--ray``, ``--ray-address``) each run is a task of ``--cpus-per-run`` CPUs whose lane
+groups run in the task's process (``executor=serial``, the same numbers), since the grid itself
+is what fills the CPUs.
 """
 
 from __future__ import annotations
@@ -35,12 +37,15 @@ import time
 
 import numpy as np
 
+from bilevel_torchrl import provenance
 from bilevel_torchrl.config import compose, split_overrides
 from bilevel_torchrl.console import count, path_arg
 from bilevel_torchrl.experiments import runner
+from bilevel_torchrl.experiments.cells import earlier_rows
 from bilevel_torchrl.experiments.intervals import ci_text, performance_profile, summarize
 from bilevel_torchrl.experiments.runner import Run
 from bilevel_torchrl.experiments.tasks import read_history, read_summary
+from bilevel_torchrl.provenance import COLUMN
 from bilevel_torchrl.records import atomic_write_csv
 from bilevel_torchrl.trainer import CONFIGURATORS
 from bilevel_torchrl.trainer.config import TEACHER_KINDS
@@ -117,9 +122,11 @@ def plot(rows: list[dict], path: str, title: str) -> None:
     save_figure(fig, path)
 
 
-def history_rows(hists: dict) -> list[dict]:
-    """One row per method, seed and outer iteration of the runs' histories."""
+def history_rows(hists: dict, digests: dict | None = None) -> list[dict]:
+    """One row per method, seed and outer iteration of the runs' histories, each with its
+    run's config digest (``digests`` by (method, seed)) when given."""
     rows = []
+    digests = digests or {}
     for (m, s), hist in sorted(hists.items(), key=lambda kv: (METHODS.index(kv[0][0]), kv[0][1])):
         for h in hist:
             rows.append({"method": m, "seed": s, "iteration": h["iteration"],
@@ -140,8 +147,37 @@ def history_rows(hists: dict) -> list[dict]:
                          # the mean final configuration over lanes, per parameter
                          **{k: val for k, val in h.items()
                             if k.startswith("config_final/") or k in ("target_x_final",
-                                                                       "target_y_final")}})
+                                                                       "target_y_final")},
+                         **({"config_digest": digests[m, s]} if (m, s) in digests else {}),
+                         # a row read back from comparison.csv keeps where it was measured
+                         **({COLUMN: h[COLUMN]} if h.get(COLUMN) else {})})
     return rows
+
+
+#: A run's coordinates in comparison.csv.
+KEYS = ("method", "seed")
+
+
+def recorded_runs(out: str) -> tuple[dict, dict, dict]:
+    """The histories, final evaluations and config digests by (method, seed) that
+    <out>/comparison.csv and comparison_scores.csv record (runs with a digest only): what a
+    run recorded there gives without its folder."""
+    rows = earlier_rows(os.path.join(out, "comparison.csv"), ("method",),
+                        ("seed", "iteration", "outer_steps", "inner_frames"))
+    scores = {r["seed"]: r for r in earlier_rows(os.path.join(out, "comparison_scores.csv"),
+                                                   ints=("seed",))}
+    hists, finals, digests = {}, {}, {}
+    for r in rows:
+        if r.get("config_digest"):
+            key = (r["method"], r["seed"])
+            hists.setdefault(key, []).append(r)
+            digests[key] = r["config_digest"]
+    for m, s in hists:
+        row = scores.get(s, {})
+        if row.get(f"{m}_final_S") not in (None, ""):
+            finals[m, s] = {"normalized_score": row[f"{m}_final_S"],
+                            "normalized_score_fresh": row.get(f"{m}_final_S_fresh")}
+    return hists, finals, digests
 
 
 def summary_rows(scores: list[dict], baseline: str = "fixed") -> list[dict]:
@@ -227,18 +263,37 @@ def main(argv=None) -> int:
               f"{f.get('episode_return', float('nan')):.3f} ({time.perf_counter() - t0:.0f} s "
               f"since the start)", flush=True)
 
+    # a run comparison.csv records under its config digest (measured here or on another
+    # machine) is not run again: its rows come from the CSV, folder or not
+    seen_hists, seen_finals, seen = recorded_runs(a.out)
+    recorded = runner.recorded_in([{"method": m, "seed": s, "config_digest": d}
+                                   for (m, s), d in seen.items()], KEYS)
     try:
-        runner.run_grid(runs, placement, on_result=report)
+        records = runner.run_grid(runs, placement, on_result=report, recorded=recorded)
     except runner.GridError as err:
         print(f"compare.py: {err}", file=sys.stderr)
         return err.status
-    hists = {(r.labels["method"], r.labels["seed"]): read_history(r.folder) for r in runs}
-    finals = {(r.labels["method"], r.labels["seed"]): read_summary(r.folder)["final_evaluation"]
-              for r in runs}
-    rows = history_rows(hists)
+    hists, finals, digests = {}, {}, {}
+    for r in runs:  # the CSVs hold this grid's runs, no others
+        key = (r.labels["method"], r.labels["seed"])
+        if r.folder in records:  # run now, or found done in its folder
+            hists[key] = read_history(r.folder)
+            finals[key] = read_summary(r.folder)["final_evaluation"]
+            if records[r.folder].get("digest"):
+                digests[key] = records[r.folder]["digest"]
+        else:
+            hists[key], digests[key] = seen_hists[key], seen[key]
+            if key in seen_finals:
+                finals[key] = seen_finals[key]
+    rows = history_rows(hists, digests)
     print(f"grid of {len(runs)} runs: {time.perf_counter() - t0:.0f} s ({placement.kind})")
     csv_path = atomic_write_csv(rows, os.path.join(a.out, "comparison.csv"))
     scores = paired_scores(hists, finals)
+    here = provenance.current()[0]
+    for row in scores:  # a seed's score row names where its runs were measured
+        where = {(h[0].get(COLUMN) if h else None) or here
+                 for (m, seed), h in hists.items() if seed == row["seed"]}
+        row[COLUMN] = " + ".join(sorted(where))
     if scores:
         atomic_write_csv(scores, os.path.join(a.out, "comparison_scores.csv"))
         print_scores(scores)

@@ -7,6 +7,7 @@ import io
 import json
 import math
 import os
+import shutil
 import sys
 
 import pytest
@@ -54,6 +55,24 @@ def test_local_processes_and_in_process_runs_give_the_same_csv(tmp_path, serial_
     again, _, _ = grid_csv(tmp_path, "procs", ["--jobs", "2"])
     assert again == procs
     assert {p: os.path.getmtime(runs / p / "run_result.json") for p in mtimes} == mtimes
+
+
+def test_a_run_comparison_csv_records_is_read_from_it_with_its_folder_gone(tmp_path, serial_grid,
+                                                                          capsys):
+    first, first_scores, runs = grid_csv(tmp_path, "travel", [])
+    assert (first, first_scores) == serial_grid
+    shutil.rmtree(runs)  # a clone elsewhere: the CSVs, no folders
+    again, again_scores, _ = grid_csv(tmp_path, "travel", [])
+    assert "2 runs: 0 done before, 2 recorded, 0 to run" in capsys.readouterr().out
+    assert (again, again_scores) == (first, first_scores) and not runs.exists()
+    # a smaller grid: its CSVs hold its own runs only, read from the CSV
+    assert compare.main(["--config-name", "default", "--seeds", "1", "--methods", "ppo",
+                         "--out", str(tmp_path / "travel"), "--runs", str(runs),
+                         "--", *FAST, "trainer.lanes=2"]) == 0
+    assert "1 runs: 0 done before, 1 recorded, 0 to run" in capsys.readouterr().out
+    rows = list(csv.DictReader(io.StringIO((tmp_path / "travel" / "comparison.csv").read_text())))
+    assert {r["seed"] for r in rows} == {"1"} and not runs.exists()
+    assert rows == [r for r in csv.DictReader(io.StringIO(first)) if r["seed"] == "1"]
 
 
 def test_a_run_asked_for_more_iterations_goes_on_from_its_checkpoint(tmp_path, capsys):
