@@ -136,8 +136,7 @@ def redraw(out: str, title: str) -> None:
 
     summary = read_csv(os.path.join(out, "robustness_summary.csv"))
     rows = read_csv(os.path.join(out, "robustness.csv"))
-    cols = list(rows[0])
-    names = cols[cols.index("inner_frames") + 1:cols.index("J")]
+    names = rob.config_names(list(rows[0]))
     for r in rows:
         r.update({k: float(r[k]) for k in [*names, "J"]})
     methods = list(dict.fromkeys(r["method"] for r in summary))

@@ -46,3 +46,4 @@ def test_judged_runs_are_recorded_kept_and_not_run_again(tmp_path, capsys):
         "fixed", "domain_randomization", "plr"]
     assert all(r["n"] == "1" for r in summary)
     assert (out / "reacher" / "robustness_bars.png").exists()  # (a profile needs more seeds)
+    assert (out / "reacher" / "robustness.png").exists()  # the median J over the (x, y) grid

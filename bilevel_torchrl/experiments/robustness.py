@@ -102,6 +102,17 @@ def method_name(cfg) -> str:
     return kind
 
 
+#: The columns of a held-out grid row that name its run (scripts/robustness.py's ``info``);
+#: the configuration's own names follow them, then J.
+INFO_COLUMNS = ("run", "method", "learner", "seed", "env", "iteration", "inner_frames",
+                "learner_frames")
+
+
+def config_names(columns: list[str]) -> list[str]:
+    """The configuration's names among a robustness.csv's ``columns``."""
+    return [c for c in columns[:columns.index("J")] if c not in INFO_COLUMNS]
+
+
 def grid_rows(info: dict, names, points: torch.Tensor, out: dict) -> list[dict]:
     """One row per grid point: the run's ``info``, the point's coordinates, J, its standard
     error and the success rate where ``out`` (``evaluate_at_scores``) has one."""
