@@ -2,9 +2,10 @@
 
 Every CSV the project writes goes through :func:`bilevel_torchrl.records.atomic_write_csv`,
 which gives each row a ``measured_on`` column (the id of the environment that measured it; a row
-that already names one keeps it) and records each id in ``environments.json`` beside the
-CSV. The same numbers come out of one seed only on one such environment: MKL and torch pick
-other code paths per CPU (docs/benchmarks.md, "Environments").
+that already names one keeps it; a row derived from runs of several names each, " + " between)
+and records each id in ``environments.json`` beside the CSV. The same numbers come out of one
+seed only on one such environment: MKL and torch pick other code paths per CPU
+(docs/benchmarks.md, "Environments").
 
 :func:`lock_mismatches` compares the installed distributions with the lock files
 (``requirements.lock``, ``requirements-torch.lock``; ``make lock`` writes them).

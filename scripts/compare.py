@@ -11,7 +11,8 @@ percentiles over seeds of the upper return per outer episode.
     python scripts/compare.py --jobs 2                            # two runs at a time
     python scripts/compare.py --ray-address HOST:PORT             # the grid as Ray tasks
 
-Writes <out>/comparison.csv (one row per method, seed and outer iteration),
+Writes <out>/comparison.csv (one row per method, seed and outer iteration, with the run's
+final evaluation S and config digest),
 <out>/comparison_scores.csv (per seed, each method's normalized score on the last grid
 reference and of its final evaluation, paired by seed; also printed),
 <out>/comparison_summary.csv (per score and method: n, IQM, median and mean [95% CI] over
@@ -122,11 +123,12 @@ def plot(rows: list[dict], path: str, title: str) -> None:
     save_figure(fig, path)
 
 
-def history_rows(hists: dict, digests: dict | None = None) -> list[dict]:
+def history_rows(hists: dict, digests: dict | None = None, finals: dict | None = None) -> list[dict]:
     """One row per method, seed and outer iteration of the runs' histories, each with its
-    run's config digest (``digests`` by (method, seed)) when given."""
+    run's final evaluation's S (``finals``) and config digest (``digests``, both by (method,
+    seed)) when given: a run's row holds all that its scores need."""
     rows = []
-    digests = digests or {}
+    digests, finals = digests or {}, finals or {}
     for (m, s), hist in sorted(hists.items(), key=lambda kv: (METHODS.index(kv[0][0]), kv[0][1])):
         for h in hist:
             rows.append({"method": m, "seed": s, "iteration": h["iteration"],
@@ -148,6 +150,9 @@ def history_rows(hists: dict, digests: dict | None = None) -> list[dict]:
                          **{k: val for k, val in h.items()
                             if k.startswith("config_final/") or k in ("target_x_final",
                                                                        "target_y_final")},
+                         **({"final_S": finals[m, s].get("normalized_score"),
+                             "final_S_fresh": finals[m, s].get("normalized_score_fresh")}
+                            if finals.get((m, s)) else {}),
                          **({"config_digest": digests[m, s]} if (m, s) in digests else {}),
                          # a row read back from comparison.csv keeps where it was measured
                          **({COLUMN: h[COLUMN]} if h.get(COLUMN) else {})})
@@ -160,23 +165,19 @@ KEYS = ("method", "seed")
 
 def recorded_runs(out: str) -> tuple[dict, dict, dict]:
     """The histories, final evaluations and config digests by (method, seed) that
-    <out>/comparison.csv and comparison_scores.csv record (runs with a digest only): what a
-    run recorded there gives without its folder."""
+    <out>/comparison.csv records (runs with a digest only): what a run recorded there gives
+    without its folder."""
     rows = earlier_rows(os.path.join(out, "comparison.csv"), ("method",),
                         ("seed", "iteration", "outer_steps", "inner_frames"))
-    scores = {r["seed"]: r for r in earlier_rows(os.path.join(out, "comparison_scores.csv"),
-                                                   ints=("seed",))}
     hists, finals, digests = {}, {}, {}
     for r in rows:
         if r.get("config_digest"):
             key = (r["method"], r["seed"])
             hists.setdefault(key, []).append(r)
             digests[key] = r["config_digest"]
-    for m, s in hists:
-        row = scores.get(s, {})
-        if row.get(f"{m}_final_S") not in (None, ""):
-            finals[m, s] = {"normalized_score": row[f"{m}_final_S"],
-                            "normalized_score_fresh": row.get(f"{m}_final_S_fresh")}
+            if r.get("final_S") is not None or r.get("final_S_fresh") is not None:
+                finals[key] = {"normalized_score": r.get("final_S"),
+                               "normalized_score_fresh": r.get("final_S_fresh")}
     return hists, finals, digests
 
 
@@ -214,7 +215,9 @@ def write_summary(scores: list[dict], out: str, baseline: str, methods) -> None:
             return
 
 
-def main(argv=None) -> int:
+def main(argv=None, prepare=None) -> int:
+    """The CLI; ``prepare()`` (a caller's warm start, say) is called once before the first
+    run to run starts, and not at all when none is to run."""
     argv = sys.argv[1:] if argv is None else argv
     argv, overrides = split_overrides(argv)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
@@ -269,7 +272,8 @@ def main(argv=None) -> int:
     recorded = runner.recorded_in([{"method": m, "seed": s, "config_digest": d}
                                    for (m, s), d in seen.items()], KEYS)
     try:
-        records = runner.run_grid(runs, placement, on_result=report, recorded=recorded)
+        records = runner.run_grid(runs, placement, on_result=report, recorded=recorded,
+                                  prepare=prepare)
     except runner.GridError as err:
         print(f"compare.py: {err}", file=sys.stderr)
         return err.status
@@ -285,7 +289,7 @@ def main(argv=None) -> int:
             hists[key], digests[key] = seen_hists[key], seen[key]
             if key in seen_finals:
                 finals[key] = seen_finals[key]
-    rows = history_rows(hists, digests)
+    rows = history_rows(hists, digests, finals)
     print(f"grid of {len(runs)} runs: {time.perf_counter() - t0:.0f} s ({placement.kind})")
     csv_path = atomic_write_csv(rows, os.path.join(a.out, "comparison.csv"))
     scores = paired_scores(hists, finals)
@@ -298,6 +302,10 @@ def main(argv=None) -> int:
         atomic_write_csv(scores, os.path.join(a.out, "comparison_scores.csv"))
         print_scores(scores)
         write_summary(scores, a.out, a.baseline, a.methods)
+    else:  # no reference: no scores, and none left from another grid in this folder
+        for name in ("comparison_scores.csv", "comparison_summary.csv"):
+            if os.path.exists(os.path.join(a.out, name)):
+                os.remove(os.path.join(a.out, name))
     png = os.path.join(a.out, "comparison.png")
     env_id = (raw.get("env") or {}).get("id") or "Reacher"
     plot(rows, png, f"Performance comparison of configurable {env_id}")

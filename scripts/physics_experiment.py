@@ -36,7 +36,10 @@ if ROOT not in sys.path:  # run as a script from anywhere
 from bilevel_torchrl.config import compose, load_config, split_overrides  # noqa: E402
 from bilevel_torchrl.console import count, path_arg  # noqa: E402
 from bilevel_torchrl.experiments import runner  # noqa: E402
-from bilevel_torchrl.experiments.inner_init import resolve_inner_init  # noqa: E402
+from bilevel_torchrl.experiments.inner_init import (  # noqa: E402
+    inner_init_path,
+    resolve_inner_init,
+)
 from bilevel_torchrl.records import atomic_write_csv  # noqa: E402
 from bilevel_torchrl.trainer import CONFIGURATORS  # noqa: E402
 
@@ -145,8 +148,13 @@ def main(argv=None) -> int:
     runner.placement_from(a, ap)  # a bad value stops here, before any work
     if not a.plot_only:
         cfg = load_config(compose(a.config_name, overrides))  # every bad field, before any work
-        inner_init = resolve_inner_init(a.inner_init, cfg, a.runs, a.pretrain_frames, ROOT,
-                                        config=cfg.upper.start_config)
+        # the warm start's path for the runs' configs; trained only once a run needs it
+        inner_init = inner_init_path(a.inner_init, cfg, a.runs)
+
+        def pretrain():
+            resolve_inner_init(a.inner_init, cfg, a.runs, a.pretrain_frames, ROOT,
+                               config=cfg.upper.start_config)
+
         if SCRIPTS not in sys.path:
             sys.path.insert(0, SCRIPTS)
         import compare  # scripts/compare.py, beside this file
@@ -157,7 +165,7 @@ def main(argv=None) -> int:
             compare.main(["--config-name", a.config_name, "--seeds", *map(str, a.seeds),
                           "--methods", *a.methods, "--out", os.path.join(a.out, obj),
                           "--runs", os.path.join(a.runs, obj), *runner.arguments_of(a),
-                          "--", *overrides, *extra])
+                          "--", *overrides, *extra], prepare=pretrain)
     rows = summarize(a.out, a.objectives)
     if not rows:
         print("no finished runs yet")

@@ -58,7 +58,7 @@ def evaluate_run(run_dir: str, n: int = 10, episodes: int = 10, executor: str = 
     finally:
         tr.close()
     method = rob.method_name(cfg) + ("_antagonist" if learner == "antagonist" else "")
-    # the columns of rob.INFO_COLUMNS, which readers of robustness.csv take as the run's
+    # keys in rob.INFO_COLUMNS' order: readers of robustness.csv take those columns as the run
     info = {"run": label or os.path.normpath(run_dir), "method": method, "learner": learner,
             "seed": cfg.trainer.seed,
             "env": space_label(cfg.env.space) if cfg.env.space else "reacher_target",

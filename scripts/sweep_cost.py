@@ -99,11 +99,14 @@ def to_run(spec: dict) -> Run:
 
 
 def result_of(folder: str) -> dict | None:
-    """One finished run's row: its final evaluation, its grid labels, its counters and wall
-    time; None while it has not finished."""
+    """One finished run's row (:func:`row_of` its record); None while it has not finished."""
     rec = read_result(folder)
-    if rec is None:
-        return None
+    return None if rec is None else row_of(rec)
+
+
+def row_of(rec: dict) -> dict:
+    """A finished run's row from its record (run_result.json): its final evaluation, its grid
+    labels, its counters and wall time."""
     summary = rec["result"]
     row = dict(summary["final_evaluation"] or {})
     row.update({**rec["labels"], "outer_iterations": summary["iterations"],
@@ -153,10 +156,15 @@ def write_csv(rows: list[dict], path: str, record_environment: bool = True) -> N
     atomic_write_csv(rows, path, record_environment=record_environment)
 
 
+class PretrainError(RuntimeError):
+    """The shared inner SAC could not be pretrained (no run started)."""
+    status = 2
+
+
 #: A run's coordinates in sweep_cost.csv (its run_result.json's labels), and its text and
 #: integer columns.
 KEYS = ("variant", "lambda_cost", "method", "seed")
-TEXT, INTS = ("variant", "method", "resumed_from"), ("seed",)
+TEXT, INTS = ("variant", "method", "resumed_from"), ("seed", "outer_iterations", "inner_frames")
 
 
 def coordinates(row: dict) -> tuple:
@@ -249,6 +257,7 @@ def main(argv=None) -> int:
     runner.add_arguments(ap)
     a = ap.parse_args(argv)
     placement = runner.placement_from(a, ap)
+    status = 0  # a failed run or a refused grid: its exit status, after the report
     if a.from_csv:
         path = os.path.join(a.out, "sweep_cost.csv")
         if not os.path.exists(path):
@@ -276,7 +285,7 @@ def main(argv=None) -> int:
         def done(run, rec):
             """A finished run's row into sweep_cost.csv at once (a grid cut later keeps it)."""
             keep(run, rec)
-            r = result_of(run.folder)
+            r = row_of(rec)  # from the record: under Ray the folder may be on another node
             os.makedirs(a.out, exist_ok=True)
             atomic_update_csv([r], csv_path, lambda old: coordinates(old) == coordinates(r))
             print(f"{run.folder}: upper return {r['upper_return']:.3f}, shift "
@@ -284,26 +293,26 @@ def main(argv=None) -> int:
                   f"({rec['wall_s']:.0f} s)", flush=True)
 
         def pretrain():
-            resolve_inner_init(a.inner_init, cfg, a.runs, a.pretrain_frames, ROOT)
+            try:
+                resolve_inner_init(a.inner_init, cfg, a.runs, a.pretrain_frames, ROOT)
+            except subprocess.CalledProcessError as err:
+                raise PretrainError(f"pretraining the inner SAC failed (exit status "
+                                    f"{err.returncode})") from None
 
         try:
             runner.run_grid([to_run(s) for s in specs], placement, on_result=done,
                             recorded=runner.recorded_in(earlier(a.out), KEYS), prepare=pretrain)
-        except subprocess.CalledProcessError as err:
-            print(f"sweep_cost.py: pretraining the inner SAC failed (exit status "
-                  f"{err.returncode})", file=sys.stderr)
-            return 2
-        except runner.GridError as err:
+        except (PretrainError, runner.GridError) as err:
+            # the rows done() wrote stand; the summary and figures follow them below
             print(f"sweep_cost.py: {err}", file=sys.stderr)
-            if isinstance(err, runner.GridConfigError):  # nothing ran: nothing to report
-                return err.status
+            status = err.status
     rows = read_results(a.runs)
     rows = kept_rows(earlier(a.out), rows, KEYS) + rows  # runs whose folders are not here
     if not rows:
         print(f"no finished runs under {a.runs}", file=sys.stderr)
-        return 1
+        return status or 1
     report(rows, a.out)
-    return 0
+    return status
 
 
 if __name__ == "__main__":

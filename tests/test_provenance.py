@@ -47,6 +47,25 @@ def test_each_row_names_the_environment_that_wrote_it(tmp_path):
     assert [(r["seed"], r["measured_on"]) for r in _rows(path)] == [("0", ident), ("1", ident)]
 
 
+def test_rows_written_before_environments_were_recorded_are_not_claimed(tmp_path):
+    from bilevel_torchrl.experiments.cells import earlier_rows
+    from bilevel_torchrl.experiments.doc_tables import environments_table
+
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "old.csv").write_text("seed,J\n0,1.5\n1,2.5\n")  # no measured_on column
+    assert [r["measured_on"] for r in earlier_rows(str(docs / "old.csv"))] == ["unrecorded"] * 2
+    atomic_update_csv([{"seed": 1, "J": 3.0}], str(docs / "old.csv"), lambda r: r["seed"] == "1")
+    ident = provenance.current()[0]
+    assert [(r["seed"], r["measured_on"]) for r in _rows(docs / "old.csv")] == [
+        ("0", provenance.UNRECORDED), ("1", ident)]
+    # a row derived from runs of two environments names both; the table lists each
+    atomic_write_csv([{"seed": 0, "measured_on": f"{ident} + elsewhere"}], str(docs / "b.csv"))
+    table = {row[0]: row[-1] for row in environments_table(str(tmp_path))[1:]}
+    assert table == {f"`{ident}`": "b.csv, old.csv", "`elsewhere`": "b.csv",
+                     "`(a row without measured_on)`": "old.csv"}
+
+
 def test_an_arithmetic_setting_gives_another_environment(monkeypatch):
     monkeypatch.delenv("MKL_CBWR", raising=False)
     base = provenance.environment()

@@ -7,12 +7,13 @@ import io
 import json
 import math
 import os
+import pathlib
 import shutil
 import sys
 
 import pytest
 
-from bilevel_torchrl.experiments import runner
+from bilevel_torchrl.experiments import runner, tasks
 from bilevel_torchrl.experiments.runner import GridError, Placement, Run, run_grid
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -209,5 +210,15 @@ def test_a_run_an_experiments_csv_records_is_not_run_again_and_its_row_is_kept(t
     stale = [{"seed": "0", "config_digest": "0" * 16}]
     got = run_grid(there, Placement(), recorded=runner.recorded_in(stale, ["seed"]))
     assert got[there[0].folder]["digest"] == digests[0]
+    # a folder finished under an edited config stops the grid, even where a CSV records the run
+    edited = [bilevel_run(r.folder, s, more=["upper.lambda_cost=0.6"]) for s, r in enumerate(there)]
+    edited_digests = [tasks.check_bilevel(r.folder, **r.kwargs) for r in edited]
+    for r in there:  # as if the config file had changed under the same arguments
+        rec = json.loads((pathlib.Path(r.folder) / "run_result.json").read_text())
+        rec["kwargs"] = edited[there.index(r)].kwargs
+        (pathlib.Path(r.folder) / "run_result.json").write_text(json.dumps(rec))
+    records = [{"seed": str(s), "config_digest": d} for s, d in enumerate(edited_digests)]
+    with pytest.raises(runner.GridConfigError, match="under another config"):
+        run_grid(edited, Placement(), recorded=runner.recorded_in(records, ["seed"]))
     # a rerun's rows replace its own runs' rows and keep the others
     assert kept_rows(rows, [{"seed": 1, "J": 9.0}], ["seed"]) == rows[:1]

@@ -8,6 +8,8 @@ import math
 import os
 import statistics
 
+from ..provenance import COLUMN, UNRECORDED
+
 
 def read_csv(path: str) -> list[dict]:
     """A CSV's rows as dicts of text."""
@@ -44,9 +46,10 @@ def earlier_rows(path: str, text=(), ints=()) -> list[dict]:
     ""), or no rows when there is none yet."""
     if not os.path.exists(path):
         return []
-    rows = read_typed(path, text=(*text, "measured_on", "config_digest"), ints=ints)
+    rows = read_typed(path, text=(*text, COLUMN, "config_digest"), ints=ints)
     for r in rows:
         r.update({k: r.get(k) or "" for k in text if k in r})
+        r[COLUMN] = r.get(COLUMN) or UNRECORDED  # not measured by whoever writes them again
     return rows
 
 

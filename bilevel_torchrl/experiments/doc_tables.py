@@ -17,7 +17,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..provenance import COLUMN, PACKAGES, read_environments
+from ..provenance import COLUMN, PACKAGES, UNRECORDED, read_environments
 from .cells import iqm_cell, num, poi_cell, read_csv, where
 from .intervals import iqm_text
 
@@ -42,7 +42,9 @@ def environments_table(root: str) -> list[list[str]]:
             continue  # a summary of the per-run CSV beside it, whose environment it has
         rel = os.path.relpath(path, os.path.join(root, "docs"))
         rows = read_csv(path)
-        ids = sorted({r.get(COLUMN) or "" for r in rows})
+        # a row derived from runs measured in several environments names each, " + " between
+        ids = sorted({"" if i == UNRECORDED else i
+                      for r in rows for i in (r.get(COLUMN) or "").split(" + ")})
         if ids == [""] or not rows:
             unrecorded.append(rel)
             continue

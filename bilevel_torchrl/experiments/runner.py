@@ -204,13 +204,13 @@ def run_grid(runs: Sequence[Run], placement: Placement, *,
     todo, stale, refused = [], [], _check_configs(runs)
     kept = 0
     for r in runs:
-        if recorded is not None and recorded.holds(r):
-            kept += 1
-            continue
-        try:
+        try:  # a folder finished under another config stops the grid, recorded or not
             rec = _current(read_result(r.folder), r.kwargs, r.digest)
         except StaleResult as err:
             stale.append((r.folder, str(err)))
+            continue
+        if recorded is not None and recorded.holds(r):
+            kept += 1
             continue
         if rec is None:
             todo.append(r)

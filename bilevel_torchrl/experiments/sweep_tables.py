@@ -100,7 +100,7 @@ SWEEPS = {
         "ppo.init_log_std=-1.0 trainer.outer_iterations=80; its 40-iteration column by "
         "python scripts/sweep_cost.py --jobs 2 --lambdas 50 100 --methods ppo --variants "
         "continual --runs runs/sweep_levers --out docs/sweep_levers -- trainer.lanes=8 "
-        "sac.utd_ratio=0.25 ppo.init_log_std=-1.0", sweep_long_table),
+        "sac.utd_ratio=0.25 ppo.init_log_std=-1.0; its last by " + SWEEP, sweep_long_table),
     "sweep_grid": (
         ("docs/sweep_grid/ent0.001/sweep_cost.csv", "docs/sweep_grid/ent0.01/sweep_cost.csv",
          "docs/sweep_grid/ent0.03/sweep_cost.csv", "docs/sweep_grid/lr1e-3/sweep_cost.csv",
