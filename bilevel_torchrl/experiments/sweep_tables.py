@@ -91,6 +91,10 @@ GRID = ("python scripts/sweep_cost.py --jobs 2 --lambdas 100 --methods ppo --var
 SWEEPS = {
     "sweep_continual": (("docs/sweep_cost.csv",), SWEEP, sweep_table("continual")),
     "sweep_stationary": (("docs/sweep_cost.csv",), SWEEP, sweep_table("stationary")),
+    "sweep_seeds": (("docs/sweep_seeds/sweep_cost.csv",),
+                    "python scripts/sweep_cost.py --jobs 2 --lambdas 25 100 --variants continual "
+                    "--seeds 0 1 2 3 4 5 6 7 8 9 --runs runs/sweep_seeds --out docs/sweep_seeds",
+                    sweep_table("continual")),
     "sweep_long": (
         ("docs/sweep_long/sweep_cost.csv", "docs/sweep_levers/sweep_cost.csv",
          "docs/sweep_cost.csv"),
