@@ -40,6 +40,7 @@ from bilevel_torchrl.experiments.inner_init import (  # noqa: E402
     inner_init_path,
     resolve_inner_init,
 )
+from bilevel_torchrl.provenance import COLUMN  # noqa: E402
 from bilevel_torchrl.records import atomic_write_csv  # noqa: E402
 from bilevel_torchrl.trainer import CONFIGURATORS  # noqa: E402
 
@@ -78,6 +79,8 @@ def summarize(out: str, objectives) -> list[dict]:
                    "normalized_score": _float(at.get("normalized_score")),
                    "normalized_score_fresh": _float(at.get("normalized_score_fresh"))}
             row.update({k: _float(v) for k, v in last.items() if k.startswith("config_final/")})
+            if last.get(COLUMN):  # where the run was measured, which may not be here
+                row[COLUMN] = last[COLUMN]
             rows.append(row)
     return rows
 

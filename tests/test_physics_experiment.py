@@ -36,3 +36,14 @@ def test_both_objectives_against_the_grid_search(tmp_path):
         assert float(r["normalized_score"]) == pytest.approx(1.0, abs=1e-5)
     assert (out / "summary.png").read_bytes()[:4] == b"\x89PNG"
     assert (out / "adversarial" / "comparison.csv").exists()
+    # a run measured elsewhere (its comparison.csv rows say so) keeps that in the summary
+    path = out / "adversarial" / "comparison.csv"
+    hist = list(csv.DictReader(path.open()))
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(hist[0]))
+        w.writeheader()
+        w.writerows({**r, "measured_on": "elsewhere"} if r["method"] == "ppo" else r for r in hist)
+    where = {(r["objective"], r["method"]): r["measured_on"]
+             for r in physics.summarize(str(out), ["cooperative", "adversarial"])}
+    assert where[("adversarial", "ppo")] == "elsewhere"
+    assert where[("adversarial", "grid_oracle")] == where[("cooperative", "ppo")] != "elsewhere"
