@@ -93,6 +93,13 @@ def read_environments(folder: str) -> dict[str, dict]:
         return json.load(f)
 
 
+def read_back(rows: list[dict]) -> list[dict]:
+    """Rows read back from a CSV, to be written again: one without an environment (written
+    before environments were recorded) names :data:`UNRECORDED`, so that whoever writes it
+    again does not claim it as its own measurement."""
+    return [r if r.get(COLUMN) else {**r, COLUMN: UNRECORDED} for r in rows]
+
+
 def tag_rows(rows: list[dict], folder: str) -> tuple[list[dict], dict | None]:
     """``rows`` with a ``measured_on`` column (a row that names one keeps it), and the new
     contents of ``folder``'s ``environments.json`` when this process's environment must be

@@ -79,8 +79,5 @@ def atomic_update_csv(rows: list[dict], path: str, replaced) -> str:
     old = []
     if os.path.exists(path):
         with open(path, newline="") as f:
-            old = [r for r in csv.DictReader(f) if not replaced(r)]
-    # rows written before environments were recorded are not this process's measurements
-    old = [r if r.get(provenance.COLUMN) else {**r, provenance.COLUMN: provenance.UNRECORDED}
-           for r in old]
+            old = provenance.read_back([r for r in csv.DictReader(f) if not replaced(r)])
     return atomic_write_csv(old + rows, path)

@@ -163,22 +163,21 @@ def history_rows(hists: dict, digests: dict | None = None, finals: dict | None =
 KEYS = ("method", "seed")
 
 
-def recorded_runs(out: str) -> tuple[dict, dict, dict]:
-    """The histories, final evaluations and config digests by (method, seed) that
-    <out>/comparison.csv records (runs with a digest only): what a run recorded there gives
+def recorded_runs(out: str) -> tuple[dict, dict]:
+    """The histories and final evaluations by (method, seed) that <out>/comparison.csv
+    records (runs with a digest only, each row carrying it): what a run recorded there gives
     without its folder."""
     rows = earlier_rows(os.path.join(out, "comparison.csv"), ("method",),
                         ("seed", "iteration", "outer_steps", "inner_frames"))
-    hists, finals, digests = {}, {}, {}
+    hists, finals = {}, {}
     for r in rows:
         if r.get("config_digest"):
             key = (r["method"], r["seed"])
             hists.setdefault(key, []).append(r)
-            digests[key] = r["config_digest"]
             if r.get("final_S") is not None or r.get("final_S_fresh") is not None:
                 finals[key] = {"normalized_score": r.get("final_S"),
                                "normalized_score_fresh": r.get("final_S_fresh")}
-    return hists, finals, digests
+    return hists, finals
 
 
 def summary_rows(scores: list[dict], baseline: str = "fixed") -> list[dict]:
@@ -268,9 +267,8 @@ def main(argv=None, prepare=None) -> int:
 
     # a run comparison.csv records under its config digest (measured here or on another
     # machine) is not run again: its rows come from the CSV, folder or not
-    seen_hists, seen_finals, seen = recorded_runs(a.out)
-    recorded = runner.recorded_in([{"method": m, "seed": s, "config_digest": d}
-                                   for (m, s), d in seen.items()], KEYS)
+    seen_hists, seen_finals = recorded_runs(a.out)
+    recorded = runner.recorded_in([r for h in seen_hists.values() for r in h], KEYS)
     try:
         records = runner.run_grid(runs, placement, on_result=report, recorded=recorded,
                                   prepare=prepare)
@@ -286,7 +284,7 @@ def main(argv=None, prepare=None) -> int:
             if records[r.folder].get("digest"):
                 digests[key] = records[r.folder]["digest"]
         else:
-            hists[key], digests[key] = seen_hists[key], seen[key]
+            hists[key], digests[key] = seen_hists[key], seen_hists[key][0]["config_digest"]
             if key in seen_finals:
                 finals[key] = seen_finals[key]
     rows = history_rows(hists, digests, finals)

@@ -8,7 +8,7 @@ import math
 import os
 import statistics
 
-from ..provenance import COLUMN, UNRECORDED
+from ..provenance import COLUMN, read_back
 
 
 def read_csv(path: str) -> list[dict]:
@@ -49,8 +49,7 @@ def earlier_rows(path: str, text=(), ints=()) -> list[dict]:
     rows = read_typed(path, text=(*text, COLUMN, "config_digest"), ints=ints)
     for r in rows:
         r.update({k: r.get(k) or "" for k in text if k in r})
-        r[COLUMN] = r.get(COLUMN) or UNRECORDED  # not measured by whoever writes them again
-    return rows
+    return read_back(rows)
 
 
 def kept_rows(earlier: list[dict], collected: list[dict], labels) -> list[dict]:
